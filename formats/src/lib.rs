@@ -1,0 +1,22 @@
+//! priormap's shared data types and every file format.
+//!
+//! - [`cloud`]: the point cloud type ([`PointCloud`]), exact at UTM scale.
+//! - [`taxonomy`]: the label table of pedestrian maps and mappings from other schemes.
+//! - [`georef`]: WGS84 ↔ local ENU.
+//! - [`transform`]: rigid transforms named `target_from_source`.
+//! - [`io`]: PCD, PLY, LAS/LAZ, KITTI readers and writers.
+//! - [`map`]: map format v1 (manifest, tiles, rasters, annotations).
+//! - [`fsutil`]: atomic writes.
+
+pub mod cloud;
+pub mod error;
+pub mod fsutil;
+pub mod georef;
+pub mod io;
+pub mod map;
+pub mod taxonomy;
+pub mod transform;
+
+pub use cloud::{Aabb, PointCloud};
+pub use error::{FormatError, Location};
+pub use taxonomy::{ClassId, LabelScheme};

@@ -1,0 +1,78 @@
+//! Splitting a cloud in the map frame into map-format tiles on the fixed grid.
+
+use std::collections::BTreeMap;
+
+use priormap_formats::map::{Tile, TileId};
+use priormap_formats::PointCloud;
+
+/// Splits `cloud` (positions in the map frame, metres) into tiles of `tile_size_m`, sorted by
+/// tile id. Each tile's origin is its south-west corner at the cloud's origin height, so the
+/// `f32` offsets stay within one tile edge.
+///
+/// ```
+/// use priormap_formats::PointCloud;
+/// use priormap_mapper::tiling::split_into_tiles;
+/// let cloud = PointCloud::from_points([0.0; 3], [[1.0, 1.0, 0.0], [25.0, -3.0, 0.0]]);
+/// let tiles = split_into_tiles(&cloud, 20.0);
+/// assert_eq!(tiles.len(), 2);
+/// assert_eq!((tiles[0].id.x, tiles[0].id.y), (0, -1));
+/// ```
+pub fn split_into_tiles(cloud: &PointCloud, tile_size_m: f64) -> Vec<Tile> {
+    let mut members: BTreeMap<TileId, Vec<usize>> = BTreeMap::new();
+    for i in 0..cloud.len() {
+        let p = cloud.point(i);
+        members
+            .entry(TileId::containing(p[0], p[1], tile_size_m))
+            .or_default()
+            .push(i);
+    }
+    members
+        .into_iter()
+        .map(|(id, indices)| {
+            let mut points = cloud.select(&indices);
+            points.set_origin([
+                id.x as f64 * tile_size_m,
+                id.y as f64 * tile_size_m,
+                cloud.origin[2].round(),
+            ]);
+            Tile {
+                id,
+                points,
+                rasters: Vec::new(),
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_point_lands_in_the_tile_that_contains_it() {
+        let pts: Vec<[f64; 3]> = (0..1000)
+            .map(|i| {
+                [
+                    (i as f64 * 0.37) % 97.0 - 40.0,
+                    (i as f64 * 0.91) % 61.0 - 20.0,
+                    1.0,
+                ]
+            })
+            .collect();
+        let cloud = PointCloud::from_points([0.0; 3], pts.iter().copied());
+        let tiles = split_into_tiles(&cloud, 20.0);
+        assert_eq!(tiles.iter().map(|t| t.points.len()).sum::<usize>(), 1000);
+        for t in &tiles {
+            let ext = t.id.extent(20.0);
+            for i in 0..t.points.len() {
+                let p = t.points.point(i);
+                assert!(
+                    p[0] >= ext.min[0] - 1e-4
+                        && p[0] < ext.max[0] + 1e-4
+                        && p[1] >= ext.min[1] - 1e-4
+                        && p[1] < ext.max[1] + 1e-4
+                );
+            }
+        }
+    }
+}
