@@ -9,6 +9,7 @@
 //! - [`fsutil`]: atomic writes.
 
 pub mod cloud;
+pub mod crs;
 pub mod error;
 pub mod fsutil;
 pub mod georef;

@@ -3,13 +3,21 @@
 //! The pipeline: interpret each cloud's labels in the scheme the user names → move every
 //! cloud into the map frame (ENU about the origin) → drop dynamic classes → merge → split into
 //! tiles → write a new map generation atomically.
+//!
+//! Georeference: a cloud that carries a CRS priormap understands ([`Crs`]) is converted point by
+//! point into ENU about the map origin; the origin is `--origin`, or else the centre of the
+//! first such cloud. A cloud without a CRS is taken as already in the map frame (ENU about
+//! `--origin`; without it the map is not georeferenced). A CRS priormap cannot convert is an
+//! error unless `ignore_crs` says to take its coordinates as map-frame metres.
 
 use std::path::Path;
 
+use priormap_formats::crs::Crs;
 use priormap_formats::georef::{Georef, Wgs84};
 use priormap_formats::map::{Map, MapWriter};
 use priormap_formats::{FormatError, LabelScheme, PointCloud};
 
+use crate::georeference::{center_wgs84, to_map_frame};
 use crate::tiling::split_into_tiles;
 
 /// How clouds are imported.
@@ -25,6 +33,8 @@ pub struct ImportOptions {
     pub labels: Option<LabelScheme>,
     /// Tile edge, metres (default 20).
     pub tile_size_m: f64,
+    /// Take the coordinates of clouds whose CRS priormap cannot convert as map-frame metres.
+    pub ignore_crs: bool,
 }
 
 impl Default for ImportOptions {
@@ -34,6 +44,7 @@ impl Default for ImportOptions {
             origin: None,
             labels: None,
             tile_size_m: priormap_formats::map::DEFAULT_TILE_SIZE_M,
+            ignore_crs: false,
         }
     }
 }
@@ -55,14 +66,48 @@ pub struct ImportSummary {
 /// `on_tile(done, total)` reports progress as tiles are written.
 pub fn import_clouds(
     dir: &Path,
-    clouds: Vec<PointCloud>,
+    clouds: Vec<(std::path::PathBuf, PointCloud)>,
     options: &ImportOptions,
     on_tile: &mut dyn FnMut(usize, usize),
 ) -> Result<(Map, ImportSummary), FormatError> {
+    // Georeference: every cloud's CRS understood (or explicitly ignored), one map origin.
+    let mut crss = Vec::with_capacity(clouds.len());
+    for (path, cloud) in &clouds {
+        crss.push(match &cloud.crs {
+            None => None,
+            Some(text) => match Crs::parse(text) {
+                Some(crs) => Some(crs),
+                None if options.ignore_crs => None,
+                None => {
+                    return Err(FormatError::unsupported(
+                        path,
+                        format!(
+                            "carries a CRS priormap cannot convert (it converts WGS 84 / UTM and WGS 84 geographic): {}; \
+                             reproject it first, or pass --ignore-crs to take its coordinates as metres in the map frame",
+                            short(text)
+                        ),
+                    ))
+                }
+            },
+        });
+    }
+    let origin = options.origin.or_else(|| clouds.iter().zip(&crss).find_map(|((_, c), crs)| center_wgs84(c, (*crs)?)));
+    if options.origin.is_none() && crss.iter().any(Option::is_some) && crss.iter().any(Option::is_none) {
+        return Err(FormatError::unsupported(
+            &clouds[crss.iter().position(Option::is_none).unwrap_or(0)].0,
+            "has no CRS while other clouds have one: pass --origin LAT,LON,H to say where its frame lies",
+        ));
+    }
+    let georef = origin.map(|origin| Georef { origin });
+
     // Labels: read in the named scheme, stored in the priormap taxonomy.
     let mut merged = PointCloud::default();
     let mut dropped = 0u64;
-    for mut cloud in clouds {
+    for ((_, mut cloud), crs) in clouds.into_iter().zip(crss) {
+        if let (Some(crs), Some(georef)) = (crs, &georef) {
+            to_map_frame(&mut cloud, crs, georef);
+        }
+        cloud.crs = None;
         if let Some(scheme) = options.labels {
             cloud.set_label_scheme(scheme);
         }
@@ -82,7 +127,6 @@ pub fn import_clouds(
     }
 
     // Tiles, written as one new generation.
-    let georef = options.origin.map(|origin| Georef { origin });
     let tiles = split_into_tiles(&merged, options.tile_size_m);
     let mut writer = MapWriter::create(dir, &options.name, georef, options.tile_size_m)?;
     let total = tiles.len();
@@ -98,4 +142,13 @@ pub fn import_clouds(
         georeferenced: georef.is_some(),
     };
     Ok((map, summary))
+}
+
+fn short(text: &str) -> String {
+    let t: String = text.chars().take(80).collect();
+    if text.chars().count() > 80 {
+        format!("{t}…")
+    } else {
+        t
+    }
 }

@@ -15,7 +15,7 @@ use priormap_formats::PointCloud;
 /// let cloud = PointCloud::from_points([0.0; 3], [[1.0, 1.0, 0.0], [25.0, -3.0, 0.0]]);
 /// let tiles = split_into_tiles(&cloud, 20.0);
 /// assert_eq!(tiles.len(), 2);
-/// assert_eq!((tiles[0].id.x, tiles[0].id.y), (0, -1));
+/// assert_eq!((tiles[1].id.x, tiles[1].id.y), (1, -1));
 /// ```
 pub fn split_into_tiles(cloud: &PointCloud, tile_size_m: f64) -> Vec<Tile> {
     let mut members: BTreeMap<TileId, Vec<usize>> = BTreeMap::new();
