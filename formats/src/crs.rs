@@ -42,9 +42,21 @@ fn series() -> Series {
     Series {
         n,
         big_a: A_M / (1.0 + n) * (1.0 + n2 / 4.0 + n2 * n2 / 64.0),
-        alpha: [n / 2.0 - 2.0 * n2 / 3.0 + 5.0 * n3 / 16.0, 13.0 * n2 / 48.0 - 3.0 * n3 / 5.0, 61.0 * n3 / 240.0],
-        beta: [n / 2.0 - 2.0 * n2 / 3.0 + 37.0 * n3 / 96.0, n2 / 48.0 + n3 / 15.0, 17.0 * n3 / 480.0],
-        delta: [2.0 * n - 2.0 * n2 / 3.0 - 2.0 * n3, 7.0 * n2 / 3.0 - 8.0 * n3 / 5.0, 56.0 * n3 / 15.0],
+        alpha: [
+            n / 2.0 - 2.0 * n2 / 3.0 + 5.0 * n3 / 16.0,
+            13.0 * n2 / 48.0 - 3.0 * n3 / 5.0,
+            61.0 * n3 / 240.0,
+        ],
+        beta: [
+            n / 2.0 - 2.0 * n2 / 3.0 + 37.0 * n3 / 96.0,
+            n2 / 48.0 + n3 / 15.0,
+            17.0 * n3 / 480.0,
+        ],
+        delta: [
+            2.0 * n - 2.0 * n2 / 3.0 - 2.0 * n3,
+            7.0 * n2 / 3.0 - 8.0 * n3 / 5.0,
+            56.0 * n3 / 15.0,
+        ],
     }
 }
 
@@ -61,13 +73,23 @@ impl Crs {
             // The last AUTHORITY["EPSG","n"] (or ID["EPSG",n]) of a WKT names the whole CRS.
             let upper = text.to_ascii_uppercase();
             let at = upper.rfind("\"EPSG\"")?;
-            let digits: String = upper[at + 6..].chars().skip_while(|c| !c.is_ascii_digit()).take_while(|c| c.is_ascii_digit()).collect();
+            let digits: String = upper[at + 6..]
+                .chars()
+                .skip_while(|c| !c.is_ascii_digit())
+                .take_while(|c| c.is_ascii_digit())
+                .collect();
             digits.parse().ok()
         }?;
         match code {
             4326 => Some(Crs::Wgs84Geographic),
-            32601..=32660 => Some(Crs::Utm { zone: (code - 32600) as u8, north: true }),
-            32701..=32760 => Some(Crs::Utm { zone: (code - 32700) as u8, north: false }),
+            32601..=32660 => Some(Crs::Utm {
+                zone: (code - 32600) as u8,
+                north: true,
+            }),
+            32701..=32760 => Some(Crs::Utm {
+                zone: (code - 32700) as u8,
+                north: false,
+            }),
             _ => None,
         }
     }
@@ -75,10 +97,18 @@ impl Crs {
     /// The WGS84 position of a coordinate in this CRS.
     pub fn to_wgs84(self, p: [f64; 3]) -> Wgs84 {
         match self {
-            Crs::Wgs84Geographic => Wgs84 { lat_deg: p[1], lon_deg: p[0], height_m: p[2] },
+            Crs::Wgs84Geographic => Wgs84 {
+                lat_deg: p[1],
+                lon_deg: p[0],
+                height_m: p[2],
+            },
             Crs::Utm { zone, north } => {
                 let s = series();
-                let northing = if north { p[1] } else { p[1] - FALSE_NORTHING_SOUTH_M };
+                let northing = if north {
+                    p[1]
+                } else {
+                    p[1] - FALSE_NORTHING_SOUTH_M
+                };
                 let xi = northing / (K0 * s.big_a);
                 let eta = (p[0] - FALSE_EASTING_M) / (K0 * s.big_a);
                 let (mut xi_p, mut eta_p) = (xi, eta);
@@ -93,7 +123,11 @@ impl Crs {
                     lat += d * (2.0 * (j + 1) as f64 * chi).sin();
                 }
                 let lon = central_meridian_rad(zone) + eta_p.sinh().atan2(xi_p.cos());
-                Wgs84 { lat_deg: lat.to_degrees(), lon_deg: lon.to_degrees(), height_m: p[2] }
+                Wgs84 {
+                    lat_deg: lat.to_degrees(),
+                    lon_deg: lon.to_degrees(),
+                    height_m: p[2],
+                }
             }
         }
     }
@@ -129,32 +163,76 @@ mod tests {
 
     #[test]
     fn recognizes_epsg_codes_and_wkt() {
-        assert_eq!(Crs::parse("EPSG:32617"), Some(Crs::Utm { zone: 17, north: true }));
-        assert_eq!(Crs::parse("EPSG:32755"), Some(Crs::Utm { zone: 55, north: false }));
+        assert_eq!(
+            Crs::parse("EPSG:32617"),
+            Some(Crs::Utm {
+                zone: 17,
+                north: true
+            })
+        );
+        assert_eq!(
+            Crs::parse("EPSG:32755"),
+            Some(Crs::Utm {
+                zone: 55,
+                north: false
+            })
+        );
         assert_eq!(Crs::parse("EPSG:4326"), Some(Crs::Wgs84Geographic));
         assert_eq!(Crs::parse("EPSG:2994"), None);
         let wkt = r#"PROJCS["WGS 84 / UTM zone 10N",GEOGCS["WGS 84",AUTHORITY["EPSG","4326"]],AUTHORITY["EPSG","32610"]]"#;
-        assert_eq!(Crs::parse(wkt), Some(Crs::Utm { zone: 10, north: true }));
+        assert_eq!(
+            Crs::parse(wkt),
+            Some(Crs::Utm {
+                zone: 10,
+                north: true
+            })
+        );
     }
 
     #[test]
     fn utm_matches_the_meridian_arc_and_the_equator() {
-        let utm = Crs::Utm { zone: 17, north: true };
-        let on_equator = utm.from_wgs84(Wgs84 { lat_deg: 0.0, lon_deg: -81.0, height_m: 0.0 });
+        let utm = Crs::Utm {
+            zone: 17,
+            north: true,
+        };
+        let on_equator = utm.from_wgs84(Wgs84 {
+            lat_deg: 0.0,
+            lon_deg: -81.0,
+            height_m: 0.0,
+        });
         assert!((on_equator[0] - 500_000.0).abs() < 1e-6 && on_equator[1].abs() < 1e-6);
         // WGS84 meridian arc from the equator to 45° N is 4 984 944.378 m; UTM scales it by k0.
-        let at_45 = utm.from_wgs84(Wgs84 { lat_deg: 45.0, lon_deg: -81.0, height_m: 0.0 });
-        assert!((at_45[1] - 0.9996 * 4_984_944.378).abs() < 0.01, "{at_45:?}");
+        let at_45 = utm.from_wgs84(Wgs84 {
+            lat_deg: 45.0,
+            lon_deg: -81.0,
+            height_m: 0.0,
+        });
+        assert!(
+            (at_45[1] - 0.9996 * 4_984_944.378).abs() < 0.01,
+            "{at_45:?}"
+        );
     }
 
     #[test]
     fn utm_round_trips_below_a_millimetre() {
-        for (zone, north, lat, lon) in [(17, true, 40.4433, -79.9436), (33, true, 60.2, 16.1), (56, false, -33.87, 151.21), (31, true, 0.5, 0.1)] {
+        for (zone, north, lat, lon) in [
+            (17, true, 40.4433, -79.9436),
+            (33, true, 60.2, 16.1),
+            (56, false, -33.87, 151.21),
+            (31, true, 0.5, 0.1),
+        ] {
             let utm = Crs::Utm { zone, north };
-            let p = utm.from_wgs84(Wgs84 { lat_deg: lat, lon_deg: lon, height_m: 12.0 });
+            let p = utm.from_wgs84(Wgs84 {
+                lat_deg: lat,
+                lon_deg: lon,
+                height_m: 12.0,
+            });
             let back = utm.to_wgs84(p);
             let again = utm.from_wgs84(back);
-            assert!((p[0] - again[0]).abs() < 1e-3 && (p[1] - again[1]).abs() < 1e-3, "{p:?} vs {again:?}");
+            assert!(
+                (p[0] - again[0]).abs() < 1e-3 && (p[1] - again[1]).abs() < 1e-3,
+                "{p:?} vs {again:?}"
+            );
             assert!((back.lat_deg - lat).abs() < 1e-8 && (back.lon_deg - lon).abs() < 1e-8);
         }
     }

@@ -9,9 +9,18 @@ fn tile(x: i32, y: i32, n: usize, class: u32) -> Tile {
     let s = 20.0;
     let mut points = PointCloud::from_points(
         [x as f64 * s, y as f64 * s, 0.0],
-        (0..n).map(|i| [x as f64 * s + (i % 19) as f64 + 0.5, y as f64 * s + (i / 19 % 19) as f64 + 0.5, 0.1 * (i % 7) as f64]),
+        (0..n).map(|i| {
+            [
+                x as f64 * s + (i % 19) as f64 + 0.5,
+                y as f64 * s + (i / 19 % 19) as f64 + 0.5,
+                0.1 * (i % 7) as f64,
+            ]
+        }),
     );
-    points.labels = Some(Labels { scheme: LabelScheme::Priormap, ids: vec![class; n] });
+    points.labels = Some(Labels {
+        scheme: LabelScheme::Priormap,
+        ids: vec![class; n],
+    });
     points.intensity = Some(vec![7.0; n]);
     let raster = Raster {
         name: "bev_label".into(),
@@ -21,11 +30,21 @@ fn tile(x: i32, y: i32, n: usize, class: u32) -> Tile {
         origin_xy_m: [x as f64 * s, y as f64 * s],
         data: RasterData::U8(vec![class as u8; 40_000]),
     };
-    Tile { id: TileId { x, y }, points, rasters: vec![raster] }
+    Tile {
+        id: TileId { x, y },
+        points,
+        rasters: vec![raster],
+    }
 }
 
 fn georef() -> Option<Georef> {
-    Some(Georef { origin: Wgs84 { lat_deg: 40.4433, lon_deg: -79.9436, height_m: 270.0 } })
+    Some(Georef {
+        origin: Wgs84 {
+            lat_deg: 40.4433,
+            lon_deg: -79.9436,
+            height_m: 270.0,
+        },
+    })
 }
 
 fn write_map(dir: &std::path::Path, tiles: &[Tile]) -> Map {
@@ -73,14 +92,31 @@ fn tiles_round_trip_with_rasters_and_annotations() {
 #[test]
 fn region_queries_read_only_the_tiles_they_touch() {
     let dir = tempfile::tempdir().unwrap();
-    let map = write_map(dir.path(), &[tile(0, 0, 50, 1), tile(5, 5, 50, 1), tile(-3, 2, 50, 1)]);
+    let map = write_map(
+        dir.path(),
+        &[tile(0, 0, 50, 1), tile(5, 5, 50, 1), tile(-3, 2, 50, 1)],
+    );
     // Corrupt a tile far from the query: a region query must not read it.
-    let far = map.manifest().tiles.iter().find(|t| t.id == TileId { x: 5, y: 5 }).unwrap();
+    let far = map
+        .manifest()
+        .tiles
+        .iter()
+        .find(|t| t.id == TileId { x: 5, y: 5 })
+        .unwrap();
     std::fs::write(dir.path().join(&far.file), b"garbage").unwrap();
-    let region = Aabb { min: [2.0, 2.0, -10.0], max: [8.0, 8.0, 10.0] };
+    let region = Aabb {
+        min: [2.0, 2.0, -10.0],
+        max: [8.0, 8.0, 10.0],
+    };
     let tiles = map.load_region(&region).unwrap();
-    assert_eq!(tiles.iter().map(|t| t.id).collect::<Vec<_>>(), vec![TileId { x: 0, y: 0 }]);
-    let e = map.load_tile(TileId { x: 5, y: 5 }).unwrap_err().to_string();
+    assert_eq!(
+        tiles.iter().map(|t| t.id).collect::<Vec<_>>(),
+        vec![TileId { x: 0, y: 0 }]
+    );
+    let e = map
+        .load_tile(TileId { x: 5, y: 5 })
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("tile 5_5") && e.contains(&far.file), "{e}");
 }
 
@@ -94,7 +130,10 @@ fn corrupt_and_missing_tiles_are_named() {
     bytes[100] ^= 0xff;
     std::fs::write(&path0, &bytes).unwrap();
     let e = map.load_tile(entries[0].id).unwrap_err().to_string();
-    assert!(e.contains("corrupt") && e.contains("checksum") && e.contains(&entries[0].file), "{e}");
+    assert!(
+        e.contains("corrupt") && e.contains("checksum") && e.contains(&entries[0].file),
+        "{e}"
+    );
     std::fs::remove_file(dir.path().join(&entries[1].file)).unwrap();
     let e = map.load_tile(entries[1].id).unwrap_err().to_string();
     assert!(e.contains("missing") && e.contains(&entries[1].file), "{e}");
@@ -112,13 +151,22 @@ fn an_interrupted_write_leaves_the_previous_map_intact() {
     }
     let still = Map::open(dir.path()).unwrap();
     assert_eq!(still.manifest(), old.manifest());
-    assert_eq!(still.load_tile(TileId { x: 0, y: 0 }).unwrap().points.len(), 50);
+    assert_eq!(
+        still.load_tile(TileId { x: 0, y: 0 }).unwrap().points.len(),
+        50
+    );
     // The next committed write replaces the map and removes every file it does not name.
     let new = write_map(dir.path(), &[tile(1, 1, 10, 3)]);
     assert_eq!(new.manifest().generation, old.manifest().generation + 1);
-    let files: Vec<_> = std::fs::read_dir(dir.path().join("tiles")).unwrap().flatten().collect();
+    let files: Vec<_> = std::fs::read_dir(dir.path().join("tiles"))
+        .unwrap()
+        .flatten()
+        .collect();
     assert_eq!(files.len(), 1, "orphaned tiles removed: {files:?}");
-    assert_eq!(new.load_tile(TileId { x: 1, y: 1 }).unwrap().points.len(), 10);
+    assert_eq!(
+        new.load_tile(TileId { x: 1, y: 1 }).unwrap().points.len(),
+        10
+    );
 }
 
 #[test]
@@ -137,17 +185,26 @@ fn update_keeps_tiles_and_replaces_annotations() {
 fn foreign_folders_and_bad_manifests_are_refused() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(dir.path().join("thesis.tex"), b"precious").unwrap();
-    let e = MapWriter::create(dir.path(), "m", None, 20.0).err().unwrap().to_string();
+    let e = MapWriter::create(dir.path(), "m", None, 20.0)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("non-empty"), "{e}");
     assert!(dir.path().join("thesis.tex").is_file());
 
     let dir = tempfile::tempdir().unwrap();
-    std::fs::write(dir.path().join("manifest.json"), b"{\"format\": \"priormap-map\", \"version\": 1").unwrap();
+    std::fs::write(
+        dir.path().join("manifest.json"),
+        b"{\"format\": \"priormap-map\", \"version\": 1",
+    )
+    .unwrap();
     let e = Map::open(dir.path()).unwrap_err().to_string();
     assert!(e.contains("manifest.json") && e.contains("line"), "{e}");
     let dir = tempfile::tempdir().unwrap();
     let map = write_map(dir.path(), &[tile(0, 0, 5, 1)]);
-    let text = std::fs::read_to_string(dir.path().join("manifest.json")).unwrap().replace("\"version\": 1", "\"version\": 9");
+    let text = std::fs::read_to_string(dir.path().join("manifest.json"))
+        .unwrap()
+        .replace("\"version\": 1", "\"version\": 9");
     std::fs::write(dir.path().join("manifest.json"), text).unwrap();
     let e = Map::open(map.dir()).unwrap_err().to_string();
     assert!(e.contains("version 1, found 9"), "{e}");
@@ -159,7 +216,10 @@ fn corrupt_tile_bytes_never_panic() {
     let bytes = priormap_formats::map::tile::encode(&t);
     let path = std::path::Path::new("t.pmt");
     for cut in [0, 7, 8, 30, 64, 100, bytes.len() - 1] {
-        assert!(priormap_formats::map::tile::decode(path, &bytes[..cut]).is_err(), "cut at {cut}");
+        assert!(
+            priormap_formats::map::tile::decode(path, &bytes[..cut]).is_err(),
+            "cut at {cut}"
+        );
     }
     for at in (0..bytes.len()).step_by(37) {
         let mut b = bytes.clone();
@@ -168,5 +228,8 @@ fn corrupt_tile_bytes_never_panic() {
     }
     let mut huge = bytes.clone();
     huge[24..32].copy_from_slice(&u64::MAX.to_le_bytes());
-    assert!(priormap_formats::map::tile::decode(path, &huge).unwrap_err().to_string().contains("point count"));
+    assert!(priormap_formats::map::tile::decode(path, &huge)
+        .unwrap_err()
+        .to_string()
+        .contains("point count"));
 }

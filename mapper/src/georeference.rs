@@ -18,7 +18,9 @@ pub fn center_wgs84(cloud: &PointCloud, crs: Crs) -> Option<Wgs84> {
 /// point (so grid convergence and scale factor are handled exactly). Normals are rotated by
 /// the frame's rotation at the cloud's centre.
 pub fn to_map_frame(cloud: &mut PointCloud, crs: Crs, georef: &Georef) {
-    let enu: Vec<[f64; 3]> = (0..cloud.len()).map(|i| georef.to_enu(crs.to_wgs84(cloud.point(i)))).collect();
+    let enu: Vec<[f64; 3]> = (0..cloud.len())
+        .map(|i| georef.to_enu(crs.to_wgs84(cloud.point(i))))
+        .collect();
     // Grid north differs from true north by the convergence angle; turn normals by it,
     // taken at the middle point.
     if cloud.normal.is_some() && !enu.is_empty() {
@@ -38,7 +40,11 @@ pub fn to_map_frame(cloud: &mut PointCloud, crs: Crs, georef: &Georef) {
     }
     cloud.origin = origin;
     for (o, p) in cloud.xyz.iter_mut().zip(&enu) {
-        *o = [(p[0] - origin[0]) as f32, (p[1] - origin[1]) as f32, (p[2] - origin[2]) as f32];
+        *o = [
+            (p[0] - origin[0]) as f32,
+            (p[1] - origin[1]) as f32,
+            (p[2] - origin[2]) as f32,
+        ];
     }
     cloud.crs = None;
 }
@@ -49,8 +55,15 @@ mod tests {
 
     #[test]
     fn utm_points_land_at_their_enu_offsets() {
-        let utm = Crs::Utm { zone: 17, north: true };
-        let origin = Wgs84 { lat_deg: 40.4433, lon_deg: -79.9436, height_m: 270.0 };
+        let utm = Crs::Utm {
+            zone: 17,
+            north: true,
+        };
+        let origin = Wgs84 {
+            lat_deg: 40.4433,
+            lon_deg: -79.9436,
+            height_m: 270.0,
+        };
         let georef = Georef { origin };
         let o = utm.from_wgs84(origin);
         // A point 100 m east and 50 m north of the origin, in true ENU terms.
@@ -61,6 +74,9 @@ mod tests {
         to_map_frame(&mut cloud, utm, &georef);
         let (a, b) = (cloud.point(0), cloud.point(1));
         assert!(a.iter().all(|v| v.abs() < 2e-3), "{a:?}");
-        assert!((b[0] - 100.0).abs() < 2e-3 && (b[1] - 50.0).abs() < 2e-3 && (b[2] - 2.0).abs() < 2e-3, "{b:?}");
+        assert!(
+            (b[0] - 100.0).abs() < 2e-3 && (b[1] - 50.0).abs() < 2e-3 && (b[2] - 2.0).abs() < 2e-3,
+            "{b:?}"
+        );
     }
 }

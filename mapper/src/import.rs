@@ -91,8 +91,16 @@ pub fn import_clouds(
             },
         });
     }
-    let origin = options.origin.or_else(|| clouds.iter().zip(&crss).find_map(|((_, c), crs)| center_wgs84(c, (*crs)?)));
-    if options.origin.is_none() && crss.iter().any(Option::is_some) && crss.iter().any(Option::is_none) {
+    let origin = options.origin.or_else(|| {
+        clouds
+            .iter()
+            .zip(&crss)
+            .find_map(|((_, c), crs)| center_wgs84(c, (*crs)?))
+    });
+    if options.origin.is_none()
+        && crss.iter().any(Option::is_some)
+        && crss.iter().any(Option::is_none)
+    {
         return Err(FormatError::unsupported(
             &clouds[crss.iter().position(Option::is_none).unwrap_or(0)].0,
             "has no CRS while other clouds have one: pass --origin LAT,LON,H to say where its frame lies",

@@ -1,1 +1,43 @@
-fn main() {}
+//! `priormap`: build prior maps of street intersections and inspect them.
+
+mod cmd;
+mod progress;
+
+use clap::{Parser, Subcommand};
+
+/// Prior maps of street intersections for assistive pedestrian navigation.
+#[derive(Parser)]
+#[command(name = "priormap", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Import the bundled sample intersection corner into a map and print its info.
+    Demo(cmd::demo::Args),
+    /// Describe a point-cloud file or a map: points, bounds, fields, classes, tiles.
+    Info(cmd::info::Args),
+    /// Convert a point cloud between formats (by extension: .pcd .ply .las .laz .bin).
+    Convert(cmd::convert::Args),
+    /// Import point clouds into a tiled, georeferenced map (format v1).
+    Import(cmd::import::Args),
+    /// Measure speeds (reading each cloud format).
+    Bench(cmd::bench::Args),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Demo(a) => cmd::demo::run(a),
+        Command::Info(a) => cmd::info::run(a),
+        Command::Convert(a) => cmd::convert::run(a),
+        Command::Import(a) => cmd::import::run(a),
+        Command::Bench(a) => cmd::bench::run(a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

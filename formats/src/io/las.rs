@@ -3,7 +3,8 @@
 //! Field mapping: intensity (`u16`, kept when not all zero), RGB (16-bit values scaled to 8 bits
 //! when any exceeds 255), classification (labels in [`LabelScheme::Las`]), GPS time (seconds,
 //! stored as `stamp_ns`). The CRS (WKT VLR, or the EPSG code of GeoTIFF keys) is kept as text.
-//! GPS times that are all zero mean "no stamps", as do all-zero intensities.
+//! GPS times that are all zero mean "no stamps", as do all-zero intensities, and classes that
+//! are all 0 or 1 (never classified, unclassified) mean "no labels".
 //! Writing uses LAS 1.4, point format 6 (7 with colour), millimetre scale and an offset at the cloud's
 //! origin; classes are written with [`class_to_las`], so every priormap class survives.
 
@@ -142,8 +143,9 @@ pub fn read(path: &Path, data: Vec<u8>) -> Result<PointCloud> {
         rgb,
         labels: Some(Labels {
             scheme: LabelScheme::Las,
-            ids: pd.classification().map(u32::from).collect(),
-        }),
+            ids: pd.classification().map(u32::from).collect::<Vec<_>>(),
+        })
+        .filter(|l| l.ids.iter().any(|&c| c > 1)),
         stamp_ns: pd
             .gps_time()
             .map(|it| it.map(|t| (t * 1e9).round() as i64).collect::<Vec<_>>())

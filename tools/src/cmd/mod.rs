@@ -1,0 +1,20 @@
+//! One module per subcommand: parse, call the libraries, print.
+
+pub mod bench;
+pub mod convert;
+pub mod demo;
+pub mod import;
+pub mod info;
+
+use priormap_formats::LabelScheme;
+
+/// Parses a `--labels` value.
+pub fn parse_scheme(text: &str) -> Result<LabelScheme, String> {
+    LabelScheme::from_name(text).ok_or_else(|| {
+        let names: Vec<&str> = LabelScheme::ALL.iter().map(|s| s.name()).collect();
+        format!(
+            "unknown label scheme {text:?}; expected one of {}",
+            names.join(", ")
+        )
+    })
+}
