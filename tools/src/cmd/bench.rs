@@ -90,7 +90,15 @@ pub fn run(args: Args) -> Result<()> {
         ("kitti bin", "c.bin"),
     ] {
         let path = dir.join(name);
-        write_cloud(&path, &cloud)?;
+        if name.ends_with(".bin") {
+            // KITTI scans carry no colour, and labels only as SemanticKITTI ids.
+            let mut scan = cloud.clone();
+            scan.labels = None;
+            scan.rgb = None;
+            write_cloud(&path, &scan)?;
+        } else {
+            write_cloud(&path, &cloud)?;
+        }
         files.push((label.into(), path));
     }
     for (label, enc, name) in [
