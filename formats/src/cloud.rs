@@ -27,9 +27,9 @@ impl Aabb {
 
     /// Grows the box to hold `p` (metres).
     pub fn grow(&mut self, p: [f64; 3]) {
-        for k in 0..3 {
-            self.min[k] = self.min[k].min(p[k]);
-            self.max[k] = self.max[k].max(p[k]);
+        for (k, v) in p.into_iter().enumerate() {
+            self.min[k] = self.min[k].min(v);
+            self.max[k] = self.max[k].max(v);
         }
     }
 
@@ -373,7 +373,7 @@ mod tests {
     fn utm_scale_coordinates_keep_millimetres() {
         let origin = [500_000.0, 5_000_000.0, 100.0];
         let pts = [
-            [500_123.4567, 5_000_456.789, 101.234],
+            [500_123.456_7, 5_000_456.789, 101.234],
             [499_987.001, 4_999_900.002, 99.999],
         ];
         let cloud = PointCloud::from_points(origin, pts);

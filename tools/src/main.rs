@@ -28,6 +28,7 @@ enum Command {
 }
 
 fn main() {
+    quiet_decoder_panics();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(a) => cmd::demo::run(a),
@@ -37,7 +38,22 @@ fn main() {
         Command::Bench(a) => cmd::bench::run(a),
     };
     if let Err(e) = result {
+        // Errors are reported once, here.
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }
+}
+
+/// The LAS/LAZ reader turns panics of the LAZ decoder into errors that name the file; keep
+/// their raw panic messages off the terminal. Every other panic is reported as usual.
+fn quiet_decoder_panics() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let in_decoder = info
+            .location()
+            .is_some_and(|l| l.file().contains("/laz-") || l.file().contains("/las-"));
+        if !in_decoder {
+            default(info);
+        }
+    }));
 }

@@ -56,8 +56,96 @@ fn check_point_block(
     Ok(())
 }
 
+/// Checks the chunk count of a LAZ chunk table against the file size (the `laz` crate reserves
+/// memory for as many chunks as the table claims, before reading them).
+fn check_laz_chunk_table(path: &Path, data: &[u8]) -> Result<()> {
+    let u32_at = |at: usize| {
+        data.get(at..at + 4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    };
+    let i64_at = |at: usize| {
+        data.get(at..at + 8)
+            .map(|b| i64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+    };
+    let Some(points_at) = u32_at(96).map(|v| v as usize) else {
+        return Ok(());
+    };
+    let mut table_at = i64_at(points_at).unwrap_or(-1);
+    if table_at <= points_at as i64 {
+        table_at = data.len().checked_sub(8).and_then(i64_at).unwrap_or(-1);
+    }
+    if table_at <= points_at as i64 {
+        return Ok(());
+    }
+    if let Some(chunks) = usize::try_from(table_at).ok().and_then(|at| u32_at(at + 4)) {
+        if chunks as usize > data.len() {
+            return Err(FormatError::invalid(
+                path,
+                Location::Byte(table_at as u64 + 4),
+                format!(
+                    "LAZ chunk table claims {chunks} chunks, more than a file of {} bytes can hold",
+                    data.len()
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Largest buffer a LAZ chunk may make the decoder reserve, bytes (beyond 64 × the file size).
+const MAX_CHUNK_BUFFER_BYTES: u64 = 16 << 20;
+
+/// Checks the fixed chunk size of the LAZ VLR (the decoder reserves a whole chunk at once).
+fn check_laz_chunk_size(path: &Path, header: &las::Header, file_len: usize) -> Result<()> {
+    let Some(vlr) = header
+        .vlrs()
+        .iter()
+        .find(|v| v.user_id == "laszip encoded" && v.record_id == 22204)
+    else {
+        return Ok(());
+    };
+    let Some(b) = vlr.data.get(12..16) else {
+        return Err(FormatError::invalid(
+            path,
+            Location::File,
+            "expected a LAZ VLR of at least 16 bytes",
+        ));
+    };
+    let chunk_points = u32::from_le_bytes([b[0], b[1], b[2], b[3]]);
+    let bytes = chunk_points as u64 * header.point_format().len() as u64;
+    if chunk_points != u32::MAX && bytes > MAX_CHUNK_BUFFER_BYTES.max(64 * file_len as u64) {
+        return Err(FormatError::invalid(
+            path,
+            Location::File,
+            format!("LAZ chunk size of {chunk_points} points is more than a file of {file_len} bytes can hold"),
+        ));
+    }
+    Ok(())
+}
+
 /// Reads a LAS or LAZ file already in memory.
+///
+/// The LAZ decoder asserts on some malformed streams; such a panic is caught here and
+/// returned as an error naming the file, so bad input never takes the process down.
 pub fn read(path: &Path, data: Vec<u8>) -> Result<PointCloud> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| read_unguarded(path, data))) {
+        Ok(result) => result,
+        Err(panic) => {
+            let why = panic
+                .downcast_ref::<String>()
+                .map(String::as_str)
+                .or_else(|| panic.downcast_ref::<&str>().copied())
+                .unwrap_or("decoder failure");
+            Err(FormatError::invalid(
+                path,
+                Location::File,
+                format!("malformed LAS/LAZ point data: {why}"),
+            ))
+        }
+    }
+}
+
+fn read_unguarded(path: &Path, data: Vec<u8>) -> Result<PointCloud> {
     if !data.starts_with(b"LASF") {
         return Err(FormatError::invalid(
             path,
@@ -66,8 +154,14 @@ pub fn read(path: &Path, data: Vec<u8>) -> Result<PointCloud> {
         ));
     }
     let snapshot_len = data.len();
+    if data.len() > 107 && data[104] & 0xc0 != 0 {
+        // Bits 6 and 7 of the point format byte mark LAZ compression.
+        check_laz_chunk_table(path, &data)?;
+    }
     let head = data[..data.len().min(128)].to_vec();
-    let mut reader = Reader::new(IoCursor::new(data)).map_err(|e| las_err(path, e))?;
+    let options = las::ReaderOptions::default().with_laz_parallelism(las::LazParallelism::Yes);
+    let mut reader =
+        Reader::with_options(IoCursor::new(data), options).map_err(|e| las_err(path, e))?;
     let header = reader.header().clone();
     let format = *header.point_format();
     let n = header.number_of_points();
@@ -79,6 +173,19 @@ pub fn read(path: &Path, data: Vec<u8>) -> Result<PointCloud> {
         n,
         format.len() as u64,
     )?;
+    // LAZ packs a record into a few bytes at best; refuse counts no file of this size can hold
+    // before anything is reserved for them.
+    let max_points =
+        (snapshot_len as u64).saturating_mul(if format.is_compressed { 64 } else { 1 })
+            / (format.len() as u64).max(1);
+    if n > max_points.max(1) {
+        return Err(FormatError::invalid(
+            path,
+            Location::Byte(0),
+            format!("header says {n} points, more than a file of {snapshot_len} bytes can hold"),
+        ));
+    }
+    check_laz_chunk_size(path, &header, snapshot_len)?;
     let pd = reader.read_all().map_err(|e| las_err(path, e))?;
     if (pd.len() as u64) < n {
         return Err(FormatError::invalid(

@@ -20,7 +20,9 @@ const MAX_LITERAL: usize = 32;
 
 /// Decompresses `input` into exactly `expected_len` bytes.
 pub fn decompress(input: &[u8], expected_len: usize) -> Result<Vec<u8>, LzfError> {
-    let mut out: Vec<u8> = Vec::with_capacity(expected_len);
+    // A 3-byte back reference expands to at most 264 bytes: reserve no more than the input allows.
+    let mut out: Vec<u8> =
+        Vec::with_capacity(expected_len.min(input.len().saturating_mul(MAX_REF_LEN)));
     let mut ip = 0;
     while ip < input.len() {
         let at = ip;

@@ -40,6 +40,8 @@ struct Header {
     data_offset: usize,
     data_line: usize,
     meta: HeaderMeta,
+    /// Bytes in the whole file: no header may make a reader reserve more points than this.
+    file_len: usize,
 }
 
 impl Header {
@@ -191,7 +193,7 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
                         ));
                     }
                 }
-                return Ok(Header { fields, points, encoding, data_offset: pos, data_line: line_no + 1, meta });
+                return Ok(Header { fields, points, encoding, data_offset: pos, data_line: line_no + 1, meta, file_len: data.len() });
             }
             other => {
                 return Err(FormatError::invalid(
@@ -221,7 +223,7 @@ fn columns_of(header: &Header) -> Vec<(usize, Column)> {
                     Column {
                         name,
                         ty: f.ty,
-                        values: Vec::with_capacity(header.points),
+                        values: Vec::with_capacity(header.points.min(header.file_len)),
                     },
                 ));
             }
@@ -265,7 +267,7 @@ pub fn read(path: &Path, data: &[u8], options: &ReadOptions) -> Result<PointClou
             let mut cur = Cursor::new(path, data, start);
             let packed_len = cur.u32_le("the compressed size")? as usize;
             let unpacked_len = cur.u32_le("the uncompressed size")? as usize;
-            let need = n.checked_mul(record).unwrap_or(usize::MAX);
+            let need = n.saturating_mul(record);
             if unpacked_len != need {
                 return Err(FormatError::invalid(
                     path,
@@ -311,15 +313,16 @@ pub fn read(path: &Path, data: &[u8], options: &ReadOptions) -> Result<PointClou
 }
 
 fn decode_records(body: &[u8], record: usize, cols: &mut [(usize, Column)]) {
-    for rec in body.chunks_exact(record.max(1)) {
-        for (offset, col) in cols.iter_mut() {
-            let b = &rec[*offset..];
-            let v = if fields::is_packed_rgb(&col.name) {
-                col.ty.read_bits(b, false) as f64
-            } else {
-                col.ty.read(b, false)
-            };
-            col.values.push(v);
+    // Column by column: each inner loop has one type and one stride, so it runs tight.
+    for (offset, col) in cols.iter_mut() {
+        let (ty, packed) = (col.ty, fields::is_packed_rgb(&col.name));
+        let recs = body.chunks_exact(record.max(1));
+        if packed {
+            col.values
+                .extend(recs.map(|rec| ty.read_bits(&rec[*offset..], false) as f64));
+        } else {
+            col.values
+                .extend(recs.map(|rec| ty.read(&rec[*offset..], false)));
         }
     }
 }

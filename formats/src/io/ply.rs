@@ -156,14 +156,15 @@ pub fn read(path: &Path, data: &[u8], options: &ReadOptions) -> Result<PointClou
     }
 }
 
-fn vertex_columns(el: &Element) -> Vec<Column> {
+/// One column per scalar vertex property; `file_len` caps what a lying header can reserve.
+fn vertex_columns(el: &Element, file_len: usize) -> Vec<Column> {
     el.properties
         .iter()
         .filter_map(|p| match p {
             Property::Scalar { name, ty } => Some(Column {
                 name: name.clone(),
                 ty: *ty,
-                values: Vec::with_capacity(el.count),
+                values: Vec::with_capacity(el.count.min(file_len)),
             }),
             Property::List { .. } => None,
         })
@@ -183,7 +184,7 @@ fn read_binary(
         skip_binary_element(&mut cur, el, be)?;
     }
     let el = &header.elements[vertex_index];
-    let mut cols = vertex_columns(el);
+    let mut cols = vertex_columns(el, data.len());
     let fixed: Option<usize> = el
         .properties
         .iter()
@@ -195,7 +196,7 @@ fn read_binary(
     let start = cur.pos;
     let mut starts: Vec<usize> = Vec::new();
     if let Some(record) = fixed {
-        let need = el.count.checked_mul(record).unwrap_or(usize::MAX);
+        let need = el.count.saturating_mul(record);
         let body = cur.take(
             need,
             &format!("{} vertices of {record} bytes as the header says", el.count),
@@ -208,10 +209,13 @@ fn read_binary(
                 off += ty.size();
             }
         }
-        for rec in body.chunks_exact(record.max(1)) {
-            for (c, &o) in cols.iter_mut().zip(&offsets) {
-                c.values.push(c.ty.read(&rec[o..], be));
-            }
+        // Column by column: each inner loop has one type and one stride.
+        for (c, &o) in cols.iter_mut().zip(&offsets) {
+            let ty = c.ty;
+            c.values.extend(
+                body.chunks_exact(record.max(1))
+                    .map(|rec| ty.read(&rec[o..], be)),
+            );
         }
     } else {
         for i in 0..el.count {
@@ -297,7 +301,7 @@ fn read_ascii(
         }
     }
     let el = &header.elements[vertex_index];
-    let mut cols = vertex_columns(el);
+    let mut cols = vertex_columns(el, data.len());
     let mut first_line = header.data_line;
     for i in 0..el.count {
         let Some((k, line)) = lines.next() else {
@@ -352,6 +356,9 @@ fn read_ascii(
     fields::assemble(path, cols, header.meta, &locate, options)
 }
 
+/// The value of one property for point `i`.
+type ValueOf<'a> = Box<dyn Fn(usize) -> f64 + 'a>;
+
 /// Encodes `cloud` as a binary little-endian PLY file.
 pub fn write(cloud: &PointCloud, out: &mut impl Write) -> std::io::Result<()> {
     let n = cloud.len();
@@ -361,7 +368,7 @@ pub fn write(cloud: &PointCloud, out: &mut impl Write) -> std::io::Result<()> {
         Scalar::F32
     };
     let base = fields::stamp_base_ns(cloud);
-    let mut props: Vec<(String, Scalar, Box<dyn Fn(usize) -> f64 + '_>)> = Vec::new();
+    let mut props: Vec<(String, Scalar, ValueOf<'_>)> = Vec::new();
     for k in 0..3 {
         props.push((
             ["x", "y", "z"][k].into(),

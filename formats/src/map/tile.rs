@@ -123,14 +123,14 @@ pub fn encode(tile: &Tile) -> Vec<u8> {
 }
 
 fn f32s(cur: &mut Cursor, n: usize, what: &str) -> Result<Vec<f32>> {
-    let b = cur.take(n.checked_mul(4).unwrap_or(usize::MAX), what)?;
+    let b = cur.take(n.saturating_mul(4), what)?;
     Ok(b.chunks_exact(4)
         .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
         .collect())
 }
 
 fn u16s(cur: &mut Cursor, n: usize, what: &str) -> Result<Vec<u16>> {
-    let b = cur.take(n.checked_mul(2).unwrap_or(usize::MAX), what)?;
+    let b = cur.take(n.saturating_mul(2), what)?;
     Ok(b.chunks_exact(2)
         .map(|c| u16::from_le_bytes([c[0], c[1]]))
         .collect())
@@ -264,9 +264,7 @@ pub fn decode(path: &Path, data: &[u8]) -> Result<Tile> {
                 format!("raster {name}: expected a positive resolution, found {resolution_m}"),
             ));
         }
-        let cells = (width as usize)
-            .checked_mul(height as usize)
-            .unwrap_or(usize::MAX);
+        let cells = (width as usize).saturating_mul(height as usize);
         let data = match dtype {
             0 => RasterData::U8(
                 cur.take(cells, &format!("the cells of raster {name}"))?
