@@ -16,6 +16,7 @@ pub mod georef;
 pub mod io;
 pub mod map;
 pub mod taxonomy;
+pub mod trajectory;
 pub mod transform;
 
 pub use cloud::{Aabb, PointCloud};

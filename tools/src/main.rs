@@ -2,6 +2,7 @@
 
 mod cmd;
 mod progress;
+mod sim;
 
 use clap::{Parser, Subcommand};
 
@@ -25,6 +26,9 @@ enum Command {
     Import(cmd::import::Args),
     /// Measure speeds (reading each cloud format).
     Bench(cmd::bench::Args),
+    /// Simulate an intersection, a LiDAR mapping walk, or a wearable session, with truth.
+    #[command(subcommand)]
+    Simulate(cmd::simulate::Command),
 }
 
 fn main() {
@@ -36,6 +40,7 @@ fn main() {
         Command::Convert(a) => cmd::convert::run(a),
         Command::Import(a) => cmd::import::run(a),
         Command::Bench(a) => cmd::bench::run(a),
+        Command::Simulate(c) => cmd::simulate::run(c),
     };
     if let Err(e) = result {
         // Errors are reported once, here.

@@ -1,0 +1,355 @@
+//! What a simulated scene writes for people and tests: the truth mesh (PLY with a class per
+//! face, and glTF coloured by class), the annotation truth (GeoJSON, WGS84), the truth
+//! bird's-eye label raster (PNG of class ids with a JSON sidecar) and a coloured bird's-eye
+//! PNG with a legend and a scale bar.
+
+use std::io::Write;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use gltf_json as gj;
+use gltf_json::validation::{Checked, USize64};
+use priormap_formats::fsutil::atomic_write;
+use priormap_formats::georef::Georef;
+use priormap_formats::map::annotation::{Feature, FeatureCollection, Geometry};
+use priormap_formats::taxonomy::CLASSES;
+use priormap_formats::ClassId;
+use serde_json::{json, Map, Value};
+
+use super::layout::{Plan, Rect};
+use super::mesh::TriMesh;
+
+/// Resolution of the truth bird's-eye raster, metres per cell.
+pub const BEV_RESOLUTION_M: f64 = 0.1;
+
+/// Writes the mesh as binary PLY: vertices, and faces with a `class` property.
+pub fn write_mesh_ply(path: &Path, mesh: &TriMesh) -> Result<()> {
+    atomic_write(path, |w| {
+        let head = format!(
+            "ply\nformat binary_little_endian 1.0\ncomment priormap simulated scene truth mesh; class = priormap class id\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nelement face {}\nproperty list uchar uint vertex_indices\nproperty uchar class\nend_header\n",
+            mesh.positions.len(),
+            mesh.len()
+        );
+        w.write_all(head.as_bytes())?;
+        for p in &mesh.positions {
+            for v in p {
+                w.write_all(&v.to_le_bytes())?;
+            }
+        }
+        for (t, c) in mesh.triangles.iter().zip(&mesh.class) {
+            w.write_all(&[3])?;
+            for i in t {
+                w.write_all(&i.to_le_bytes())?;
+            }
+            w.write_all(&[c.0])?;
+        }
+        Ok(())
+    })?;
+    Ok(())
+}
+
+fn rect_polygon(georef: &Georef, r: &Rect, z_m: f64) -> Geometry {
+    let mut ring: Vec<Vec<f64>> = r
+        .ring()
+        .iter()
+        .map(|p| {
+            let w = georef.to_wgs84([p[0], p[1], z_m]);
+            vec![w.lon_deg, w.lat_deg]
+        })
+        .collect();
+    ring.push(ring[0].clone());
+    Geometry::Polygon(vec![ring])
+}
+
+fn feature(id: &str, geometry: Geometry, props: Value) -> Feature {
+    let mut properties = match props {
+        Value::Object(m) => m,
+        _ => Map::new(),
+    };
+    properties.insert("id".into(), json!(id));
+    properties.insert("source".into(), json!("simulator truth"));
+    Feature { kind: "Feature".into(), id: Some(json!(id)), geometry: Some(geometry), properties }
+}
+
+/// The annotation truth: crosswalks, tactile plates (with their crosswalk and role), the
+/// guiding strip, sidewalks, turn areas, kerb lines and destinations, in WGS84.
+pub fn annotations(plan: &Plan, georef: &Georef) -> FeatureCollection {
+    let mut features = Vec::new();
+    let z = plan.params.curb_height_m;
+    for cw in &plan.crosswalks {
+        features.push(feature(
+            &cw.id,
+            rect_polygon(georef, &cw.band, 0.0),
+            json!({"class": "crosswalk", "footway": "crossing", "crossing": "marked", "crossing_ref": "zebra", "signals": true,
+                   "direction": if cw.along_y { "south_to_north" } else { "west_to_east" }}),
+        ));
+        for (k, role) in ["start", "end"].into_iter().enumerate() {
+            features.push(feature(
+                &format!("{}_plate_{role}", cw.id),
+                rect_polygon(georef, &cw.plates[k], 0.0),
+                json!({"class": "tactile_warning", "crosswalk": cw.id, "role": role, "tactile_paving": "yes", "kerb": "lowered"}),
+            ));
+            features.push(feature(&format!("{}_ramp_{role}", cw.id), rect_polygon(georef, &cw.ramps[k], 0.0), json!({"class": "curb_ramp", "crosswalk": cw.id, "kerb": "lowered"})));
+        }
+    }
+    for (k, g) in plan.guiding.iter().enumerate() {
+        features.push(feature(&format!("guiding_{k}"), rect_polygon(georef, g, z), json!({"class": "tactile_guiding", "tactile_paving": "yes"})));
+    }
+    for (k, s) in plan.sidewalks.iter().enumerate() {
+        features.push(feature(&format!("sidewalk_{k}"), rect_polygon(georef, s, z), json!({"class": "sidewalk", "footway": "sidewalk"})));
+    }
+    for (k, t) in plan.turn_areas.iter().enumerate() {
+        features.push(feature(&format!("turn_area_{k}"), rect_polygon(georef, t, z), json!({"class": "sidewalk", "area": "turn"})));
+    }
+    if let Some(w) = &plan.water {
+        features.push(feature("water_0", rect_polygon(georef, w, 0.0), json!({"class": "water", "hazard": "puddle"})));
+    }
+    for d in &plan.destinations {
+        let w = georef.to_wgs84([d.xy_m[0], d.xy_m[1], z]);
+        features.push(feature(&d.name.replace(' ', "_"), Geometry::Point(vec![w.lon_deg, w.lat_deg]), json!({"class": "destination", "name": d.name})));
+    }
+    FeatureCollection { kind: "FeatureCollection".into(), features }
+}
+
+/// The truth bird's-eye label raster: class ids, `BEV_RESOLUTION_M` cells over the scene, row
+/// 0 at the north edge (as images are drawn).
+pub struct BevRaster {
+    /// Cells along x.
+    pub width: u32,
+    /// Cells along y.
+    pub height: u32,
+    /// Cell size, metres.
+    pub resolution_m: f64,
+    /// The south-west corner (x, y) of the raster, metres.
+    pub origin_xy_m: [f64; 2],
+    /// Class ids, row-major, north row first.
+    pub classes: Vec<u8>,
+}
+
+impl BevRaster {
+    /// Samples the plan at every cell centre.
+    pub fn from_plan(plan: &Plan) -> BevRaster {
+        let e = plan.params.extent_m;
+        let n = (2.0 * e / BEV_RESOLUTION_M).round() as u32;
+        let mut classes = Vec::with_capacity((n * n) as usize);
+        for row in 0..n {
+            let y = e - (row as f64 + 0.5) * BEV_RESOLUTION_M;
+            for col in 0..n {
+                let x = -e + (col as f64 + 0.5) * BEV_RESOLUTION_M;
+                classes.push(plan.bev_class_at(x, y).0);
+            }
+        }
+        BevRaster { width: n, height: n, resolution_m: BEV_RESOLUTION_M, origin_xy_m: [-e, -e], classes }
+    }
+
+    /// The JSON sidecar that says where the raster lies.
+    pub fn sidecar(&self, georef: &Georef) -> Value {
+        json!({
+            "kind": "bev_labels",
+            "resolution_m": self.resolution_m,
+            "width": self.width,
+            "height": self.height,
+            "origin_xy_m": self.origin_xy_m,
+            "row_order": "north_first",
+            "frame": "enu",
+            "origin_wgs84": {"lat_deg": georef.origin.lat_deg, "lon_deg": georef.origin.lon_deg, "height_m": georef.origin.height_m},
+            "labels": CLASSES.iter().map(|c| json!({"id": c.id.0, "name": c.name, "rgb": c.rgb})).collect::<Vec<_>>(),
+        })
+    }
+
+    /// Writes the class-id PNG and its sidecar `<stem>.json`.
+    pub fn write(&self, png: &Path, georef: &Georef) -> Result<()> {
+        let img = image::GrayImage::from_raw(self.width, self.height, self.classes.clone()).context("raster size")?;
+        write_png(png, &image::DynamicImage::ImageLuma8(img))?;
+        let text = serde_json::to_string_pretty(&self.sidecar(georef))?;
+        atomic_write(&png.with_extension("json"), |w| w.write_all(text.as_bytes()))?;
+        Ok(())
+    }
+}
+
+/// Writes a PNG atomically.
+pub fn write_png(path: &Path, img: &image::DynamicImage) -> Result<()> {
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
+    atomic_write(path, |w| w.write_all(&bytes))?;
+    Ok(())
+}
+
+/// Draws `text` with the 8×8 bitmap font at (x, y), `scale` pixels per font pixel.
+pub fn draw_text(img: &mut image::RgbImage, x: u32, y: u32, text: &str, scale: u32, rgb: [u8; 3]) {
+    use font8x8::UnicodeFonts;
+    for (k, ch) in text.chars().enumerate() {
+        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else { continue };
+        for (gy, bits) in glyph.iter().enumerate() {
+            for gx in 0..8 {
+                if bits & (1 << gx) == 0 {
+                    continue;
+                }
+                for dy in 0..scale {
+                    for dx in 0..scale {
+                        let px = x + (k as u32 * 8 + gx) * scale + dx;
+                        let py = y + gy as u32 * scale + dy;
+                        if px < img.width() && py < img.height() {
+                            img.put_pixel(px, py, image::Rgb(rgb));
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// A coloured bird's-eye image of class ids (north up) with a legend and a 10 m scale bar.
+pub fn bev_picture(raster: &BevRaster, title: &str) -> image::RgbImage {
+    let legend_w = 340;
+    let (w, h) = (raster.width, raster.height);
+    let mut img = image::RgbImage::from_pixel(w + legend_w, h.max(560), image::Rgb([255, 255, 255]));
+    let mut present = [false; 256];
+    for (i, &c) in raster.classes.iter().enumerate() {
+        present[c as usize] = true;
+        let rgb = ClassId(c).info().map_or([255, 0, 255], |k| k.rgb);
+        // White crosswalks would vanish on the white page: draw them light grey.
+        let rgb = if c == ClassId::CROSSWALK.0 { [235, 235, 235] } else { rgb };
+        img.put_pixel(i as u32 % w, i as u32 / w, image::Rgb(rgb));
+    }
+    // Scale bar: 10 m, bottom left, on a white box.
+    let bar_px = (10.0 / raster.resolution_m).round() as u32;
+    for y in h - 40..h - 8 {
+        for x in 8..(bar_px + 60).min(w) {
+            img.put_pixel(x, y, image::Rgb([255, 255, 255]));
+        }
+    }
+    for y in h - 20..h - 14 {
+        for x in 16..16 + bar_px {
+            img.put_pixel(x, y, image::Rgb([0, 0, 0]));
+        }
+    }
+    draw_text(&mut img, 20 + bar_px, h - 24, "10 m", 1, [0, 0, 0]);
+    draw_text(&mut img, w + 12, 12, title, 2, [0, 0, 0]);
+    let mut row = 0;
+    for c in CLASSES.iter().filter(|c| present[c.id.0 as usize]) {
+        let y = 48 + row * 22;
+        let rgb = if c.id == ClassId::CROSSWALK { [235, 235, 235] } else { c.rgb };
+        for yy in y..y + 16 {
+            for xx in w + 12..w + 40 {
+                let edge = yy == y || yy == y + 15 || xx == w + 12 || xx == w + 39;
+                img.put_pixel(xx, yy, image::Rgb(if edge { [0, 0, 0] } else { rgb }));
+            }
+        }
+        draw_text(&mut img, w + 48, y + 1, c.name, 2, [0, 0, 0]);
+        row += 1;
+    }
+    img
+}
+
+/// Writes the mesh as a GLB file with vertex colours by class.
+pub fn write_gltf(path: &Path, mesh: &TriMesh) -> Result<()> {
+    let n = mesh.positions.len();
+    let mut colours = vec![[0u8; 4]; n];
+    for (t, c) in mesh.triangles.iter().zip(&mesh.class) {
+        let rgb = c.info().map_or([255, 0, 255], |k| k.rgb);
+        for &v in t {
+            colours[v as usize] = [rgb[0], rgb[1], rgb[2], 255];
+        }
+    }
+    let mut bin = Vec::with_capacity(n * 16 + mesh.len() * 12);
+    for p in &mesh.positions {
+        for v in p {
+            bin.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    let colour_offset = bin.len();
+    for c in &colours {
+        bin.extend_from_slice(c);
+    }
+    let index_offset = bin.len();
+    for t in &mesh.triangles {
+        for i in t {
+            bin.extend_from_slice(&i.to_le_bytes());
+        }
+    }
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let mut lo = [f32::INFINITY; 3];
+    let mut hi = [f32::NEG_INFINITY; 3];
+    for p in &mesh.positions {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    // glTF is y-up: the map's (x east, y north, z up) becomes (x, z, -y) via the node rotation.
+    let mut root = gj::Root { asset: gj::Asset { generator: Some("priormap simulate".into()), ..Default::default() }, ..Default::default() };
+    let buffer = root.push(gj::Buffer { byte_length: USize64(bin.len() as u64), uri: None, extensions: None, extras: Default::default() });
+    let view = |root: &mut gj::Root, offset: usize, len: usize, target| {
+        root.push(gj::buffer::View {
+            buffer,
+            byte_length: USize64(len as u64),
+            byte_offset: Some(USize64(offset as u64)),
+            byte_stride: None,
+           
+            target: Some(Checked::Valid(target)),
+            extensions: None,
+            extras: Default::default(),
+        })
+    };
+    let pos_view = view(&mut root, 0, colour_offset, gj::buffer::Target::ArrayBuffer);
+    let col_view = view(&mut root, colour_offset, index_offset - colour_offset, gj::buffer::Target::ArrayBuffer);
+    let idx_view = view(&mut root, index_offset, mesh.len() * 12, gj::buffer::Target::ElementArrayBuffer);
+    let accessor = |root: &mut gj::Root, view, count, ty, comp, normalized, min: Option<Value>, max: Option<Value>| {
+        root.push(gj::Accessor {
+            buffer_view: Some(view),
+            byte_offset: Some(USize64(0)),
+            count: USize64(count as u64),
+            component_type: Checked::Valid(gj::accessor::GenericComponentType(comp)),
+            type_: Checked::Valid(ty),
+            min,
+            max,
+           
+            normalized,
+            sparse: None,
+            extensions: None,
+            extras: Default::default(),
+        })
+    };
+    let pos = accessor(&mut root, pos_view, n, gj::accessor::Type::Vec3, gj::accessor::ComponentType::F32, false, Some(json!(lo)), Some(json!(hi)));
+    let col = accessor(&mut root, col_view, n, gj::accessor::Type::Vec4, gj::accessor::ComponentType::U8, true, None, None);
+    let idx = accessor(&mut root, idx_view, mesh.len() * 3, gj::accessor::Type::Scalar, gj::accessor::ComponentType::U32, false, None, None);
+    let mut attributes = std::collections::BTreeMap::new();
+    attributes.insert(Checked::Valid(gj::mesh::Semantic::Positions), pos);
+    attributes.insert(Checked::Valid(gj::mesh::Semantic::Colors(0)), col);
+    let material = root.push(gj::Material { double_sided: true, ..Default::default() });
+    let gmesh = root.push(gj::Mesh {
+
+        primitives: vec![gj::mesh::Primitive {
+            attributes,
+            indices: Some(idx),
+            material: Some(material),
+            mode: Checked::Valid(gj::mesh::Mode::Triangles),
+            targets: None,
+            extensions: None,
+            extras: Default::default(),
+        }],
+        weights: None,
+        extensions: None,
+        extras: Default::default(),
+    });
+    let s = std::f32::consts::FRAC_1_SQRT_2;
+    let node = root.push(gj::Node { mesh: Some(gmesh), rotation: Some(gj::scene::UnitQuaternion([-s, 0.0, 0.0, s])), ..Default::default() });
+    let scene = root.push(gj::Scene { nodes: vec![node], extensions: None, extras: Default::default() });
+    root.scene = Some(scene);
+    let json_text = gj::serialize::to_string(&root)?;
+    let mut json_bytes = json_text.into_bytes();
+    while json_bytes.len() % 4 != 0 {
+        json_bytes.push(b' ');
+    }
+    let glb = gltf::binary::Glb {
+        header: gltf::binary::Header { magic: *b"glTF", version: 2, length: (12 + 8 + json_bytes.len() + 8 + bin.len()) as u32 },
+        json: std::borrow::Cow::Owned(json_bytes),
+        bin: Some(std::borrow::Cow::Owned(bin)),
+    };
+    let bytes = glb.to_vec()?;
+    atomic_write(path, |w| w.write_all(&bytes))?;
+    Ok(())
+}

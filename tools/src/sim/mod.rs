@@ -1,0 +1,20 @@
+//! The simulator: procedural intersections, the sensor data a mapping crew and a wearable would
+//! record in them, and the exact truth behind every number. Deterministic for a given seed.
+//!
+//! - [`params`]: scene parameters (TOML) and presets.
+//! - [`layout`]: the 2-D plan: surfaces, objects, annotation features.
+//! - [`mesh`]: the truth mesh, a class and material per triangle.
+//! - [`raycast`]: a BVH over the mesh.
+//! - [`exports`]: mesh PLY/GLB, GeoJSON truth, truth raster, bird's-eye picture.
+//! - [`scene`]: building a scene and writing its folder.
+//! - [`walk`]: a person walking a path, with sway.
+//! - [`lidar`]: the mapping walk: LiDAR scans, true poses, the stereo cloud.
+
+pub mod exports;
+pub mod layout;
+pub mod lidar;
+pub mod mesh;
+pub mod params;
+pub mod raycast;
+pub mod scene;
+pub mod walk;
