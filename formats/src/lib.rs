@@ -15,6 +15,7 @@ pub mod fsutil;
 pub mod georef;
 pub mod io;
 pub mod map;
+pub mod ros2;
 pub mod taxonomy;
 pub mod trajectory;
 pub mod transform;

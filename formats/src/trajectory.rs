@@ -28,7 +28,11 @@ pub fn write_tum(path: &Path, poses: &[StampedPose]) -> Result<()> {
             let q = p.map_from_body.rotation.coords;
             let secs = p.stamp_ns.div_euclid(1_000_000_000);
             let nanos = p.stamp_ns.rem_euclid(1_000_000_000);
-            writeln!(w, "{secs}.{nanos:09} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}", t.x, t.y, t.z, q.x, q.y, q.z, q.w)?;
+            writeln!(
+                w,
+                "{secs}.{nanos:09} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}",
+                t.x, t.y, t.z, q.x, q.y, q.z, q.w
+            )?;
         }
         Ok(())
     })
@@ -46,19 +50,28 @@ pub fn read_tum(path: &Path) -> Result<Vec<StampedPose>> {
         let bad = |m: &str| FormatError::invalid(path, Location::Line(k + 1), m.to_string());
         let v: Vec<f64> = line
             .split_whitespace()
-            .map(|s| s.parse::<f64>().map_err(|_| bad(&format!("expected a number, found {s:?}"))))
+            .map(|s| {
+                s.parse::<f64>()
+                    .map_err(|_| bad(&format!("expected a number, found {s:?}")))
+            })
             .collect::<Result<_>>()?;
         if v.len() != 8 || v.iter().any(|x| !x.is_finite()) {
-            return Err(bad("expected 8 finite numbers: timestamp tx ty tz qx qy qz qw"));
+            return Err(bad(
+                "expected 8 finite numbers: timestamp tx ty tz qx qy qz qw",
+            ));
         }
-        let stamp_ns = parse_stamp_ns(line.split_whitespace().next().unwrap_or("0")).ok_or_else(|| bad("expected a timestamp in seconds"))?;
+        let stamp_ns = parse_stamp_ns(line.split_whitespace().next().unwrap_or("0"))
+            .ok_or_else(|| bad("expected a timestamp in seconds"))?;
         let q = Quaternion::new(v[7], v[4], v[5], v[6]);
         if (q.norm() - 1.0).abs() > 1e-3 {
             return Err(bad("expected a unit quaternion"));
         }
         out.push(StampedPose {
             stamp_ns,
-            map_from_body: Isometry3::from_parts(Translation3::new(v[1], v[2], v[3]), UnitQuaternion::from_quaternion(q)),
+            map_from_body: Isometry3::from_parts(
+                Translation3::new(v[1], v[2], v[3]),
+                UnitQuaternion::from_quaternion(q),
+            ),
         });
     }
     Ok(out)
@@ -92,14 +105,20 @@ mod tests {
         let poses: Vec<StampedPose> = (0..5)
             .map(|i| StampedPose {
                 stamp_ns: 1_700_000_000_123_456_789 + i * 100_000_001,
-                map_from_body: Isometry3::new(Vector3::new(i as f64, -2.0, 0.5), Vector3::new(0.0, 0.1, 0.3 * i as f64)),
+                map_from_body: Isometry3::new(
+                    Vector3::new(i as f64, -2.0, 0.5),
+                    Vector3::new(0.0, 0.1, 0.3 * i as f64),
+                ),
             })
             .collect();
         write_tum(&p, &poses).unwrap();
         let back = read_tum(&p).unwrap();
         for (a, b) in poses.iter().zip(&back) {
             assert_eq!(a.stamp_ns, b.stamp_ns);
-            assert!((a.map_from_body.translation.vector - b.map_from_body.translation.vector).norm() < 1e-6);
+            assert!(
+                (a.map_from_body.translation.vector - b.map_from_body.translation.vector).norm()
+                    < 1e-6
+            );
             assert!(a.map_from_body.rotation.angle_to(&b.map_from_body.rotation) < 1e-8);
         }
         std::fs::write(&p, "1.0 2 3\n").unwrap();

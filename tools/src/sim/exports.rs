@@ -68,7 +68,12 @@ fn feature(id: &str, geometry: Geometry, props: Value) -> Feature {
     };
     properties.insert("id".into(), json!(id));
     properties.insert("source".into(), json!("simulator truth"));
-    Feature { kind: "Feature".into(), id: Some(json!(id)), geometry: Some(geometry), properties }
+    Feature {
+        kind: "Feature".into(),
+        id: Some(json!(id)),
+        geometry: Some(geometry),
+        properties,
+    }
 }
 
 /// The annotation truth: crosswalks, tactile plates (with their crosswalk and role), the
@@ -89,26 +94,53 @@ pub fn annotations(plan: &Plan, georef: &Georef) -> FeatureCollection {
                 rect_polygon(georef, &cw.plates[k], 0.0),
                 json!({"class": "tactile_warning", "crosswalk": cw.id, "role": role, "tactile_paving": "yes", "kerb": "lowered"}),
             ));
-            features.push(feature(&format!("{}_ramp_{role}", cw.id), rect_polygon(georef, &cw.ramps[k], 0.0), json!({"class": "curb_ramp", "crosswalk": cw.id, "kerb": "lowered"})));
+            features.push(feature(
+                &format!("{}_ramp_{role}", cw.id),
+                rect_polygon(georef, &cw.ramps[k], 0.0),
+                json!({"class": "curb_ramp", "crosswalk": cw.id, "kerb": "lowered"}),
+            ));
         }
     }
     for (k, g) in plan.guiding.iter().enumerate() {
-        features.push(feature(&format!("guiding_{k}"), rect_polygon(georef, g, z), json!({"class": "tactile_guiding", "tactile_paving": "yes"})));
+        features.push(feature(
+            &format!("guiding_{k}"),
+            rect_polygon(georef, g, z),
+            json!({"class": "tactile_guiding", "tactile_paving": "yes"}),
+        ));
     }
     for (k, s) in plan.sidewalks.iter().enumerate() {
-        features.push(feature(&format!("sidewalk_{k}"), rect_polygon(georef, s, z), json!({"class": "sidewalk", "footway": "sidewalk"})));
+        features.push(feature(
+            &format!("sidewalk_{k}"),
+            rect_polygon(georef, s, z),
+            json!({"class": "sidewalk", "footway": "sidewalk"}),
+        ));
     }
     for (k, t) in plan.turn_areas.iter().enumerate() {
-        features.push(feature(&format!("turn_area_{k}"), rect_polygon(georef, t, z), json!({"class": "sidewalk", "area": "turn"})));
+        features.push(feature(
+            &format!("turn_area_{k}"),
+            rect_polygon(georef, t, z),
+            json!({"class": "sidewalk", "area": "turn"}),
+        ));
     }
     if let Some(w) = &plan.water {
-        features.push(feature("water_0", rect_polygon(georef, w, 0.0), json!({"class": "water", "hazard": "puddle"})));
+        features.push(feature(
+            "water_0",
+            rect_polygon(georef, w, 0.0),
+            json!({"class": "water", "hazard": "puddle"}),
+        ));
     }
     for d in &plan.destinations {
         let w = georef.to_wgs84([d.xy_m[0], d.xy_m[1], z]);
-        features.push(feature(&d.name.replace(' ', "_"), Geometry::Point(vec![w.lon_deg, w.lat_deg]), json!({"class": "destination", "name": d.name})));
+        features.push(feature(
+            &d.name.replace(' ', "_"),
+            Geometry::Point(vec![w.lon_deg, w.lat_deg]),
+            json!({"class": "destination", "name": d.name}),
+        ));
     }
-    FeatureCollection { kind: "FeatureCollection".into(), features }
+    FeatureCollection {
+        kind: "FeatureCollection".into(),
+        features,
+    }
 }
 
 /// The truth bird's-eye label raster: class ids, `BEV_RESOLUTION_M` cells over the scene, row
@@ -139,7 +171,13 @@ impl BevRaster {
                 classes.push(plan.bev_class_at(x, y).0);
             }
         }
-        BevRaster { width: n, height: n, resolution_m: BEV_RESOLUTION_M, origin_xy_m: [-e, -e], classes }
+        BevRaster {
+            width: n,
+            height: n,
+            resolution_m: BEV_RESOLUTION_M,
+            origin_xy_m: [-e, -e],
+            classes,
+        }
     }
 
     /// The JSON sidecar that says where the raster lies.
@@ -159,10 +197,13 @@ impl BevRaster {
 
     /// Writes the class-id PNG and its sidecar `<stem>.json`.
     pub fn write(&self, png: &Path, georef: &Georef) -> Result<()> {
-        let img = image::GrayImage::from_raw(self.width, self.height, self.classes.clone()).context("raster size")?;
+        let img = image::GrayImage::from_raw(self.width, self.height, self.classes.clone())
+            .context("raster size")?;
         write_png(png, &image::DynamicImage::ImageLuma8(img))?;
         let text = serde_json::to_string_pretty(&self.sidecar(georef))?;
-        atomic_write(&png.with_extension("json"), |w| w.write_all(text.as_bytes()))?;
+        atomic_write(&png.with_extension("json"), |w| {
+            w.write_all(text.as_bytes())
+        })?;
         Ok(())
     }
 }
@@ -170,7 +211,10 @@ impl BevRaster {
 /// Writes a PNG atomically.
 pub fn write_png(path: &Path, img: &image::DynamicImage) -> Result<()> {
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)?;
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )?;
     atomic_write(path, |w| w.write_all(&bytes))?;
     Ok(())
 }
@@ -179,7 +223,9 @@ pub fn write_png(path: &Path, img: &image::DynamicImage) -> Result<()> {
 pub fn draw_text(img: &mut image::RgbImage, x: u32, y: u32, text: &str, scale: u32, rgb: [u8; 3]) {
     use font8x8::UnicodeFonts;
     for (k, ch) in text.chars().enumerate() {
-        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else { continue };
+        let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else {
+            continue;
+        };
         for (gy, bits) in glyph.iter().enumerate() {
             for gx in 0..8 {
                 if bits & (1 << gx) == 0 {
@@ -203,13 +249,18 @@ pub fn draw_text(img: &mut image::RgbImage, x: u32, y: u32, text: &str, scale: u
 pub fn bev_picture(raster: &BevRaster, title: &str) -> image::RgbImage {
     let legend_w = 340;
     let (w, h) = (raster.width, raster.height);
-    let mut img = image::RgbImage::from_pixel(w + legend_w, h.max(560), image::Rgb([255, 255, 255]));
+    let mut img =
+        image::RgbImage::from_pixel(w + legend_w, h.max(560), image::Rgb([255, 255, 255]));
     let mut present = [false; 256];
     for (i, &c) in raster.classes.iter().enumerate() {
         present[c as usize] = true;
         let rgb = ClassId(c).info().map_or([255, 0, 255], |k| k.rgb);
         // White crosswalks would vanish on the white page: draw them light grey.
-        let rgb = if c == ClassId::CROSSWALK.0 { [235, 235, 235] } else { rgb };
+        let rgb = if c == ClassId::CROSSWALK.0 {
+            [235, 235, 235]
+        } else {
+            rgb
+        };
         img.put_pixel(i as u32 % w, i as u32 / w, image::Rgb(rgb));
     }
     // Scale bar: 10 m, bottom left, on a white box.
@@ -229,7 +280,11 @@ pub fn bev_picture(raster: &BevRaster, title: &str) -> image::RgbImage {
     let mut row = 0;
     for c in CLASSES.iter().filter(|c| present[c.id.0 as usize]) {
         let y = 48 + row * 22;
-        let rgb = if c.id == ClassId::CROSSWALK { [235, 235, 235] } else { c.rgb };
+        let rgb = if c.id == ClassId::CROSSWALK {
+            [235, 235, 235]
+        } else {
+            c.rgb
+        };
         for yy in y..y + 16 {
             for xx in w + 12..w + 40 {
                 let edge = yy == y || yy == y + 15 || xx == w + 12 || xx == w + 39;
@@ -280,24 +335,52 @@ pub fn write_gltf(path: &Path, mesh: &TriMesh) -> Result<()> {
         }
     }
     // glTF is y-up: the map's (x east, y north, z up) becomes (x, z, -y) via the node rotation.
-    let mut root = gj::Root { asset: gj::Asset { generator: Some("priormap simulate".into()), ..Default::default() }, ..Default::default() };
-    let buffer = root.push(gj::Buffer { byte_length: USize64(bin.len() as u64), uri: None, extensions: None, extras: Default::default() });
+    let mut root = gj::Root {
+        asset: gj::Asset {
+            generator: Some("priormap simulate".into()),
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let buffer = root.push(gj::Buffer {
+        byte_length: USize64(bin.len() as u64),
+        uri: None,
+        extensions: None,
+        extras: Default::default(),
+    });
     let view = |root: &mut gj::Root, offset: usize, len: usize, target| {
         root.push(gj::buffer::View {
             buffer,
             byte_length: USize64(len as u64),
             byte_offset: Some(USize64(offset as u64)),
             byte_stride: None,
-           
+
             target: Some(Checked::Valid(target)),
             extensions: None,
             extras: Default::default(),
         })
     };
     let pos_view = view(&mut root, 0, colour_offset, gj::buffer::Target::ArrayBuffer);
-    let col_view = view(&mut root, colour_offset, index_offset - colour_offset, gj::buffer::Target::ArrayBuffer);
-    let idx_view = view(&mut root, index_offset, mesh.len() * 12, gj::buffer::Target::ElementArrayBuffer);
-    let accessor = |root: &mut gj::Root, view, count, ty, comp, normalized, min: Option<Value>, max: Option<Value>| {
+    let col_view = view(
+        &mut root,
+        colour_offset,
+        index_offset - colour_offset,
+        gj::buffer::Target::ArrayBuffer,
+    );
+    let idx_view = view(
+        &mut root,
+        index_offset,
+        mesh.len() * 12,
+        gj::buffer::Target::ElementArrayBuffer,
+    );
+    let accessor = |root: &mut gj::Root,
+                    view,
+                    count,
+                    ty,
+                    comp,
+                    normalized,
+                    min: Option<Value>,
+                    max: Option<Value>| {
         root.push(gj::Accessor {
             buffer_view: Some(view),
             byte_offset: Some(USize64(0)),
@@ -306,22 +389,51 @@ pub fn write_gltf(path: &Path, mesh: &TriMesh) -> Result<()> {
             type_: Checked::Valid(ty),
             min,
             max,
-           
+
             normalized,
             sparse: None,
             extensions: None,
             extras: Default::default(),
         })
     };
-    let pos = accessor(&mut root, pos_view, n, gj::accessor::Type::Vec3, gj::accessor::ComponentType::F32, false, Some(json!(lo)), Some(json!(hi)));
-    let col = accessor(&mut root, col_view, n, gj::accessor::Type::Vec4, gj::accessor::ComponentType::U8, true, None, None);
-    let idx = accessor(&mut root, idx_view, mesh.len() * 3, gj::accessor::Type::Scalar, gj::accessor::ComponentType::U32, false, None, None);
+    let pos = accessor(
+        &mut root,
+        pos_view,
+        n,
+        gj::accessor::Type::Vec3,
+        gj::accessor::ComponentType::F32,
+        false,
+        Some(json!(lo)),
+        Some(json!(hi)),
+    );
+    let col = accessor(
+        &mut root,
+        col_view,
+        n,
+        gj::accessor::Type::Vec4,
+        gj::accessor::ComponentType::U8,
+        true,
+        None,
+        None,
+    );
+    let idx = accessor(
+        &mut root,
+        idx_view,
+        mesh.len() * 3,
+        gj::accessor::Type::Scalar,
+        gj::accessor::ComponentType::U32,
+        false,
+        None,
+        None,
+    );
     let mut attributes = std::collections::BTreeMap::new();
     attributes.insert(Checked::Valid(gj::mesh::Semantic::Positions), pos);
     attributes.insert(Checked::Valid(gj::mesh::Semantic::Colors(0)), col);
-    let material = root.push(gj::Material { double_sided: true, ..Default::default() });
+    let material = root.push(gj::Material {
+        double_sided: true,
+        ..Default::default()
+    });
     let gmesh = root.push(gj::Mesh {
-
         primitives: vec![gj::mesh::Primitive {
             attributes,
             indices: Some(idx),
@@ -336,8 +448,16 @@ pub fn write_gltf(path: &Path, mesh: &TriMesh) -> Result<()> {
         extras: Default::default(),
     });
     let s = std::f32::consts::FRAC_1_SQRT_2;
-    let node = root.push(gj::Node { mesh: Some(gmesh), rotation: Some(gj::scene::UnitQuaternion([-s, 0.0, 0.0, s])), ..Default::default() });
-    let scene = root.push(gj::Scene { nodes: vec![node], extensions: None, extras: Default::default() });
+    let node = root.push(gj::Node {
+        mesh: Some(gmesh),
+        rotation: Some(gj::scene::UnitQuaternion([-s, 0.0, 0.0, s])),
+        ..Default::default()
+    });
+    let scene = root.push(gj::Scene {
+        nodes: vec![node],
+        extensions: None,
+        extras: Default::default(),
+    });
     root.scene = Some(scene);
     let json_text = gj::serialize::to_string(&root)?;
     let mut json_bytes = json_text.into_bytes();
@@ -345,7 +465,11 @@ pub fn write_gltf(path: &Path, mesh: &TriMesh) -> Result<()> {
         json_bytes.push(b' ');
     }
     let glb = gltf::binary::Glb {
-        header: gltf::binary::Header { magic: *b"glTF", version: 2, length: (12 + 8 + json_bytes.len() + 8 + bin.len()) as u32 },
+        header: gltf::binary::Header {
+            magic: *b"glTF",
+            version: 2,
+            length: (12 + 8 + json_bytes.len() + 8 + bin.len()) as u32,
+        },
         json: std::borrow::Cow::Owned(json_bytes),
         bin: Some(std::borrow::Cow::Owned(bin)),
     };

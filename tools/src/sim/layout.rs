@@ -90,7 +90,12 @@ pub struct Rect {
 impl Rect {
     /// The rectangle spanning two corners in any order.
     pub fn new(a: [f64; 2], b: [f64; 2]) -> Rect {
-        Rect { x0: a[0].min(b[0]), y0: a[1].min(b[1]), x1: a[0].max(b[0]), y1: a[1].max(b[1]) }
+        Rect {
+            x0: a[0].min(b[0]),
+            y0: a[1].min(b[1]),
+            x1: a[0].max(b[0]),
+            y1: a[1].max(b[1]),
+        }
     }
 
     /// True when (x, y) lies inside (west and south edges included).
@@ -100,7 +105,12 @@ impl Rect {
 
     /// The four corners counter-clockwise from the south-west.
     pub fn ring(&self) -> [[f64; 2]; 4] {
-        [[self.x0, self.y0], [self.x1, self.y0], [self.x1, self.y1], [self.x0, self.y1]]
+        [
+            [self.x0, self.y0],
+            [self.x1, self.y0],
+            [self.x1, self.y1],
+            [self.x0, self.y1],
+        ]
     }
 
     /// The centre.
@@ -222,16 +232,34 @@ impl Plan {
         for (id, band, along_y) in arms {
             let (ramps, plates) = if along_y {
                 (
-                    [Rect::new([band.x0, -hw - ramp], [band.x1, -hw]), Rect::new([band.x0, hw], [band.x1, hw + ramp])],
-                    [Rect::new([band.x0, -hw - plate], [band.x1, -hw]), Rect::new([band.x0, hw], [band.x1, hw + plate])],
+                    [
+                        Rect::new([band.x0, -hw - ramp], [band.x1, -hw]),
+                        Rect::new([band.x0, hw], [band.x1, hw + ramp]),
+                    ],
+                    [
+                        Rect::new([band.x0, -hw - plate], [band.x1, -hw]),
+                        Rect::new([band.x0, hw], [band.x1, hw + plate]),
+                    ],
                 )
             } else {
                 (
-                    [Rect::new([-hw - ramp, band.y0], [-hw, band.y1]), Rect::new([hw, band.y0], [hw + ramp, band.y1])],
-                    [Rect::new([-hw - plate, band.y0], [-hw, band.y1]), Rect::new([hw, band.y0], [hw + plate, band.y1])],
+                    [
+                        Rect::new([-hw - ramp, band.y0], [-hw, band.y1]),
+                        Rect::new([hw, band.y0], [hw + ramp, band.y1]),
+                    ],
+                    [
+                        Rect::new([-hw - plate, band.y0], [-hw, band.y1]),
+                        Rect::new([hw, band.y0], [hw + plate, band.y1]),
+                    ],
                 )
             };
-            crosswalks.push(Crosswalk { id: id.into(), band, along_y, ramps, plates });
+            crosswalks.push(Crosswalk {
+                id: id.into(),
+                band,
+                along_y,
+                ramps,
+                plates,
+            });
         }
 
         // Blocks: sidewalk Ls, turn areas, buildings behind them.
@@ -243,14 +271,26 @@ impl Plan {
         } else {
             vec![(-1.0, -1.0), (1.0, -1.0)]
         };
-        let height = |rng: &mut ChaCha8Rng| rng.random_range(p.building_height_min_m..=p.building_height_max_m).round();
+        let height = |rng: &mut ChaCha8Rng| {
+            rng.random_range(p.building_height_min_m..=p.building_height_max_m)
+                .round()
+        };
         for &(sx, sy) in &quadrants {
             sidewalks.push(Rect::new([sx * hw, sy * hw], [sx * e, sy * (hw + s)]));
             sidewalks.push(Rect::new([sx * hw, sy * (hw + s)], [sx * (hw + s), sy * e]));
-            turn_areas.push(Rect::new([sx * hw, sy * hw], [sx * (hw + s), sy * (hw + s)]));
+            turn_areas.push(Rect::new(
+                [sx * hw, sy * hw],
+                [sx * (hw + s), sy * (hw + s)],
+            ));
             let mid = hw + s + (e - hw - s) / 2.0;
-            buildings.push((Rect::new([sx * (hw + s), sy * (hw + s)], [sx * mid, sy * e]), height(&mut rng)));
-            buildings.push((Rect::new([sx * mid, sy * (hw + s)], [sx * e, sy * e]), height(&mut rng)));
+            buildings.push((
+                Rect::new([sx * (hw + s), sy * (hw + s)], [sx * mid, sy * e]),
+                height(&mut rng),
+            ));
+            buildings.push((
+                Rect::new([sx * mid, sy * (hw + s)], [sx * e, sy * e]),
+                height(&mut rng),
+            ));
         }
         if !four_way {
             // The north side of the through road is one long block.
@@ -266,9 +306,21 @@ impl Plan {
             let steps = 3;
             let depth = steps as f64 * 0.3;
             let cx = r.center()[0];
-            let (y_face, toward_north) = if r.y0 > 0.0 { (r.y0, true) } else { (r.y1, false) };
-            let y_out = if toward_north { y_face - depth } else { y_face + depth };
-            (Rect::new([cx - 1.0, y_out], [cx + 1.0, y_face]), steps, toward_north)
+            let (y_face, toward_north) = if r.y0 > 0.0 {
+                (r.y0, true)
+            } else {
+                (r.y1, false)
+            };
+            let y_out = if toward_north {
+                y_face - depth
+            } else {
+                y_face + depth
+            };
+            (
+                Rect::new([cx - 1.0, y_out], [cx + 1.0, y_face]),
+                steps,
+                toward_north,
+            )
         });
 
         // Guiding strip: from the top of the first crosswalk's far ramp along the sidewalk.
@@ -277,17 +329,27 @@ impl Plan {
         let x_c = cw.band.center()[0];
         let y_line = hw + s * 0.6;
         let guiding = vec![
-            Rect::new([x_c - w / 2.0, hw + ramp], [x_c + w / 2.0, y_line + w / 2.0]),
-            Rect::new([x_c + w / 2.0, y_line - w / 2.0], [e - 1.0, y_line + w / 2.0]),
+            Rect::new(
+                [x_c - w / 2.0, hw + ramp],
+                [x_c + w / 2.0, y_line + w / 2.0],
+            ),
+            Rect::new(
+                [x_c + w / 2.0, y_line - w / 2.0],
+                [e - 1.0, y_line + w / 2.0],
+            ),
         ];
 
         // A puddle on the road by the south-west kerb.
-        let water = p.water.then(|| Rect::new([-hw - 12.0, -hw + 0.2], [-hw - 10.6, -hw + 1.1]));
+        let water = p
+            .water
+            .then(|| Rect::new([-hw - 12.0, -hw + 0.2], [-hw - 10.6, -hw + 1.1]));
 
         // Lane markings: dashed dividers and centre lines outside the junction, stop lines.
         let mut markings = Vec::new();
         let lane = p.road_width_m / (2 * p.lanes_per_direction) as f64;
-        let lines: Vec<f64> = (1..2 * p.lanes_per_direction).map(|k| -hw + k as f64 * lane).collect();
+        let lines: Vec<f64> = (1..2 * p.lanes_per_direction)
+            .map(|k| -hw + k as f64 * lane)
+            .collect();
         for &o in &lines {
             let mut x = b + 2.0;
             while x + 3.0 < e {
@@ -330,7 +392,12 @@ impl Plan {
         let hw = self.half_road_m;
         let (e, s) = (p.extent_m, p.sidewalk_width_m);
         let clear = |plan: &Plan, x: f64, y: f64, r: f64| {
-            let near = |rect: &Rect| x + r > rect.x0 - 0.5 && x - r < rect.x1 + 0.5 && y + r > rect.y0 - 0.5 && y - r < rect.y1 + 0.5;
+            let near = |rect: &Rect| {
+                x + r > rect.x0 - 0.5
+                    && x - r < rect.x1 + 0.5
+                    && y + r > rect.y0 - 0.5
+                    && y - r < rect.y1 + 0.5
+            };
             !plan.crosswalks.iter().any(|c| c.ramps.iter().any(near))
                 && !plan.guiding.iter().any(near)
                 && !plan.stairs.is_some_and(|(r, _, _)| near(&r))
@@ -360,16 +427,46 @@ impl Plan {
                 let [x, y] = at(kerb);
                 if clear(self, x, y, 1.3) {
                     if k % 2 == 0 {
-                        self.objects.push(Object { solid: Solid::Cylinder { base: [x, y, z], radius_m: 0.15, height_m: 2.6 }, class: ClassId::VEGETATION, material: Material::Bark });
-                        self.objects.push(Object { solid: Solid::Box { min: [x - 1.3, y - 1.3, z + 2.6], max: [x + 1.3, y + 1.3, z + 4.8] }, class: ClassId::VEGETATION, material: Material::Foliage });
+                        self.objects.push(Object {
+                            solid: Solid::Cylinder {
+                                base: [x, y, z],
+                                radius_m: 0.15,
+                                height_m: 2.6,
+                            },
+                            class: ClassId::VEGETATION,
+                            material: Material::Bark,
+                        });
+                        self.objects.push(Object {
+                            solid: Solid::Box {
+                                min: [x - 1.3, y - 1.3, z + 2.6],
+                                max: [x + 1.3, y + 1.3, z + 4.8],
+                            },
+                            class: ClassId::VEGETATION,
+                            material: Material::Foliage,
+                        });
                     } else {
-                        self.objects.push(Object { solid: Solid::Cylinder { base: [x, y, z], radius_m: 0.09, height_m: 6.0 }, class: ClassId::POLE, material: Material::Metal });
+                        self.objects.push(Object {
+                            solid: Solid::Cylinder {
+                                base: [x, y, z],
+                                radius_m: 0.09,
+                                height_m: 6.0,
+                            },
+                            class: ClassId::POLE,
+                            material: Material::Metal,
+                        });
                     }
                 }
                 let [bx, by] = at(wall);
                 if k % 3 == 1 && clear(self, bx, by, 1.0) {
                     let (hx, hy) = if along_x { (0.8, 0.25) } else { (0.25, 0.8) };
-                    self.objects.push(Object { solid: Solid::Box { min: [bx - hx, by - hy, z], max: [bx + hx, by + hy, z + 0.45] }, class: ClassId::STREET_FURNITURE, material: Material::Wood });
+                    self.objects.push(Object {
+                        solid: Solid::Box {
+                            min: [bx - hx, by - hy, z],
+                            max: [bx + hx, by + hy, z + 0.45],
+                        },
+                        class: ClassId::STREET_FURNITURE,
+                        material: Material::Wood,
+                    });
                 }
                 t += spacing * rng.random_range(0.8..1.2);
                 k += 1;
@@ -381,24 +478,66 @@ impl Plan {
         for (i, cw) in crosswalks.iter().enumerate() {
             for ramp in &cw.ramps {
                 let (x, y) = if cw.along_y {
-                    (ramp.x1 + 0.5, if ramp.y0 >= 0.0 { ramp.y0 + 0.5 } else { ramp.y1 - 0.5 })
+                    (
+                        ramp.x1 + 0.5,
+                        if ramp.y0 >= 0.0 {
+                            ramp.y0 + 0.5
+                        } else {
+                            ramp.y1 - 0.5
+                        },
+                    )
                 } else {
-                    (if ramp.x0 >= 0.0 { ramp.x0 + 0.5 } else { ramp.x1 - 0.5 }, ramp.y1 + 0.5)
+                    (
+                        if ramp.x0 >= 0.0 {
+                            ramp.x0 + 0.5
+                        } else {
+                            ramp.x1 - 0.5
+                        },
+                        ramp.y1 + 0.5,
+                    )
                 };
-                self.objects.push(Object { solid: Solid::Cylinder { base: [x, y, z], radius_m: 0.06, height_m: 2.4 }, class: ClassId::POLE, material: Material::Metal });
-                self.objects.push(Object { solid: Solid::Box { min: [x - 0.17, y - 0.17, z + 2.4], max: [x + 0.17, y + 0.17, z + 3.0] }, class: ClassId::TRAFFIC_SIGNAL, material: Material::Metal });
+                self.objects.push(Object {
+                    solid: Solid::Cylinder {
+                        base: [x, y, z],
+                        radius_m: 0.06,
+                        height_m: 2.4,
+                    },
+                    class: ClassId::POLE,
+                    material: Material::Metal,
+                });
+                self.objects.push(Object {
+                    solid: Solid::Box {
+                        min: [x - 0.17, y - 0.17, z + 2.4],
+                        max: [x + 0.17, y + 0.17, z + 3.0],
+                    },
+                    class: ClassId::TRAFFIC_SIGNAL,
+                    material: Material::Metal,
+                });
                 if i == 0 {
-                    self.objects.push(Object { solid: Solid::Box { min: [x - 0.3, y - 0.03, z + 3.05], max: [x + 0.3, y + 0.03, z + 3.65] }, class: ClassId::TRAFFIC_SIGN, material: Material::Metal });
+                    self.objects.push(Object {
+                        solid: Solid::Box {
+                            min: [x - 0.3, y - 0.03, z + 3.05],
+                            max: [x + 0.3, y + 0.03, z + 3.65],
+                        },
+                        class: ClassId::TRAFFIC_SIGN,
+                        material: Material::Metal,
+                    });
                 }
             }
         }
         // Destinations: the building entrances (stairs first).
         if let Some((r, _, north)) = self.stairs {
-            self.destinations.push(Destination { name: "entrance with stairs".into(), xy_m: [r.center()[0], if north { r.y1 } else { r.y0 }] });
+            self.destinations.push(Destination {
+                name: "entrance with stairs".into(),
+                xy_m: [r.center()[0], if north { r.y1 } else { r.y0 }],
+            });
         }
         for (k, (r, _)) in self.buildings.iter().enumerate().skip(1).step_by(2) {
             let y = if r.y0 > 0.0 { r.y0 } else { r.y1 };
-            self.destinations.push(Destination { name: format!("building {k} entrance"), xy_m: [r.center()[0], y] });
+            self.destinations.push(Destination {
+                name: format!("building {k} entrance"),
+                xy_m: [r.center()[0], y],
+            });
         }
     }
 
@@ -406,12 +545,24 @@ impl Plan {
     pub fn surface_at(&self, x: f64, y: f64) -> Surface {
         let p = &self.params;
         let hw = self.half_road_m;
-        let flat = |class, material, z_m| Surface { class, material, z_m, slope: [0.0, 0.0] };
+        let flat = |class, material, z_m| Surface {
+            class,
+            material,
+            z_m,
+            slope: [0.0, 0.0],
+        };
         if let Some((r, steps, north)) = self.stairs {
             if r.contains(x, y) {
                 let from_out = if north { y - r.y0 } else { r.y1 - y };
-                let k = ((from_out / (r.y1 - r.y0)) * steps as f64).floor().min(steps as f64 - 1.0) + 1.0;
-                return flat(ClassId::STAIRS, Material::Brick, p.curb_height_m + k * STAIR_RISE_M);
+                let k = ((from_out / (r.y1 - r.y0)) * steps as f64)
+                    .floor()
+                    .min(steps as f64 - 1.0)
+                    + 1.0;
+                return flat(
+                    ClassId::STAIRS,
+                    Material::Brick,
+                    p.curb_height_m + k * STAIR_RISE_M,
+                );
             }
         }
         for (r, h) in &self.buildings {
@@ -426,22 +577,47 @@ impl Plan {
                     // Height rises from the road edge to the sidewalk.
                     let g = p.curb_height_m / p.curb_ramp_length_m;
                     let (dist, slope) = if cw.along_y {
-                        if ramp.y0 >= 0.0 { (y - ramp.y0, [0.0, g]) } else { (ramp.y1 - y, [0.0, -g]) }
+                        if ramp.y0 >= 0.0 {
+                            (y - ramp.y0, [0.0, g])
+                        } else {
+                            (ramp.y1 - y, [0.0, -g])
+                        }
                     } else if ramp.x0 >= 0.0 {
                         (x - ramp.x0, [g, 0.0])
                     } else {
                         (ramp.x1 - x, [-g, 0.0])
                     };
                     let on_plate = cw.plates[k].contains(x, y);
-                    let (class, material) = if on_plate { (ClassId::TACTILE_WARNING, Material::Tactile) } else { (ClassId::CURB_RAMP, Material::Concrete) };
-                    return Surface { class, material, z_m: dist * g, slope };
+                    let (class, material) = if on_plate {
+                        (ClassId::TACTILE_WARNING, Material::Tactile)
+                    } else {
+                        (ClassId::CURB_RAMP, Material::Concrete)
+                    };
+                    return Surface {
+                        class,
+                        material,
+                        z_m: dist * g,
+                        slope,
+                    };
                 }
             }
             if cw.band.contains(x, y) {
-                let along = if cw.along_y { y - cw.band.y0 } else { x - cw.band.x0 };
+                let along = if cw.along_y {
+                    y - cw.band.y0
+                } else {
+                    x - cw.band.x0
+                };
                 let period = p.stripe_width_m + p.stripe_gap_m;
                 let paint = along.rem_euclid(period) < p.stripe_width_m;
-                return flat(ClassId::CROSSWALK, if paint { Material::Paint } else { Material::Asphalt }, 0.0);
+                return flat(
+                    ClassId::CROSSWALK,
+                    if paint {
+                        Material::Paint
+                    } else {
+                        Material::Asphalt
+                    },
+                    0.0,
+                );
             }
         }
         let on_road = match p.layout {
@@ -453,7 +629,15 @@ impl Plan {
                 return flat(ClassId::WATER, Material::Water, 0.0);
             }
             let paint = self.markings.iter().any(|m| m.contains(x, y));
-            return flat(ClassId::ROAD, if paint { Material::Paint } else { Material::Asphalt }, 0.0);
+            return flat(
+                ClassId::ROAD,
+                if paint {
+                    Material::Paint
+                } else {
+                    Material::Asphalt
+                },
+                0.0,
+            );
         }
         if self.guiding.iter().any(|g| g.contains(x, y)) {
             return flat(ClassId::TACTILE_GUIDING, Material::Tactile, p.curb_height_m);
@@ -475,8 +659,16 @@ impl Plan {
     pub fn bev_class_at(&self, x: f64, y: f64) -> ClassId {
         for o in &self.objects {
             let touches = match o.solid {
-                Solid::Box { min, max } => min[2] <= self.params.curb_height_m + 0.01 && x >= min[0] && x < max[0] && y >= min[1] && y < max[1],
-                Solid::Cylinder { base, radius_m, .. } => (x - base[0]).powi(2) + (y - base[1]).powi(2) < radius_m * radius_m,
+                Solid::Box { min, max } => {
+                    min[2] <= self.params.curb_height_m + 0.01
+                        && x >= min[0]
+                        && x < max[0]
+                        && y >= min[1]
+                        && y < max[1]
+                }
+                Solid::Cylinder { base, radius_m, .. } => {
+                    (x - base[0]).powi(2) + (y - base[1]).powi(2) < radius_m * radius_m
+                }
             };
             if touches {
                 return o.class;

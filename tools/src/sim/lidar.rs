@@ -56,7 +56,7 @@ impl Default for LidarConfig {
             rate_hz: 10.0,
             max_range_m: 100.0,
             range_noise_m: 0.02,
-            keep_every: 5,
+            keep_every: 10,
             speed_m_s: 1.2,
             max_scans: 0,
             seed: 1,
@@ -67,70 +67,119 @@ impl Default for LidarConfig {
 /// Stamps of simulated recordings start here (2026-01-01T00:00:00Z), nanoseconds.
 pub const EPOCH_NS: i64 = 1_767_225_600_000_000_000;
 
-/// The mapping walk: around the junction on the sidewalks, across every crosswalk.
-pub fn mapping_walk(scene: &Scene, speed_m_s: f64) -> Walk {
-    let hw = scene.plan.half_road_m;
-    let s = scene.params.sidewalk_width_m;
-    let c = hw + s / 2.0;
-    let mut legs = Vec::new();
-    let mut start = None;
-    for cw in &scene.plan.crosswalks {
+/// The crossings of a loop around the junction, each as (from, to) on the sidewalks:
+/// east arm south→north, north arm east→west, west arm north→south, south arm west→east.
+pub fn crossing_loop(scene: &Scene) -> Vec<([f64; 2], [f64; 2])> {
+    let c = scene.plan.half_road_m + scene.params.sidewalk_width_m / 2.0;
+    let mut out = Vec::new();
+    for id in ["cw_e", "cw_n", "cw_w", "cw_s"] {
+        let Some(cw) = scene.plan.crosswalks.iter().find(|k| k.id == id) else {
+            continue;
+        };
         let m = cw.band.center();
-        let (a, b) = if cw.along_y { ([m[0], -c], [m[0], c]) } else { ([-c, m[1]], [c, m[1]]) };
-        if start.is_none() {
-            start = Some(a);
-        } else {
-            legs.push(Leg::To([a[0].signum() * c, a[1].signum() * c]));
-            legs.push(Leg::To(a));
-        }
-        legs.push(Leg::To(b));
-        legs.push(Leg::To(a));
-        legs.push(Leg::To(b));
+        out.push(match id {
+            "cw_e" => ([m[0], -c], [m[0], c]),
+            "cw_n" => ([c, m[1]], [-c, m[1]]),
+            "cw_w" => ([m[0], c], [m[0], -c]),
+            _ => ([-c, m[1]], [c, m[1]]),
+        });
     }
-    let [x, y] = start.unwrap_or([c, c]);
-    Walk::new([x, y, 0.0], &legs, speed_m_s, 1.3, 1.0)
+    out
+}
+
+/// The mapping walk: a loop around the junction on the sidewalks, across every crosswalk,
+/// turning at the corners.
+pub fn mapping_walk(scene: &Scene, speed_m_s: f64) -> Walk {
+    let c = scene.plan.half_road_m + scene.params.sidewalk_width_m / 2.0;
+    let crossings = crossing_loop(scene);
+    let mut legs = Vec::new();
+    for (k, &(_, to)) in crossings.iter().enumerate() {
+        legs.push(Leg::To(to));
+        let next = crossings[(k + 1) % crossings.len()].0;
+        legs.push(Leg::To([to[0].signum() * c, to[1].signum() * c]));
+        legs.push(Leg::To(next));
+    }
+    let [x, y] = crossings.first().map_or([c, c], |k| k.0);
+    Walk::new(
+        [x, y, std::f64::consts::FRAC_PI_2],
+        &legs,
+        speed_m_s,
+        1.3,
+        1.0,
+    )
 }
 
 /// One sweep: points in the sensor frame at each point's time, with intensity, ring, stamps,
 /// and the true class of what each ray hit.
-pub fn sweep(scene: &Scene, caster: &Caster, walk: &Walk, cfg: &LidarConfig, t0_s: f64, rng_seed: u64) -> PointCloud {
+pub fn sweep(
+    scene: &Scene,
+    caster: &Caster,
+    walk: &Walk,
+    cfg: &LidarConfig,
+    t0_s: f64,
+    rng_seed: u64,
+) -> PointCloud {
     let steps = cfg.azimuth_steps;
     let dt = 1.0 / (cfg.rate_hz * steps as f64);
     let columns: Vec<Vec<([f32; 3], f32, u16, i64, u32)>> = (0..steps)
         .into_par_iter()
         .map(|k| {
-            let mut rng = ChaCha8Rng::seed_from_u64(rng_seed ^ (k as u64).wrapping_mul(0x9e37_79b9));
-            let noise = Normal::new(0.0, cfg.range_noise_m).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
+            let mut rng =
+                ChaCha8Rng::seed_from_u64(rng_seed ^ (k as u64).wrapping_mul(0x9e37_79b9));
+            let noise = Normal::new(0.0, cfg.range_noise_m)
+                .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
             let t = t0_s + k as f64 * dt;
             let (gx, gy, _, _) = walk.ground_at(t);
             let pose = walk.pose_at(t, scene.plan.surface_at(gx, gy).z_m);
             let az = k as f64 / steps as f64 * std::f64::consts::TAU;
             let mut out = Vec::with_capacity(cfg.beams);
             for ring in 0..cfg.beams {
-                let el = (cfg.elevation_min_deg + (cfg.elevation_max_deg - cfg.elevation_min_deg) * ring as f64 / (cfg.beams - 1).max(1) as f64).to_radians();
+                let el = (cfg.elevation_min_deg
+                    + (cfg.elevation_max_deg - cfg.elevation_min_deg) * ring as f64
+                        / (cfg.beams - 1).max(1) as f64)
+                    .to_radians();
                 let d_sensor = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
                 let d = pose.rotation * d_sensor;
                 let o = pose.translation.vector;
-                let Some(hit) = caster.cast([o.x as f32, o.y as f32, o.z as f32], [d.x as f32, d.y as f32, d.z as f32], cfg.max_range_m as f32) else { continue };
+                let Some(hit) = caster.cast(
+                    [o.x as f32, o.y as f32, o.z as f32],
+                    [d.x as f32, d.y as f32, d.z as f32],
+                    cfg.max_range_m as f32,
+                ) else {
+                    continue;
+                };
                 let material = scene.mesh.material[hit.triangle];
                 if material == Material::Water && rand::RngExt::random_bool(&mut rng, 0.7) {
                     continue; // specular: most returns are lost
                 }
                 let range = hit.range_m as f64 + noise.sample(&mut rng);
                 let p = d_sensor * range;
-                let intensity = (material.reflectivity() * (0.35 + 0.65 * hit.cos_incidence)).clamp(0.0, 1.0);
+                let intensity =
+                    (material.reflectivity() * (0.35 + 0.65 * hit.cos_incidence)).clamp(0.0, 1.0);
                 let stamp = EPOCH_NS + (t * 1e9).round() as i64;
-                out.push(([p.x as f32, p.y as f32, p.z as f32], intensity, ring as u16, stamp, scene.mesh.class[hit.triangle].0 as u32));
+                out.push((
+                    [p.x as f32, p.y as f32, p.z as f32],
+                    intensity,
+                    ring as u16,
+                    stamp,
+                    scene.mesh.class[hit.triangle].0 as u32,
+                ));
             }
             out
         })
         .collect();
     let pts: Vec<_> = columns.into_iter().flatten().collect();
-    let mut cloud = PointCloud { xyz: pts.iter().map(|p| p.0).collect(), ..Default::default() };
+    let mut cloud = PointCloud {
+        xyz: pts.iter().map(|p| p.0).collect(),
+        ..Default::default()
+    };
     cloud.intensity = Some(pts.iter().map(|p| p.1).collect());
     cloud.ring = Some(pts.iter().map(|p| p.2).collect());
     cloud.stamp_ns = Some(pts.iter().map(|p| p.3).collect());
-    cloud.labels = Some(Labels { scheme: LabelScheme::Priormap, ids: pts.iter().map(|p| p.4).collect() });
+    cloud.labels = Some(Labels {
+        scheme: LabelScheme::Priormap,
+        ids: pts.iter().map(|p| p.4).collect(),
+    });
     cloud
 }
 
@@ -147,13 +196,21 @@ pub struct WalkSummary {
 
 /// The known transform of the stereo rig's cloud frame: the map (LiDAR) frame from it.
 pub fn map_from_stereo() -> Isometry3<f64> {
-    Isometry3::new(Vector3::new(0.8, -0.5, 0.3), Vector3::new(0.01, -0.008, 0.035))
+    Isometry3::new(
+        Vector3::new(0.8, -0.5, 0.3),
+        Vector3::new(0.01, -0.008, 0.035),
+    )
 }
 
 /// Records the mapping walk into `out`: `scans/NNNNNN.pcd` (sensor frame, true class as
 /// label), `poses.tum` (map_from_lidar at each scan's first point), `stereo.ply` (coloured, in
 /// the stereo frame) and `map_from_stereo.txt` (row-major 4×4).
-pub fn record_walk(scene: &Scene, cfg: &LidarConfig, out: &Path, on_scan: &mut dyn FnMut(usize, usize)) -> Result<WalkSummary> {
+pub fn record_walk(
+    scene: &Scene,
+    cfg: &LidarConfig,
+    out: &Path,
+    on_scan: &mut dyn FnMut(usize, usize),
+) -> Result<WalkSummary> {
     let caster = Caster::new(&scene.mesh);
     let walk = mapping_walk(scene, cfg.speed_m_s);
     let sweeps = (walk.duration_s() * cfg.rate_hz).floor() as usize;
@@ -166,20 +223,39 @@ pub fn record_walk(scene: &Scene, cfg: &LidarConfig, out: &Path, on_scan: &mut d
     let mut points = 0;
     for (n, &k) in kept.iter().enumerate() {
         let t0 = k as f64 / cfg.rate_hz;
-        let cloud = sweep(scene, &caster, &walk, cfg, t0, cfg.seed.wrapping_mul(1_000_003).wrapping_add(k as u64));
+        let cloud = sweep(
+            scene,
+            &caster,
+            &walk,
+            cfg,
+            t0,
+            cfg.seed.wrapping_mul(1_000_003).wrapping_add(k as u64),
+        );
         points += cloud.len();
         write_cloud(&out.join("scans").join(format!("{n:06}.pcd")), &cloud)?;
         let (gx, gy, _, _) = walk.ground_at(t0);
-        poses.push(StampedPose { stamp_ns: EPOCH_NS + (t0 * 1e9).round() as i64, map_from_body: walk.pose_at(t0, scene.plan.surface_at(gx, gy).z_m) });
+        poses.push(StampedPose {
+            stamp_ns: EPOCH_NS + (t0 * 1e9).round() as i64,
+            map_from_body: walk.pose_at(t0, scene.plan.surface_at(gx, gy).z_m),
+        });
         on_scan(n + 1, kept.len());
     }
     write_tum(&out.join("poses.tum"), &poses)?;
     let stereo = stereo_cloud(scene, &caster, &walk, cfg.seed);
     write_cloud(&out.join("stereo.ply"), &stereo)?;
     let rows = priormap_formats::transform::to_rows(&map_from_stereo());
-    let text: String = rows.iter().map(|r| format!("{:.9} {:.9} {:.9} {:.9}\n", r[0], r[1], r[2], r[3])).collect();
-    priormap_formats::fsutil::atomic_write(&out.join("map_from_stereo.txt"), |w| std::io::Write::write_all(w, text.as_bytes()))?;
-    Ok(WalkSummary { scans: kept.len(), points, duration_s: walk.duration_s() })
+    let text: String = rows
+        .iter()
+        .map(|r| format!("{:.9} {:.9} {:.9} {:.9}\n", r[0], r[1], r[2], r[3]))
+        .collect();
+    priormap_formats::fsutil::atomic_write(&out.join("map_from_stereo.txt"), |w| {
+        std::io::Write::write_all(w, text.as_bytes())
+    })?;
+    Ok(WalkSummary {
+        scans: kept.len(),
+        points,
+        duration_s: walk.duration_s(),
+    })
 }
 
 /// The stereo rig's cloud: depth from viewpoints every 2 m of the walk, noise growing with
@@ -188,7 +264,10 @@ pub fn stereo_cloud(scene: &Scene, caster: &Caster, walk: &Walk, seed: u64) -> P
     const MAX_RANGE_M: f64 = 15.0;
     const SIGMA_AT_1M: f64 = 0.004;
     let stereo_from_map = map_from_stereo().inverse();
-    let views: Vec<f64> = (0..).map(|k| k as f64 * 2.0 / 1.2).take_while(|&t| t < walk.duration_s()).collect();
+    let views: Vec<f64> = (0..)
+        .map(|k| k as f64 * 2.0 / 1.2)
+        .take_while(|&t| t < walk.duration_s())
+        .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5151);
     let unit = Normal::new(0.0, 1.0).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
     let mut grid = std::collections::BTreeMap::new();
@@ -200,13 +279,24 @@ pub fn stereo_cloud(scene: &Scene, caster: &Caster, walk: &Walk, seed: u64) -> P
                 // 90° × 60° field of view, one ray per degree, looking forward and down a little.
                 let az = (45.0 - u as f64).to_radians();
                 let el = (10.0 - v as f64).to_radians();
-                let d = pose.rotation * Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+                let d = pose.rotation
+                    * Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
                 let o = pose.translation.vector;
-                let Some(hit) = caster.cast([o.x as f32, o.y as f32, o.z as f32], [d.x as f32, d.y as f32, d.z as f32], MAX_RANGE_M as f32) else { continue };
+                let Some(hit) = caster.cast(
+                    [o.x as f32, o.y as f32, o.z as f32],
+                    [d.x as f32, d.y as f32, d.z as f32],
+                    MAX_RANGE_M as f32,
+                ) else {
+                    continue;
+                };
                 let r = hit.range_m as f64;
                 let r_noisy = r + SIGMA_AT_1M * r * r * unit.sample(&mut rng);
                 let p = o + d * r_noisy;
-                let key = ((p.x / 0.05).floor() as i64, (p.y / 0.05).floor() as i64, (p.z / 0.05).floor() as i64);
+                let key = (
+                    (p.x / 0.05).floor() as i64,
+                    (p.y / 0.05).floor() as i64,
+                    (p.z / 0.05).floor() as i64,
+                );
                 let class = scene.mesh.class[hit.triangle];
                 grid.entry(key).or_insert((p, class));
             }
@@ -222,6 +312,9 @@ pub fn stereo_cloud(scene: &Scene, caster: &Caster, walk: &Walk, seed: u64) -> P
         ids.push(class.0 as u32);
     }
     cloud.rgb = Some(rgb);
-    cloud.labels = Some(Labels { scheme: LabelScheme::Priormap, ids });
+    cloud.labels = Some(Labels {
+        scheme: LabelScheme::Priormap,
+        ids,
+    });
     cloud
 }

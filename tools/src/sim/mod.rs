@@ -8,8 +8,11 @@
 //! - [`exports`]: mesh PLY/GLB, GeoJSON truth, truth raster, bird's-eye picture.
 //! - [`scene`]: building a scene and writing its folder.
 //! - [`walk`]: a person walking a path, with sway.
+//! - [`camera`]: the wearable camera model and a z-buffer rasterizer.
+//! - [`session`]: the wearable session written as rosbag2 MCAP.
 //! - [`lidar`]: the mapping walk: LiDAR scans, true poses, the stereo cloud.
 
+pub mod camera;
 pub mod exports;
 pub mod layout;
 pub mod lidar;
@@ -17,4 +20,8 @@ pub mod mesh;
 pub mod params;
 pub mod raycast;
 pub mod scene;
+pub mod session;
 pub mod walk;
+
+#[cfg(test)]
+mod tests;

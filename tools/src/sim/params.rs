@@ -103,10 +103,30 @@ impl SceneParams {
     pub fn preset(name: &str) -> Option<SceneParams> {
         let d = SceneParams::default();
         Some(match name {
-            "plain" => SceneParams { clutter_density: 0.6, ..d },
-            "dense" => SceneParams { sidewalk_width_m: 3.0, clutter_density: 2.0, building_height_min_m: 12.0, seed: 11, ..d },
-            "wide-avenue" => SceneParams { road_width_m: 20.0, lanes_per_direction: 3, sidewalk_width_m: 5.0, extent_m: 45.0, seed: 23, ..d },
-            "t-junction" => SceneParams { layout: Layout::TJunction, seed: 31, ..d },
+            "plain" => SceneParams {
+                clutter_density: 0.6,
+                ..d
+            },
+            "dense" => SceneParams {
+                sidewalk_width_m: 3.0,
+                clutter_density: 2.0,
+                building_height_min_m: 12.0,
+                seed: 11,
+                ..d
+            },
+            "wide-avenue" => SceneParams {
+                road_width_m: 20.0,
+                lanes_per_direction: 3,
+                sidewalk_width_m: 5.0,
+                extent_m: 45.0,
+                seed: 23,
+                ..d
+            },
+            "t-junction" => SceneParams {
+                layout: Layout::TJunction,
+                seed: 31,
+                ..d
+            },
             _ => return None,
         })
     }
@@ -136,21 +156,35 @@ impl SceneParams {
         ];
         for (name, v) in positive {
             if !(v.is_finite() && v > 0.0) {
-                return Err(format!("{name} must be a positive number of metres, got {v}"));
+                return Err(format!(
+                    "{name} must be a positive number of metres, got {v}"
+                ));
             }
         }
         let block_room = self.extent_m - self.road_width_m / 2.0;
         if block_room < self.sidewalk_width_m + 4.0 {
-            return Err(format!("extent_m {} leaves no room for sidewalks and buildings beside a {} m road", self.extent_m, self.road_width_m));
+            return Err(format!(
+                "extent_m {} leaves no room for sidewalks and buildings beside a {} m road",
+                self.extent_m, self.road_width_m
+            ));
         }
-        if self.curb_ramp_length_m + 0.5 > self.sidewalk_width_m || self.tactile_plate_depth_m > self.curb_ramp_length_m {
-            return Err("the curb ramp (and its tactile plate) must fit inside the sidewalk".into());
+        if self.curb_ramp_length_m + 0.5 > self.sidewalk_width_m
+            || self.tactile_plate_depth_m > self.curb_ramp_length_m
+        {
+            return Err(
+                "the curb ramp (and its tactile plate) must fit inside the sidewalk".into(),
+            );
         }
-        if self.building_height_min_m > self.building_height_max_m || self.building_height_min_m < 2.5 {
+        if self.building_height_min_m > self.building_height_max_m
+            || self.building_height_min_m < 2.5
+        {
             return Err("building heights must satisfy 2.5 <= min <= max".into());
         }
         if !(0.0..=5.0).contains(&self.clutter_density) {
-            return Err(format!("clutter_density must lie in [0, 5], got {}", self.clutter_density));
+            return Err(format!(
+                "clutter_density must lie in [0, 5], got {}",
+                self.clutter_density
+            ));
         }
         Ok(())
     }

@@ -34,22 +34,41 @@ impl Caster {
         let tris: Vec<Triangle> = (0..mesh.len())
             .map(|t| {
                 let [a, b, c] = mesh.corners(t);
-                Triangle { v0: Vec3A::from_array(a), v1: Vec3A::from_array(b), v2: Vec3A::from_array(c) }
+                Triangle {
+                    v0: Vec3A::from_array(a),
+                    v1: Vec3A::from_array(b),
+                    v2: Vec3A::from_array(c),
+                }
             })
             .collect();
-        let bvh = build_bvh2_from_tris(&tris, BvhBuildParams::medium_build(), &mut Duration::default());
+        let bvh = build_bvh2_from_tris(
+            &tris,
+            BvhBuildParams::medium_build(),
+            &mut Duration::default(),
+        );
         Caster { bvh, tris }
     }
 
     /// The first hit of the ray from `origin` along unit `dir` within `max_range_m`.
     pub fn cast(&self, origin: [f32; 3], dir: [f32; 3], max_range_m: f32) -> Option<Hit> {
-        let ray = Ray::new(Vec3A::from_array(origin), Vec3A::from_array(dir), 0.0, max_range_m);
+        let ray = Ray::new(
+            Vec3A::from_array(origin),
+            Vec3A::from_array(dir),
+            0.0,
+            max_range_m,
+        );
         let mut hit = RayHit::none();
-        if !self.bvh.ray_traverse(ray, &mut hit, |r, id| self.tris[self.bvh.primitive_indices[id] as usize].intersect(r)) {
+        if !self.bvh.ray_traverse(ray, &mut hit, |r, id| {
+            self.tris[self.bvh.primitive_indices[id] as usize].intersect(r)
+        }) {
             return None;
         }
         let triangle = self.bvh.primitive_indices[hit.primitive_id as usize] as usize;
         let normal = self.tris[triangle].compute_normal();
-        Some(Hit { range_m: hit.t, triangle, cos_incidence: normal.dot(Vec3A::from_array(dir)).abs() })
+        Some(Hit {
+            range_m: hit.t,
+            triangle,
+            cos_incidence: normal.dot(Vec3A::from_array(dir)).abs(),
+        })
     }
 }

@@ -31,15 +31,28 @@ impl Scene {
     pub fn new(params: SceneParams) -> Scene {
         let plan = Plan::new(&params);
         let mesh = mesh::build(&plan);
-        let georef = Georef { origin: Wgs84 { lat_deg: params.origin_lat_deg, lon_deg: params.origin_lon_deg, height_m: params.origin_height_m } };
-        Scene { params, plan, mesh, georef }
+        let georef = Georef {
+            origin: Wgs84 {
+                lat_deg: params.origin_lat_deg,
+                lon_deg: params.origin_lon_deg,
+                height_m: params.origin_height_m,
+            },
+        };
+        Scene {
+            params,
+            plan,
+            mesh,
+            georef,
+        }
     }
 
     /// Loads the scene a folder written by [`Scene::write`] describes.
     pub fn load(dir: &Path) -> Result<Scene> {
         let path = dir.join(SCENE_TOML);
-        let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
-        let params = SceneParams::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let params = SceneParams::from_toml(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         Ok(Scene::new(params))
     }
 
@@ -49,15 +62,30 @@ impl Scene {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let toml = self.params.to_toml();
         let p = |n: &str| dir.join(n);
-        atomic_write(&p(SCENE_TOML), |w| std::io::Write::write_all(w, toml.as_bytes()))?;
+        atomic_write(&p(SCENE_TOML), |w| {
+            std::io::Write::write_all(w, toml.as_bytes())
+        })?;
         exports::write_mesh_ply(&p("mesh.ply"), &self.mesh)?;
         exports::write_gltf(&p("scene.glb"), &self.mesh)?;
         let fc = exports::annotations(&self.plan, &self.georef);
-        atomic_write(&p("annotations.geojson"), |w| std::io::Write::write_all(w, fc.to_json().as_bytes()))?;
+        atomic_write(&p("annotations.geojson"), |w| {
+            std::io::Write::write_all(w, fc.to_json().as_bytes())
+        })?;
         let raster = BevRaster::from_plan(&self.plan);
         raster.write(&p("truth_labels.png"), &self.georef)?;
         let picture = exports::bev_picture(&raster, "simulated scene");
         exports::write_png(&p("bev.png"), &image::DynamicImage::ImageRgb8(picture))?;
-        Ok(["scene.toml", "mesh.ply", "scene.glb", "annotations.geojson", "truth_labels.png", "truth_labels.json", "bev.png"].iter().map(|n| p(n)).collect())
+        Ok([
+            "scene.toml",
+            "mesh.ply",
+            "scene.glb",
+            "annotations.geojson",
+            "truth_labels.png",
+            "truth_labels.json",
+            "bev.png",
+        ]
+        .iter()
+        .map(|n| p(n))
+        .collect())
     }
 }

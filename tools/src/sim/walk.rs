@@ -46,14 +46,21 @@ impl Walk {
                     knots.push((t + turn, x, y, yaw + wrap(heading - yaw)));
                     knots.push((t + turn + d / speed_m_s, nx, ny, yaw + wrap(heading - yaw)));
                 }
-                Leg::Wait { face_yaw_rad, duration_s } => {
+                Leg::Wait {
+                    face_yaw_rad,
+                    duration_s,
+                } => {
                     let turn = wrap(face_yaw_rad - yaw).abs() / TURN_RATE_RAD_S;
                     knots.push((t + turn, x, y, yaw + wrap(face_yaw_rad - yaw)));
                     knots.push((t + turn + duration_s, x, y, yaw + wrap(face_yaw_rad - yaw)));
                 }
             }
         }
-        Walk { knots, height_m, sway }
+        Walk {
+            knots,
+            height_m,
+            sway,
+        }
     }
 
     /// Total duration, seconds.
@@ -64,11 +71,23 @@ impl Walk {
     /// Ground position and heading at time `t_s` (clamped to the walk).
     pub fn ground_at(&self, t_s: f64) -> (f64, f64, f64, bool) {
         let t = t_s.clamp(0.0, self.duration_s());
-        let k = self.knots.partition_point(|k| k.0 <= t).clamp(1, self.knots.len().max(2) - 1);
+        let k = self
+            .knots
+            .partition_point(|k| k.0 <= t)
+            .clamp(1, self.knots.len().max(2) - 1);
         let (a, b) = (self.knots[k - 1], self.knots[k.min(self.knots.len() - 1)]);
-        let u = if b.0 > a.0 { (t - a.0) / (b.0 - a.0) } else { 1.0 };
+        let u = if b.0 > a.0 {
+            (t - a.0) / (b.0 - a.0)
+        } else {
+            1.0
+        };
         let moving = (b.1 - a.1).abs() + (b.2 - a.2).abs() > 1e-9;
-        (a.1 + u * (b.1 - a.1), a.2 + u * (b.2 - a.2), a.3 + u * (b.3 - a.3), moving)
+        (
+            a.1 + u * (b.1 - a.1),
+            a.2 + u * (b.2 - a.2),
+            a.3 + u * (b.3 - a.3),
+            moving,
+        )
     }
 
     /// The carried sensor's pose `map_from_body` at `t_s`, `ground_z_m` under it.
@@ -82,7 +101,11 @@ impl Walk {
         let pitch = 0.02 * w * (2.0 * step + 0.7).sin() + 0.01 * w * (0.31 * t_s).sin();
         let yaw_sway = 0.015 * w * (step + 1.1).sin();
         let (s, c) = yaw.sin_cos();
-        let position = Vector3::new(x - s * lateral, y + c * lateral, ground_z_m + self.height_m + bob);
+        let position = Vector3::new(
+            x - s * lateral,
+            y + c * lateral,
+            ground_z_m + self.height_m + bob,
+        );
         let rotation = UnitQuaternion::from_euler_angles(roll, pitch, yaw + yaw_sway);
         Isometry3::from_parts(Translation3::from(position), rotation)
     }

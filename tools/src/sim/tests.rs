@@ -1,0 +1,183 @@
+//! The simulator's truth is checkable: independent methods agree, noise is as stated, and
+//! the same seed gives the same bytes.
+
+use nalgebra::{Point3, Vector3};
+use priormap_formats::ClassId;
+
+use super::camera::Intrinsics;
+use super::lidar::{mapping_walk, sweep, LidarConfig};
+use super::params::{SceneParams, PRESETS};
+use super::raycast::Caster;
+use super::scene::Scene;
+use super::session::{pedestrian_walk, record_session, true_labels, SessionConfig};
+use super::walk::{Leg, Walk};
+
+#[test]
+fn every_preset_builds_a_consistent_scene() {
+    for name in PRESETS {
+        let scene = Scene::new(SceneParams::preset(name).unwrap());
+        let n_cw = if name == "t-junction" { 3 } else { 4 };
+        assert_eq!(scene.plan.crosswalks.len(), n_cw, "{name}");
+        assert_eq!(scene.mesh.class.len(), scene.mesh.len());
+        // Every crosswalk has a tactile warning plate on the ground at both ends.
+        for cw in &scene.plan.crosswalks {
+            for plate in &cw.plates {
+                let [x, y] = plate.center();
+                assert_eq!(
+                    scene.plan.surface_at(x, y).class,
+                    ClassId::TACTILE_WARNING,
+                    "{name} {}",
+                    cw.id
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn rasterized_labels_match_ray_cast_labels() {
+    let scene = Scene::new(SceneParams::preset("plain").unwrap());
+    let caster = Caster::new(&scene.mesh);
+    let cfg = SessionConfig {
+        pedestrians: 0,
+        cars: 0,
+        ..Default::default()
+    };
+    let walk = pedestrian_walk(&scene, 20.0);
+    let k = Intrinsics::D435I_848X480;
+    let (mut agree, mut total) = (0usize, 0usize);
+    for t in [2.0, 7.0, 12.0, 18.0] {
+        let (map_from_camera, r) = true_labels(&scene, &cfg, &walk, t);
+        for v in (3..k.height).step_by(7) {
+            for u in (5..k.width).step_by(11) {
+                let ray = Vector3::new(
+                    (u as f64 + 0.5 - k.cx) / k.fx,
+                    (v as f64 + 0.5 - k.cy) / k.fy,
+                    1.0,
+                )
+                .normalize();
+                let d = map_from_camera.rotation * ray;
+                let o = map_from_camera * Point3::origin();
+                let hit = caster.cast(
+                    [o.x as f32, o.y as f32, o.z as f32],
+                    [d.x as f32, d.y as f32, d.z as f32],
+                    60.0,
+                );
+                let cast_class = hit.map_or(0, |h| scene.mesh.class[h.triangle].0);
+                total += 1;
+                agree += (cast_class == r.class[(v * k.width + u) as usize]) as usize;
+            }
+        }
+    }
+    let share = agree as f64 / total as f64;
+    assert!(
+        share > 0.99,
+        "rasterizer and ray caster agree on {:.2}% of {total} pixels",
+        100.0 * share
+    );
+}
+
+#[test]
+fn lidar_ranges_match_the_mesh_within_the_stated_noise() {
+    let scene = Scene::new(SceneParams::preset("plain").unwrap());
+    let caster = Caster::new(&scene.mesh);
+    // A scanner held still on the sidewalk: every road return's true range follows from the
+    // road plane z = 0, independently of the mesh.
+    let walk = Walk::new(
+        [9.0, 8.5, 0.3],
+        &[Leg::Wait {
+            face_yaw_rad: 0.3,
+            duration_s: 1.0,
+        }],
+        1.0,
+        1.3,
+        0.0,
+    );
+    let cfg = LidarConfig::default();
+    let cloud = sweep(&scene, &caster, &walk, &cfg, 0.2, 5);
+    let pose = walk.pose_at(0.2, scene.params.curb_height_m);
+    let classes = cloud.classes().unwrap();
+    let mut errors = Vec::new();
+    for i in 0..cloud.len() {
+        if classes[i] != ClassId::ROAD {
+            continue;
+        }
+        let p = cloud.point(i);
+        let v = Vector3::new(p[0], p[1], p[2]);
+        let d = pose.rotation * v.normalize();
+        let o = pose.translation.vector;
+        if d.z > -0.05 {
+            continue;
+        }
+        errors.push(v.norm() - (-o.z / d.z));
+    }
+    assert!(errors.len() > 5000, "{} road returns", errors.len());
+    let mean = errors.iter().sum::<f64>() / errors.len() as f64;
+    let sd = (errors.iter().map(|e| (e - mean).powi(2)).sum::<f64>() / errors.len() as f64).sqrt();
+    assert!(mean.abs() < 0.003, "mean range error {mean} m");
+    assert!(
+        (sd - cfg.range_noise_m).abs() < 0.004,
+        "range noise sd {sd} m, stated {} m",
+        cfg.range_noise_m
+    );
+    assert!(
+        cloud.len() > 20_000 && cloud.len() <= 60_000,
+        "{} points a sweep",
+        cloud.len()
+    );
+}
+
+#[test]
+fn paint_is_brighter_than_asphalt_for_the_lidar() {
+    let scene = Scene::new(SceneParams::preset("plain").unwrap());
+    let caster = Caster::new(&scene.mesh);
+    let walk = mapping_walk(&scene, 1.2);
+    let cloud = sweep(&scene, &caster, &walk, &LidarConfig::default(), 3.0, 9);
+    let classes = cloud.classes().unwrap();
+    let intensity = cloud.intensity.as_ref().unwrap();
+    let mean = |c: ClassId| {
+        let v: Vec<f32> = (0..cloud.len())
+            .filter(|&i| classes[i] == c)
+            .map(|i| intensity[i])
+            .collect();
+        v.iter().sum::<f32>() / v.len().max(1) as f32
+    };
+    assert!(
+        mean(ClassId::CROSSWALK) > 2.0 * mean(ClassId::ROAD),
+        "crosswalk {} vs road {}",
+        mean(ClassId::CROSSWALK),
+        mean(ClassId::ROAD)
+    );
+    assert!(mean(ClassId::TACTILE_WARNING) > 2.0 * mean(ClassId::ROAD));
+}
+
+#[test]
+fn the_same_seed_gives_byte_identical_files() {
+    let dirs = [tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap()];
+    let scene = Scene::new(SceneParams::preset("dense").unwrap());
+    for d in &dirs {
+        let again = Scene::new(SceneParams::preset("dense").unwrap());
+        let files = again.write(d.path()).unwrap();
+        assert!(files.len() >= 7);
+        let cfg = SessionConfig {
+            duration_s: 1.0,
+            fps: 4.0,
+            ..Default::default()
+        };
+        record_session(&scene, &cfg, &d.path().join("s.mcap"), &mut |_, _| {}).unwrap();
+    }
+    for name in [
+        "scene.toml",
+        "mesh.ply",
+        "scene.glb",
+        "annotations.geojson",
+        "truth_labels.png",
+        "truth_labels.json",
+        "bev.png",
+        "s.mcap",
+    ] {
+        let a = std::fs::read(dirs[0].path().join(name)).unwrap();
+        let b = std::fs::read(dirs[1].path().join(name)).unwrap();
+        assert!(a == b, "{name} differs between two runs with the same seed");
+    }
+}
