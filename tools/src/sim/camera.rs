@@ -64,7 +64,7 @@ pub fn render(
     };
     let camera_from_map = map_from_camera.inverse();
     let light = Vector3::new(0.3, 0.2, 0.93).normalize();
-    for mesh in meshes {
+    for mesh in meshes.iter().filter(|m| !m.is_empty()) {
         for t in 0..mesh.len() {
             let corners = mesh.corners(t);
             let world: Vec<Vector3<f64>> = corners

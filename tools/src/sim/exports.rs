@@ -277,8 +277,12 @@ pub fn bev_picture(raster: &BevRaster, title: &str) -> image::RgbImage {
     }
     draw_text(&mut img, 20 + bar_px, h - 24, "10 m", 1, [0, 0, 0]);
     draw_text(&mut img, w + 12, 12, title, 2, [0, 0, 0]);
-    let mut row = 0;
-    for c in CLASSES.iter().filter(|c| present[c.id.0 as usize]) {
+    for (row, c) in CLASSES
+        .iter()
+        .filter(|c| present[c.id.0 as usize])
+        .enumerate()
+    {
+        let row = row as u32;
         let y = 48 + row * 22;
         let rgb = if c.id == ClassId::CROSSWALK {
             [235, 235, 235]
@@ -292,7 +296,6 @@ pub fn bev_picture(raster: &BevRaster, title: &str) -> image::RgbImage {
             }
         }
         draw_text(&mut img, w + 48, y + 1, c.name, 2, [0, 0, 0]);
-        row += 1;
     }
     img
 }

@@ -11,7 +11,8 @@ use priormap_formats::trajectory::{write_tum, StampedPose};
 use priormap_formats::{LabelScheme, PointCloud};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
+
+use super::gauss;
 use rayon::prelude::*;
 
 use super::layout::Material;
@@ -109,6 +110,9 @@ pub fn mapping_walk(scene: &Scene, speed_m_s: f64) -> Walk {
     )
 }
 
+/// One LiDAR return: position (sensor frame), intensity, ring, stamp (ns), true class id.
+type Return = ([f32; 3], f32, u16, i64, u32);
+
 /// One sweep: points in the sensor frame at each point's time, with intensity, ring, stamps,
 /// and the true class of what each ray hit.
 pub fn sweep(
@@ -121,13 +125,11 @@ pub fn sweep(
 ) -> PointCloud {
     let steps = cfg.azimuth_steps;
     let dt = 1.0 / (cfg.rate_hz * steps as f64);
-    let columns: Vec<Vec<([f32; 3], f32, u16, i64, u32)>> = (0..steps)
+    let columns: Vec<Vec<Return>> = (0..steps)
         .into_par_iter()
         .map(|k| {
             let mut rng =
                 ChaCha8Rng::seed_from_u64(rng_seed ^ (k as u64).wrapping_mul(0x9e37_79b9));
-            let noise = Normal::new(0.0, cfg.range_noise_m)
-                .unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
             let t = t0_s + k as f64 * dt;
             let (gx, gy, _, _) = walk.ground_at(t);
             let pose = walk.pose_at(t, scene.plan.surface_at(gx, gy).z_m);
@@ -152,7 +154,7 @@ pub fn sweep(
                 if material == Material::Water && rand::RngExt::random_bool(&mut rng, 0.7) {
                     continue; // specular: most returns are lost
                 }
-                let range = hit.range_m as f64 + noise.sample(&mut rng);
+                let range = hit.range_m as f64 + cfg.range_noise_m * gauss(&mut rng);
                 let p = d_sensor * range;
                 let intensity =
                     (material.reflectivity() * (0.35 + 0.65 * hit.cos_incidence)).clamp(0.0, 1.0);
@@ -269,7 +271,6 @@ pub fn stereo_cloud(scene: &Scene, caster: &Caster, walk: &Walk, seed: u64) -> P
         .take_while(|&t| t < walk.duration_s())
         .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5151);
-    let unit = Normal::new(0.0, 1.0).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
     let mut grid = std::collections::BTreeMap::new();
     for t in views {
         let (gx, gy, _, _) = walk.ground_at(t);
@@ -290,7 +291,7 @@ pub fn stereo_cloud(scene: &Scene, caster: &Caster, walk: &Walk, seed: u64) -> P
                     continue;
                 };
                 let r = hit.range_m as f64;
-                let r_noisy = r + SIGMA_AT_1M * r * r * unit.sample(&mut rng);
+                let r_noisy = r + SIGMA_AT_1M * r * r * gauss(&mut rng);
                 let p = o + d * r_noisy;
                 let key = (
                     (p.x / 0.05).floor() as i64,

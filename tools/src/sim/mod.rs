@@ -23,5 +23,10 @@ pub mod scene;
 pub mod session;
 pub mod walk;
 
+/// One draw of a standard normal variable.
+pub fn gauss(rng: &mut impl rand::Rng) -> f64 {
+    rand_distr::Distribution::<f64>::sample(&rand_distr::StandardNormal, rng)
+}
+
 #[cfg(test)]
 mod tests;

@@ -20,6 +20,7 @@ use std::collections::BTreeMap;
 use std::io::BufWriter;
 use std::path::Path;
 
+use super::gauss;
 use anyhow::{Context, Result};
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use priormap_formats::ros2::{
@@ -28,7 +29,6 @@ use priormap_formats::ros2::{
 use priormap_formats::ClassId;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
 use super::camera::{body_from_camera, render, Intrinsics, Rendering};
@@ -70,6 +70,11 @@ impl Default for SessionConfig {
         }
     }
 }
+
+/// Gyro white noise (one sigma per sample), rad/s.
+pub const GYRO_NOISE_RAD_S: f64 = 0.0015;
+/// Accelerometer white noise (one sigma per sample), m/s².
+pub const ACCEL_NOISE_M_S2: f64 = 0.02;
 
 /// IMU rate, Hz.
 pub const IMU_HZ: f64 = 200.0;
@@ -309,12 +314,11 @@ fn render_frame(
         cfg.seg_error_rate,
         &mut rng,
     );
-    let unit = Normal::new(0.0, 1.0).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
     let mut depth_mm = Vec::with_capacity(r.depth_m.len() * 2);
     for &d in &r.depth_m {
         let d = d as f64;
         let keep = d.is_finite() && d <= cfg.depth_max_m && !rng.random_bool(0.02);
-        let noisy = d + 0.0015 * d * d * unit.sample(&mut rng);
+        let noisy = d + 0.0015 * d * d * gauss(&mut rng);
         let mm = if keep {
             (noisy * 1000.0).round().clamp(1.0, 65535.0) as u16
         } else {
@@ -601,10 +605,6 @@ fn imu_stream(scene: &Scene, walk: &Walk, samples: usize, rng: &mut ChaCha8Rng) 
         let (gx, gy, _, _) = walk.ground_at(t);
         walk.pose_at(t, scene.plan.surface_at(gx, gy).z_m)
     };
-    let gyro_noise =
-        Normal::new(0.0, 0.0015).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
-    let accel_noise =
-        Normal::new(0.0, 0.02).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
     let gyro_bias = Vector3::new(
         rng.random_range(-0.003..0.003),
         rng.random_range(-0.003..0.003),
@@ -625,11 +625,10 @@ fn imu_stream(scene: &Scene, walk: &Walk, samples: usize, rng: &mut ChaCha8Rng) 
                 + p0.translation.vector)
                 / (dt * dt);
             let specific = p1.rotation.inverse() * (accel_world + Vector3::new(0.0, 0.0, 9.806_65));
-            let n = |d: &Normal<f64>, r: &mut ChaCha8Rng| {
-                Vector3::new(d.sample(r), d.sample(r), d.sample(r))
-            };
-            let g = omega + gyro_bias + n(&gyro_noise, rng);
-            let a = specific + accel_bias + n(&accel_noise, rng);
+            let n =
+                |sigma: f64, r: &mut ChaCha8Rng| Vector3::new(gauss(r), gauss(r), gauss(r)) * sigma;
+            let g = omega + gyro_bias + n(GYRO_NOISE_RAD_S, rng);
+            let a = specific + accel_bias + n(ACCEL_NOISE_M_S2, rng);
             Imu {
                 header: Header {
                     stamp_ns: EPOCH_NS + (t * 1e9).round() as i64,
@@ -637,8 +636,8 @@ fn imu_stream(scene: &Scene, walk: &Walk, samples: usize, rng: &mut ChaCha8Rng) 
                 },
                 angular_velocity: g.into(),
                 linear_acceleration: a.into(),
-                angular_velocity_variance: 0.0015f64.powi(2),
-                linear_acceleration_variance: 0.02f64.powi(2),
+                angular_velocity_variance: GYRO_NOISE_RAD_S.powi(2),
+                linear_acceleration_variance: ACCEL_NOISE_M_S2.powi(2),
             }
         })
         .collect()
@@ -647,13 +646,8 @@ fn imu_stream(scene: &Scene, walk: &Walk, samples: usize, rng: &mut ChaCha8Rng) 
 /// GPS fixes at 1 Hz: truth plus a slowly wandering bias (Gauss–Markov, 2.5 m, 60 s), white
 /// noise (0.5 m) and occasional jumps (6 m for 3 s).
 fn gps_stream(scene: &Scene, walk: &Walk, duration_s: f64, rng: &mut ChaCha8Rng) -> Vec<NavSatFix> {
-    let unit = Normal::new(0.0, 1.0).unwrap_or_else(|_| Normal::new(0.0, 0.0).expect("zero sigma"));
     let (sigma_bias, tau_s, sigma_white): (f64, f64, f64) = (2.5, 60.0, 0.5);
-    let mut bias = Vector3::new(
-        sigma_bias * unit.sample(rng),
-        sigma_bias * unit.sample(rng),
-        0.0,
-    );
+    let mut bias = Vector3::new(sigma_bias * gauss(rng), sigma_bias * gauss(rng), 0.0);
     let mut jump_left = 0;
     let mut jump = Vector3::zeros();
     let phi: f64 = (-1.0 / tau_s).exp();
@@ -666,9 +660,7 @@ fn gps_stream(scene: &Scene, walk: &Walk, duration_s: f64, rng: &mut ChaCha8Rng)
                 .translation
                 .vector;
             bias = bias * phi
-                + Vector3::new(unit.sample(rng), unit.sample(rng), 0.0)
-                    * sigma_bias
-                    * (1.0 - phi * phi).sqrt();
+                + Vector3::new(gauss(rng), gauss(rng), 0.0) * sigma_bias * (1.0 - phi * phi).sqrt();
             if jump_left == 0 && rng.random_bool(0.03) {
                 let a = rng.random_range(0.0..std::f64::consts::TAU);
                 jump = Vector3::new(6.0 * a.cos(), 6.0 * a.sin(), 0.0);
@@ -684,9 +676,9 @@ fn gps_stream(scene: &Scene, walk: &Walk, duration_s: f64, rng: &mut ChaCha8Rng)
                 + bias
                 + extra
                 + Vector3::new(
-                    sigma_white * unit.sample(rng),
-                    sigma_white * unit.sample(rng),
-                    1.5 * unit.sample(rng),
+                    sigma_white * gauss(rng),
+                    sigma_white * gauss(rng),
+                    1.5 * gauss(rng),
                 );
             let w = scene.georef.to_wgs84([p.x, p.y, p.z]);
             let var = (sigma_bias * sigma_bias + sigma_white * sigma_white).max(1.0);
@@ -706,6 +698,7 @@ fn gps_stream(scene: &Scene, walk: &Walk, duration_s: f64, rng: &mut ChaCha8Rng)
 }
 
 /// Renders the class image of the camera at `t_s` without segmentation errors (for tests).
+#[cfg(test)]
 pub fn true_labels(
     scene: &Scene,
     cfg: &SessionConfig,

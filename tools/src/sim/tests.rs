@@ -98,8 +98,8 @@ fn lidar_ranges_match_the_mesh_within_the_stated_noise() {
     let pose = walk.pose_at(0.2, scene.params.curb_height_m);
     let classes = cloud.classes().unwrap();
     let mut errors = Vec::new();
-    for i in 0..cloud.len() {
-        if classes[i] != ClassId::ROAD {
+    for (i, class) in classes.iter().enumerate() {
+        if *class != ClassId::ROAD {
             continue;
         }
         let p = cloud.point(i);
