@@ -87,7 +87,8 @@ pub const CAMERA_PITCH_DEG: f64 = 15.0;
 /// facing the crossing (waiting for the signal), cross, and turn to the next.
 pub fn pedestrian_walk(scene: &Scene, duration_s: f64) -> Walk {
     let hw = scene.plan.half_road_m;
-    let stand = hw + scene.params.curb_ramp_length_m * 0.8;
+    // Stand on the start plate (its middle), facing the crossing.
+    let stand = hw + scene.params.tactile_plate_depth_m / 2.0;
     let mut legs = Vec::new();
     let crossings = crossing_loop(scene);
     let start = crossings.first().map_or([0.0, 0.0], |c| c.0);

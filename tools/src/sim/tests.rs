@@ -5,7 +5,7 @@ use nalgebra::{Point3, Vector3};
 use priormap_formats::ClassId;
 
 use super::camera::Intrinsics;
-use super::lidar::{mapping_walk, sweep, LidarConfig};
+use super::lidar::{mapping_walk, record_walk, sweep, LidarConfig};
 use super::params::{SceneParams, PRESETS};
 use super::raycast::Caster;
 use super::scene::Scene;
@@ -70,6 +70,10 @@ fn rasterized_labels_match_ray_cast_labels() {
         }
     }
     let share = agree as f64 / total as f64;
+    println!(
+        "rasterizer and ray caster agree on {:.3}% of {total} pixels",
+        100.0 * share
+    );
     assert!(
         share > 0.99,
         "rasterizer and ray caster agree on {:.2}% of {total} pixels",
@@ -165,6 +169,11 @@ fn the_same_seed_gives_byte_identical_files() {
             ..Default::default()
         };
         record_session(&scene, &cfg, &d.path().join("s.mcap"), &mut |_, _| {}).unwrap();
+        let lidar = LidarConfig {
+            max_scans: 2,
+            ..Default::default()
+        };
+        record_walk(&scene, &lidar, &d.path().join("walk"), &mut |_, _| {}).unwrap();
     }
     for name in [
         "scene.toml",
@@ -175,6 +184,11 @@ fn the_same_seed_gives_byte_identical_files() {
         "truth_labels.json",
         "bev.png",
         "s.mcap",
+        "walk/scans/000000.pcd",
+        "walk/scans/000001.pcd",
+        "walk/poses.tum",
+        "walk/stereo.ply",
+        "walk/map_from_stereo.txt",
     ] {
         let a = std::fs::read(dirs[0].path().join(name)).unwrap();
         let b = std::fs::read(dirs[1].path().join(name)).unwrap();
