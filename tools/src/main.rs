@@ -24,6 +24,8 @@ enum Command {
     Convert(cmd::convert::Args),
     /// Import point clouds into a tiled, georeferenced map (format v1).
     Import(cmd::import::Args),
+    /// Register one cloud to another (ICP, point-to-plane or GICP).
+    Register(cmd::register::Args),
     /// Measure speeds (reading each cloud format).
     Bench(cmd::bench::Args),
     /// Simulate an intersection, a LiDAR mapping walk, or a wearable session, with truth.
@@ -39,6 +41,7 @@ fn main() {
         Command::Info(a) => cmd::info::run(a),
         Command::Convert(a) => cmd::convert::run(a),
         Command::Import(a) => cmd::import::run(a),
+        Command::Register(a) => cmd::register::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Simulate(c) => cmd::simulate::run(c),
     };

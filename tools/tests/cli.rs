@@ -41,7 +41,9 @@ fn shared(rel: &str) -> Option<String> {
 
 #[test]
 fn every_subcommand_has_help() {
-    for sub in ["demo", "info", "convert", "import", "bench"] {
+    for sub in [
+        "demo", "info", "convert", "import", "bench", "register", "simulate",
+    ] {
         let out = priormap(&[sub, "--help"]);
         assert!(out.status.success(), "{sub} --help");
         assert!(
@@ -229,5 +231,33 @@ fn bench_formats_reports_points_per_second() {
     for r in rows {
         assert_eq!(r["points"], 20_000, "{r}");
         assert!(r["points_per_s"].as_f64().unwrap() > 0.0);
+    }
+}
+
+#[test]
+fn register_prints_the_transform_as_json() {
+    let (Some(src), Some(tgt)) = (
+        shared("small_gicp/data/source.ply"),
+        shared("small_gicp/data/target.ply"),
+    ) else {
+        return;
+    };
+    let v = ok_json(&[
+        "register",
+        &src,
+        &tgt,
+        "--method",
+        "plane",
+        "--guess",
+        "0.4,0.1,0,0,0,-1",
+        "--json",
+    ]);
+    let m = v["target_from_source"].as_array().unwrap();
+    assert_eq!(m.len(), 4);
+    let tx = m[0][3].as_f64().unwrap();
+    assert!((tx - 0.4889).abs() < 0.02, "x translation {tx}");
+    assert_eq!(v["converged"], true);
+    for key in ["iterations", "rmse_m", "elapsed_s"] {
+        assert!(v[key].is_number(), "{key}");
     }
 }

@@ -5,6 +5,7 @@ pub mod convert;
 pub mod demo;
 pub mod import;
 pub mod info;
+pub mod register;
 pub mod simulate;
 
 use priormap_formats::LabelScheme;

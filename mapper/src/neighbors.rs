@@ -1,0 +1,103 @@
+//! Nearest-neighbour queries over a cloud's points (a kiddo k-d tree), and the local shape
+//! around each point: covariance, normal and planarity from its k nearest neighbours.
+
+use std::num::NonZero;
+
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use rayon::prelude::*;
+
+/// A k-d tree over points (metres, in one frame).
+pub struct Neighbors {
+    tree: Option<ImmutableKdTree<f32, 3>>,
+    /// The points, in the order the tree's items refer to.
+    pub points: Vec<[f32; 3]>,
+}
+
+impl Neighbors {
+    /// Builds the tree. Points must be finite.
+    pub fn new(points: Vec<[f32; 3]>) -> Neighbors {
+        let tree = if points.is_empty() {
+            None
+        } else {
+            ImmutableKdTree::new_from_slice(&points).ok()
+        };
+        Neighbors { tree, points }
+    }
+
+    /// The nearest point to `p` and its squared distance (m²), if the tree is not empty.
+    pub fn nearest(&self, p: [f32; 3]) -> Option<(usize, f32)> {
+        let r = self
+            .tree
+            .as_ref()?
+            .query(&p)
+            .nearest_one::<SquaredEuclidean<f32>>()
+            .execute();
+        Some((r.item as usize, r.distance))
+    }
+
+    /// The `k` nearest points to `p`, nearest first: (index, squared distance m²).
+    pub fn k_nearest(&self, p: [f32; 3], k: usize) -> Vec<(usize, f32)> {
+        let (Some(k), Some(tree)) = (NonZero::new(k.min(self.points.len())), self.tree.as_ref())
+        else {
+            return Vec::new();
+        };
+        tree.query(&p)
+            .nearest_n::<SquaredEuclidean<f32>>(k)
+            .execute()
+            .into_iter()
+            .map(|r| (r.item as usize, r.distance))
+            .collect()
+    }
+}
+
+/// The local shape around a point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalShape {
+    /// Covariance of the neighbourhood, m².
+    pub covariance: Matrix3<f64>,
+    /// Unit normal (eigenvector of the smallest eigenvalue).
+    pub normal: Vector3<f64>,
+    /// Eigenvalues, smallest first, m².
+    pub eigenvalues: [f64; 3],
+}
+
+/// The shape of every point's `k` nearest neighbours (at least 3 are needed; fewer give an
+/// isotropic shape). Parallel and deterministic.
+pub fn local_shapes(nn: &Neighbors, k: usize) -> Vec<LocalShape> {
+    nn.points
+        .par_iter()
+        .map(|&p| {
+            let near = nn.k_nearest(p, k);
+            if near.len() < 3 {
+                return LocalShape {
+                    covariance: Matrix3::identity() * 1e-4,
+                    normal: Vector3::z(),
+                    eigenvalues: [1e-4; 3],
+                };
+            }
+            let pts: Vec<Vector3<f64>> = near
+                .iter()
+                .map(|&(i, _)| {
+                    let q = nn.points[i];
+                    Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64)
+                })
+                .collect();
+            let mean = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
+            let cov = pts
+                .iter()
+                .map(|q| (q - mean) * (q - mean).transpose())
+                .sum::<Matrix3<f64>>()
+                / pts.len() as f64;
+            let eig = SymmetricEigen::new(cov);
+            let mut order = [0usize, 1, 2];
+            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+            let normal = eig.eigenvectors.column(order[0]).into_owned();
+            LocalShape {
+                covariance: cov,
+                normal,
+                eigenvalues: order.map(|i| eig.eigenvalues[i].max(0.0)),
+            }
+        })
+        .collect()
+}

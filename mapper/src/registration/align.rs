@@ -1,0 +1,301 @@
+//! The Gauss–Newton loop shared by the three methods.
+
+use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix6, Point3, Translation3, Vector3, Vector6};
+use priormap_formats::PointCloud;
+use rayon::prelude::*;
+
+use super::{Method, RegistrationConfig, RegistrationResult};
+use crate::neighbors::{local_shapes, Neighbors};
+use crate::preprocess::voxel_downsample;
+
+/// A cloud made ready for registration: one [`Level`] per coarse level and the fine one.
+/// Prepare a target once to register many sources against it.
+pub struct Prepared {
+    /// Coarse levels first, the fine level last.
+    pub levels: Vec<Level>,
+}
+
+/// One resolution of a prepared cloud: downsampled, indexed, with local shapes.
+pub struct Level {
+    /// The frame origin the points are relative to, metres.
+    pub origin: [f64; 3],
+    /// Downsampled points relative to `origin`.
+    pub points: Vec<Vector3<f64>>,
+    /// The k-d tree over them.
+    pub neighbors: Neighbors,
+    /// Unit normals.
+    pub normals: Vec<Vector3<f64>>,
+    /// Plane-regularized covariances (GICP).
+    pub covariances: Vec<Matrix3<f64>>,
+}
+
+/// Downsamples `cloud` for every level and computes normals and covariances.
+pub fn prepare(cloud: &PointCloud, cfg: &RegistrationConfig) -> Prepared {
+    let mut voxels: Vec<f64> = cfg.coarse_levels.iter().map(|l| l.0).collect();
+    voxels.push(cfg.voxel_size_m);
+    Prepared {
+        levels: voxels
+            .into_iter()
+            .map(|v| prepare_level(cloud, v, cfg.neighbors))
+            .collect(),
+    }
+}
+
+fn prepare_level(cloud: &PointCloud, voxel_m: f64, neighbors: usize) -> Level {
+    let down = voxel_downsample(cloud, voxel_m);
+    let nn = Neighbors::new(down.xyz.clone());
+    let shapes = local_shapes(&nn, neighbors);
+    let covariances = shapes
+        .iter()
+        .map(|s| {
+            // GICP's plane regularization: the normal direction gets a small variance, the
+            // two in-plane directions unit variance.
+            let eig = nalgebra::SymmetricEigen::new(s.covariance);
+            let mut order = [0usize, 1, 2];
+            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
+            let v = Matrix3::from_columns(&order.map(|i| eig.eigenvectors.column(i).into_owned()));
+            v * Matrix3::from_diagonal(&Vector3::new(1e-3, 1.0, 1.0)) * v.transpose()
+        })
+        .collect();
+    Level {
+        origin: down.origin,
+        points: down
+            .xyz
+            .iter()
+            .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect(),
+        normals: shapes.iter().map(|s| s.normal).collect(),
+        covariances,
+        neighbors: nn,
+    }
+}
+
+/// Registers `source` to `target` from the initial guess `target_from_source`.
+pub fn register(
+    source: &PointCloud,
+    target: &PointCloud,
+    guess: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+) -> RegistrationResult {
+    register_prepared(&prepare(source, cfg), &prepare(target, cfg), guess, cfg)
+}
+
+#[derive(Default, Clone)]
+struct Sums {
+    h: Matrix6<f64>,
+    b: Vector6<f64>,
+    squared_m2: f64,
+    inliers: usize,
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}
+
+/// Registers prepared clouds: the coarse levels (plain least squares), then the fine one.
+pub fn register_prepared(
+    source: &Prepared,
+    target: &Prepared,
+    guess: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+) -> RegistrationResult {
+    let mut t = *guess;
+    let mut iterations = 0;
+    let levels = source.levels.len().min(target.levels.len());
+    for (k, (s, d)) in source
+        .levels
+        .iter()
+        .zip(&target.levels)
+        .enumerate()
+        .take(levels.saturating_sub(1))
+    {
+        let schedule = cfg
+            .coarse_levels
+            .get(k)
+            .map_or(&cfg.correspondence_schedule_m, |l| &l.1);
+        let r = register_level(s, d, &t, cfg, schedule, f64::INFINITY);
+        iterations += r.iterations;
+        if r.converged {
+            t = r.target_from_source;
+        }
+    }
+    let (Some(s), Some(d)) = (source.levels.last(), target.levels.last()) else {
+        return register_level(
+            &empty_level(),
+            &empty_level(),
+            guess,
+            cfg,
+            &cfg.correspondence_schedule_m,
+            cfg.huber_m,
+        );
+    };
+    let mut result = register_level(s, d, &t, cfg, &cfg.correspondence_schedule_m, cfg.huber_m);
+    result.iterations += iterations;
+    result
+}
+
+fn empty_level() -> Level {
+    Level {
+        origin: [0.0; 3],
+        points: Vec::new(),
+        neighbors: Neighbors::new(Vec::new()),
+        normals: Vec::new(),
+        covariances: Vec::new(),
+    }
+}
+
+/// One level's Gauss–Newton stages.
+fn register_level(
+    source: &Level,
+    target: &Level,
+    guess: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+    schedule: &[f64],
+    final_huber_m: f64,
+) -> RegistrationResult {
+    // Work between the clouds' own origins so the numbers stay small at UTM scale.
+    let to_rel = |t: &Isometry3<f64>| {
+        Translation3::from(-Vector3::from(target.origin))
+            * t
+            * Translation3::from(Vector3::from(source.origin))
+    };
+    let from_rel = |t: &Isometry3<f64>| {
+        Translation3::from(Vector3::from(target.origin))
+            * t
+            * Translation3::from(-Vector3::from(source.origin))
+    };
+    let mut t = to_rel(guess);
+    let mut iterations = 0;
+    let mut converged = false;
+    let mut last = Sums::default();
+    let stages = schedule.len();
+    for (stage, &max_d) in schedule.iter().enumerate() {
+        converged = false;
+        // The robust kernel tightens only in the last stage, so the coarse stages can still
+        // pull in correspondences that start far apart.
+        let huber_m = if stage + 1 == stages {
+            final_huber_m
+        } else {
+            final_huber_m.max(max_d)
+        };
+        for _ in 0..cfg.max_iterations_per_stage {
+            iterations += 1;
+            // Correspondences and the linearized error, in fixed-size chunks summed in order
+            // so the result does not depend on thread timing.
+            let sums: Vec<Sums> = source
+                .points
+                .par_chunks(1024)
+                .enumerate()
+                .map(|(c, chunk)| {
+                    accumulate(
+                        source,
+                        target,
+                        &t,
+                        cfg.method,
+                        max_d,
+                        huber_m,
+                        c * 1024,
+                        chunk,
+                    )
+                })
+                .collect();
+            let mut total = Sums::default();
+            for s in sums {
+                total.h += s.h;
+                total.b += s.b;
+                total.squared_m2 += s.squared_m2;
+                total.inliers += s.inliers;
+            }
+            last = total.clone();
+            if total.inliers < 6 {
+                break;
+            }
+            let Some(delta) = total.h.cholesky().map(|c| -c.solve(&total.b)) else {
+                break;
+            };
+            let step = Isometry3::new(
+                Vector3::new(delta[0], delta[1], delta[2]),
+                Vector3::new(delta[3], delta[4], delta[5]),
+            );
+            t = step * t;
+            if delta.fixed_rows::<3>(0).norm() < cfg.translation_tolerance_m
+                && delta.fixed_rows::<3>(3).norm() < cfg.rotation_tolerance_rad
+            {
+                converged = true;
+                break;
+            }
+        }
+    }
+    RegistrationResult {
+        target_from_source: from_rel(&t),
+        converged,
+        iterations,
+        inliers: last.inliers,
+        rmse_m: if last.inliers > 0 {
+            (last.squared_m2 / last.inliers as f64).sqrt()
+        } else {
+            f64::INFINITY
+        },
+        information: last.h,
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn accumulate(
+    source: &Level,
+    target: &Level,
+    t: &Isometry3<f64>,
+    method: Method,
+    max_d: f64,
+    huber_m: f64,
+    first: usize,
+    chunk: &[Vector3<f64>],
+) -> Sums {
+    let mut s = Sums::default();
+    let max_d2 = (max_d * max_d) as f32;
+    let rotation = t.rotation.to_rotation_matrix().into_inner();
+    for (k, p) in chunk.iter().enumerate() {
+        let q = (t * Point3::from(*p)).coords;
+        let Some((j, d2)) = target
+            .neighbors
+            .nearest([q.x as f32, q.y as f32, q.z as f32])
+        else {
+            continue;
+        };
+        if d2 > max_d2 {
+            continue;
+        }
+        let d = q - target.points[j];
+        let mut jac = Matrix3x6::zeros();
+        jac.fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&Matrix3::identity());
+        jac.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(&q)));
+        let (h, b, e) = match method {
+            Method::Icp => (jac.transpose() * jac, jac.transpose() * d, d.norm()),
+            Method::PointToPlane => {
+                let n = target.normals[j];
+                let jn = n.transpose() * jac;
+                let r = n.dot(&d);
+                (jn.transpose() * jn, jn.transpose() * r, r.abs())
+            }
+            Method::Gicp => {
+                let c = target.covariances[j]
+                    + rotation * source.covariances[first + k] * rotation.transpose();
+                let Some(omega) = c.try_inverse() else {
+                    continue;
+                };
+                (
+                    jac.transpose() * omega * jac,
+                    jac.transpose() * omega * d,
+                    d.norm(),
+                )
+            }
+        };
+        let w = if e <= huber_m { 1.0 } else { huber_m / e };
+        s.h += h * w;
+        s.b += b * w;
+        s.squared_m2 += d.norm_squared();
+        s.inliers += 1;
+    }
+    s
+}

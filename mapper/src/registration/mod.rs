@@ -1,0 +1,110 @@
+//! Pairwise registration: point-to-point ICP, point-to-plane ICP and GICP in one Gauss–Newton
+//! loop, with a Huber kernel and a shrinking correspondence distance. The result names the
+//! transform `target_from_source`; not converging is a field of the result, not an error.
+
+mod align;
+
+pub use align::{prepare, register, register_prepared, Level, Prepared};
+
+use nalgebra::{Isometry3, Matrix6};
+
+/// The error a registration minimizes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// Point-to-point distances.
+    Icp,
+    /// Distances along the target's normals.
+    PointToPlane,
+    /// Generalized ICP: Mahalanobis distances under both clouds' local covariances.
+    Gicp,
+}
+
+impl Method {
+    /// Parses `icp`, `plane` or `gicp`.
+    pub fn from_name(name: &str) -> Option<Method> {
+        Some(match name {
+            "icp" => Method::Icp,
+            "plane" => Method::PointToPlane,
+            "gicp" => Method::Gicp,
+            _ => return None,
+        })
+    }
+}
+
+/// How a registration runs. Lengths in metres, angles in radians.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RegistrationConfig {
+    /// The error to minimize.
+    pub method: Method,
+    /// Voxel size of the downsampling both clouds get first, metres.
+    pub voxel_size_m: f64,
+    /// Neighbours for normals and covariances.
+    pub neighbors: usize,
+    /// Largest correspondence distance of each stage, coarse to fine, metres.
+    pub correspondence_schedule_m: Vec<f64>,
+    /// Huber kernel width, metres (infinity: plain least squares).
+    pub huber_m: f64,
+    /// Coarse levels run first, each as (voxel size, correspondence schedule), metres: a
+    /// coarse cloud smooths the error so a far guess does not stop in a local minimum.
+    pub coarse_levels: Vec<(f64, Vec<f64>)>,
+    /// Most Gauss–Newton iterations in each stage.
+    pub max_iterations_per_stage: usize,
+    /// A stage has converged when an update moves less than this, metres.
+    pub translation_tolerance_m: f64,
+    /// … and turns less than this, radians.
+    pub rotation_tolerance_rad: f64,
+}
+
+impl Default for RegistrationConfig {
+    fn default() -> Self {
+        RegistrationConfig::for_method(Method::Gicp)
+    }
+}
+
+impl RegistrationConfig {
+    /// The defaults of each method, tuned on the real Velodyne pair: 10 cm voxels; GICP with
+    /// 10 neighbours, correspondences out to 2 m then 1 m and no robust kernel (the settings
+    /// of small_gicp's reference); the ICPs shrink to 30 cm with a 5 cm Huber kernel and take
+    /// normals from 30 neighbours. All start on 1 m voxels (correspondences 4 m, then 2 m).
+    pub fn for_method(method: Method) -> RegistrationConfig {
+        let (neighbors, schedule, huber_m, iterations) = match method {
+            Method::Gicp => (10, vec![2.0, 1.0], f64::INFINITY, 30),
+            Method::PointToPlane => (30, vec![2.0, 1.0, 0.3], 0.05, 30),
+            // Point-to-point converges linearly: more, smaller steps.
+            Method::Icp => (30, vec![2.0, 1.0, 0.3], 0.05, 100),
+        };
+        RegistrationConfig {
+            method,
+            voxel_size_m: 0.1,
+            neighbors,
+            correspondence_schedule_m: schedule,
+            huber_m,
+            coarse_levels: if method == Method::Icp {
+                vec![(1.0, vec![4.0, 2.0]), (0.4, vec![1.5, 0.8])]
+            } else {
+                vec![(1.0, vec![4.0, 2.0])]
+            },
+            max_iterations_per_stage: iterations,
+            translation_tolerance_m: 1e-4,
+            rotation_tolerance_rad: 1e-5,
+        }
+    }
+}
+
+/// What a registration found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RegistrationResult {
+    /// The transform taking source coordinates to target coordinates.
+    pub target_from_source: Isometry3<f64>,
+    /// Whether the last stage converged within its iterations.
+    pub converged: bool,
+    /// Gauss–Newton iterations over all stages.
+    pub iterations: usize,
+    /// Source points with a correspondence in the last iteration.
+    pub inliers: usize,
+    /// Root mean square distance of those correspondences, metres.
+    pub rmse_m: f64,
+    /// The 6×6 information matrix (Gauss–Newton Hessian) of the last iteration, over
+    /// (translation, rotation) about the target cloud's origin.
+    pub information: Matrix6<f64>,
+}
