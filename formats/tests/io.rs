@@ -372,3 +372,14 @@ fn ply_with_faces_and_big_endian_reads() {
     assert_eq!(c.extras[0].name, "confidence");
     assert_eq!(c.extras[0].values, vec![0.75, 0.75]);
 }
+
+#[test]
+fn a_las_extended_vlr_longer_than_the_file_is_refused_before_reserving_it() {
+    // Found by the `las` fuzz target: the las crate reserved 2^56 bytes for such a record.
+    let mut las = valid_bytes("e.las", &sample(10, [0.0; 3]));
+    let at = las.len() - 60;
+    las[235..243].copy_from_slice(&(at as u64).to_le_bytes());
+    las[243..247].copy_from_slice(&1u32.to_le_bytes());
+    las[at + 20..at + 28].copy_from_slice(&(1u64 << 56).to_le_bytes());
+    expect_error("e.las", &las, "extended VLR 0");
+}

@@ -92,6 +92,42 @@ fn check_laz_chunk_table(path: &Path, data: &[u8]) -> Result<()> {
     Ok(())
 }
 
+/// Checks that every extended VLR (LAS 1.4) fits in the file: the `las` crate reserves each
+/// record's stated length (a `u64`) before reading it.
+fn check_evlrs(path: &Path, data: &[u8]) -> Result<()> {
+    if data.len() < 247 || data[24] != 1 || data[25] < 4 {
+        return Ok(());
+    }
+    let u64_at = |at: usize| {
+        data.get(at..at + 8)
+            .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+    };
+    let (Some(start), Some(count)) = (
+        u64_at(235),
+        data.get(243..247)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]])),
+    ) else {
+        return Ok(());
+    };
+    let mut at = start;
+    for k in 0..count {
+        let here = at;
+        let bad = |m: String| FormatError::invalid(path, Location::Byte(here), m);
+        let Some(length) = usize::try_from(at).ok().and_then(|a| u64_at(a + 20)) else {
+            return Err(bad(format!(
+                "extended VLR {k} of {count} starts past the end of the file"
+            )));
+        };
+        at = at.saturating_add(60).saturating_add(length);
+        if at > data.len() as u64 {
+            return Err(bad(format!(
+                "extended VLR {k} claims {length} bytes, more than the file holds"
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Largest buffer a LAZ chunk may make the decoder reserve, bytes (beyond 64 × the file size).
 const MAX_CHUNK_BUFFER_BYTES: u64 = 16 << 20;
 
@@ -154,6 +190,7 @@ fn read_unguarded(path: &Path, data: Vec<u8>) -> Result<PointCloud> {
         ));
     }
     let snapshot_len = data.len();
+    check_evlrs(path, &data)?;
     if data.len() > 107 && data[104] & 0xc0 != 0 {
         // Bits 6 and 7 of the point format byte mark LAZ compression.
         check_laz_chunk_table(path, &data)?;
