@@ -10,7 +10,7 @@ use std::io::Write;
 use std::path::Path;
 
 use super::fields::{self, Column, HeaderMeta};
-use super::scalar::{Cursor, Scalar};
+use super::scalar::{Cursor, HeaderLines, Scalar};
 use super::{lzf, ReadOptions};
 use crate::cloud::PointCloud;
 use crate::error::{FormatError, Location, Result};
@@ -74,35 +74,14 @@ fn scalar_of(path: &Path, line: usize, ty: &str, size: &str) -> Result<Scalar> {
 }
 
 fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
-    let mut pos = 0;
-    let mut line_no = 0;
+    let mut lines = HeaderLines::new(path, data);
     let (mut names, mut sizes, mut types, mut counts) = (None, None, None, None);
     let (mut width, mut height, mut points): (Option<usize>, Option<usize>, Option<usize>) =
         (None, None, None);
     let mut meta = HeaderMeta::default();
     loop {
-        line_no += 1;
-        if pos >= data.len() {
-            return Err(FormatError::invalid(
-                path,
-                Location::Line(line_no),
-                "expected a PCD header ending in a DATA line, but the file ended",
-            ));
-        }
-        let end = data[pos..]
-            .iter()
-            .position(|&b| b == b'\n')
-            .map_or(data.len(), |e| pos + e);
-        let raw = &data[pos..end];
-        pos = (end + 1).min(data.len());
-        let Ok(text) = std::str::from_utf8(raw) else {
-            return Err(FormatError::invalid(
-                path,
-                Location::Line(line_no),
-                "expected a text header line (not UTF-8)",
-            ));
-        };
-        let text = text.trim();
+        let text = lines.next_line("a PCD header ending in a DATA line")?;
+        let line_no = lines.line_no;
         if text.is_empty() {
             continue;
         }
@@ -193,7 +172,7 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
                         ));
                     }
                 }
-                return Ok(Header { fields, points, encoding, data_offset: pos, data_line: line_no + 1, meta, file_len: data.len() });
+                return Ok(Header { fields, points, encoding, data_offset: lines.pos, data_line: line_no + 1, meta, file_len: data.len() });
             }
             other => {
                 return Err(FormatError::invalid(

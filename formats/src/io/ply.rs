@@ -9,7 +9,7 @@ use std::io::Write;
 use std::path::Path;
 
 use super::fields::{self, Column, HeaderMeta};
-use super::scalar::{Cursor, Scalar};
+use super::scalar::{Cursor, HeaderLines, Scalar};
 use super::ReadOptions;
 use crate::cloud::PointCloud;
 use crate::error::{FormatError, Location, Result};
@@ -66,35 +66,13 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
             "expected the PLY magic 'ply'",
         ));
     }
-    let mut pos = 0;
-    let mut line_no = 0;
+    let mut lines = HeaderLines::new(path, data);
     let mut encoding = None;
     let mut elements: Vec<Element> = Vec::new();
     let mut meta = HeaderMeta::default();
     loop {
-        line_no += 1;
-        if pos >= data.len() {
-            return Err(FormatError::invalid(
-                path,
-                Location::Line(line_no),
-                "expected 'end_header', but the file ended",
-            ));
-        }
-        let end = data[pos..]
-            .iter()
-            .position(|&b| b == b'\n')
-            .map_or(data.len(), |e| pos + e);
-        let raw = &data[pos..end];
-        pos = (end + 1).min(data.len());
-        let text = std::str::from_utf8(raw)
-            .map_err(|_| {
-                FormatError::invalid(
-                    path,
-                    Location::Line(line_no),
-                    "expected a text header line (not UTF-8)",
-                )
-            })?
-            .trim();
+        let text = lines.next_line("'end_header'")?;
+        let line_no = lines.line_no;
         let bad = |msg: String| FormatError::invalid(path, Location::Line(line_no), msg);
         let words: Vec<&str> = text.split_whitespace().collect();
         match words.as_slice() {
@@ -131,7 +109,7 @@ fn parse_header(path: &Path, data: &[u8]) -> Result<Header> {
             }
             ["end_header"] => {
                 let encoding = encoding.ok_or_else(|| bad("expected a format line before end_header".into()))?;
-                return Ok(Header { encoding, elements, data_offset: pos, data_line: line_no + 1, meta });
+                return Ok(Header { encoding, elements, data_offset: lines.pos, data_line: line_no + 1, meta });
             }
             _ => return Err(bad(format!("expected a PLY header line (format, comment, element, property, end_header), found {text:?}"))),
         }

@@ -151,6 +151,53 @@ impl<'a> Cursor<'a> {
     }
 }
 
+/// Reads a text header line by line, counting lines, for PCD and PLY.
+pub struct HeaderLines<'a> {
+    path: &'a Path,
+    data: &'a [u8],
+    /// Offset of the next line (after the header: where the data starts).
+    pub pos: usize,
+    /// Number of the line last returned, 1-based.
+    pub line_no: usize,
+}
+
+impl<'a> HeaderLines<'a> {
+    /// Lines of `data` from its start.
+    pub fn new(path: &'a Path, data: &'a [u8]) -> Self {
+        HeaderLines {
+            path,
+            data,
+            pos: 0,
+            line_no: 0,
+        }
+    }
+
+    /// The next line, trimmed; at the end of the file, an error saying `expected`.
+    pub fn next_line(&mut self, expected: &str) -> Result<&'a str> {
+        self.line_no += 1;
+        if self.pos >= self.data.len() {
+            return Err(FormatError::invalid(
+                self.path,
+                Location::Line(self.line_no),
+                format!("expected {expected}, but the file ended"),
+            ));
+        }
+        let end = self.data[self.pos..]
+            .iter()
+            .position(|&b| b == b'\n')
+            .map_or(self.data.len(), |e| self.pos + e);
+        let raw = &self.data[self.pos..end];
+        self.pos = (end + 1).min(self.data.len());
+        std::str::from_utf8(raw).map(str::trim).map_err(|_| {
+            FormatError::invalid(
+                self.path,
+                Location::Line(self.line_no),
+                "expected a text header line (not UTF-8)",
+            )
+        })
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
