@@ -166,6 +166,36 @@ pub struct Object {
     pub material: Material,
 }
 
+impl Object {
+    /// A vertical cylinder standing on `base` (metres).
+    pub fn cylinder(
+        base: [f64; 3],
+        radius_m: f64,
+        height_m: f64,
+        class: ClassId,
+        material: Material,
+    ) -> Object {
+        Object {
+            solid: Solid::Cylinder {
+                base,
+                radius_m,
+                height_m,
+            },
+            class,
+            material,
+        }
+    }
+
+    /// A box from `min` to `max` (metres).
+    pub fn cuboid(min: [f64; 3], max: [f64; 3], class: ClassId, material: Material) -> Object {
+        Object {
+            solid: Solid::Box { min, max },
+            class,
+            material,
+        }
+    }
+}
+
 /// A named place people walk to (annotation only).
 #[derive(Debug, Clone)]
 pub struct Destination {
@@ -427,46 +457,38 @@ impl Plan {
                 let [x, y] = at(kerb);
                 if clear(self, x, y, 1.3) {
                     if k % 2 == 0 {
-                        self.objects.push(Object {
-                            solid: Solid::Cylinder {
-                                base: [x, y, z],
-                                radius_m: 0.15,
-                                height_m: 2.6,
-                            },
-                            class: ClassId::VEGETATION,
-                            material: Material::Bark,
-                        });
-                        self.objects.push(Object {
-                            solid: Solid::Box {
-                                min: [x - 1.3, y - 1.3, z + 2.6],
-                                max: [x + 1.3, y + 1.3, z + 4.8],
-                            },
-                            class: ClassId::VEGETATION,
-                            material: Material::Foliage,
-                        });
+                        self.objects.push(Object::cylinder(
+                            [x, y, z],
+                            0.15,
+                            2.6,
+                            ClassId::VEGETATION,
+                            Material::Bark,
+                        ));
+                        self.objects.push(Object::cuboid(
+                            [x - 1.3, y - 1.3, z + 2.6],
+                            [x + 1.3, y + 1.3, z + 4.8],
+                            ClassId::VEGETATION,
+                            Material::Foliage,
+                        ));
                     } else {
-                        self.objects.push(Object {
-                            solid: Solid::Cylinder {
-                                base: [x, y, z],
-                                radius_m: 0.09,
-                                height_m: 6.0,
-                            },
-                            class: ClassId::POLE,
-                            material: Material::Metal,
-                        });
+                        self.objects.push(Object::cylinder(
+                            [x, y, z],
+                            0.09,
+                            6.0,
+                            ClassId::POLE,
+                            Material::Metal,
+                        ));
                     }
                 }
                 let [bx, by] = at(wall);
                 if k % 3 == 1 && clear(self, bx, by, 1.0) {
                     let (hx, hy) = if along_x { (0.8, 0.25) } else { (0.25, 0.8) };
-                    self.objects.push(Object {
-                        solid: Solid::Box {
-                            min: [bx - hx, by - hy, z],
-                            max: [bx + hx, by + hy, z + 0.45],
-                        },
-                        class: ClassId::STREET_FURNITURE,
-                        material: Material::Wood,
-                    });
+                    self.objects.push(Object::cuboid(
+                        [bx - hx, by - hy, z],
+                        [bx + hx, by + hy, z + 0.45],
+                        ClassId::STREET_FURNITURE,
+                        Material::Wood,
+                    ));
                 }
                 t += spacing * rng.random_range(0.8..1.2);
                 k += 1;
@@ -496,32 +518,26 @@ impl Plan {
                         ramp.y1 + 0.5,
                     )
                 };
-                self.objects.push(Object {
-                    solid: Solid::Cylinder {
-                        base: [x, y, z],
-                        radius_m: 0.06,
-                        height_m: 2.4,
-                    },
-                    class: ClassId::POLE,
-                    material: Material::Metal,
-                });
-                self.objects.push(Object {
-                    solid: Solid::Box {
-                        min: [x - 0.17, y - 0.17, z + 2.4],
-                        max: [x + 0.17, y + 0.17, z + 3.0],
-                    },
-                    class: ClassId::TRAFFIC_SIGNAL,
-                    material: Material::Metal,
-                });
+                self.objects.push(Object::cylinder(
+                    [x, y, z],
+                    0.06,
+                    2.4,
+                    ClassId::POLE,
+                    Material::Metal,
+                ));
+                self.objects.push(Object::cuboid(
+                    [x - 0.17, y - 0.17, z + 2.4],
+                    [x + 0.17, y + 0.17, z + 3.0],
+                    ClassId::TRAFFIC_SIGNAL,
+                    Material::Metal,
+                ));
                 if i == 0 {
-                    self.objects.push(Object {
-                        solid: Solid::Box {
-                            min: [x - 0.3, y - 0.03, z + 3.05],
-                            max: [x + 0.3, y + 0.03, z + 3.65],
-                        },
-                        class: ClassId::TRAFFIC_SIGN,
-                        material: Material::Metal,
-                    });
+                    self.objects.push(Object::cuboid(
+                        [x - 0.3, y - 0.03, z + 3.05],
+                        [x + 0.3, y + 0.03, z + 3.65],
+                        ClassId::TRAFFIC_SIGN,
+                        Material::Metal,
+                    ));
                 }
             }
         }

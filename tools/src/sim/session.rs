@@ -32,7 +32,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use super::camera::{body_from_camera, render, Intrinsics, Rendering};
-use super::layout::{Material, Object, Solid};
+use super::layout::{Material, Object};
 use super::lidar::{crossing_loop, EPOCH_NS};
 use super::mesh::TriMesh;
 use super::scene::Scene;
@@ -157,29 +157,25 @@ pub fn occluders(scene: &Scene, cfg: &SessionConfig, t_s: f64) -> TriMesh {
         } else {
             (sx * c, sy * along)
         };
-        mesh.object(&Object {
-            solid: Solid::Cylinder {
-                base: [x, y, z],
-                radius_m: 0.25,
-                height_m: 1.7,
-            },
-            class: ClassId::PERSON,
-            material: Material::Cloth,
-        });
+        mesh.object(&Object::cylinder(
+            [x, y, z],
+            0.25,
+            1.7,
+            ClassId::PERSON,
+            Material::Cloth,
+        ));
     }
     let lane = scene.params.road_width_m / (2 * scene.params.lanes_per_direction) as f64;
     for k in 0..cfg.cars {
         let dir = if k % 2 == 0 { 1.0 } else { -1.0 };
         let y = -dir * (hw - lane * 0.5);
         let x = ((t_s * 8.0 + 37.0 * k as f64) % (2.0 * e + 20.0) - e - 10.0) * dir;
-        mesh.object(&Object {
-            solid: Solid::Box {
-                min: [x - 2.2, y - 0.9, 0.15],
-                max: [x + 2.2, y + 0.9, 1.55],
-            },
-            class: ClassId::CAR,
-            material: Material::CarPaint,
-        });
+        mesh.object(&Object::cuboid(
+            [x - 2.2, y - 0.9, 0.15],
+            [x + 2.2, y + 0.9, 1.55],
+            ClassId::CAR,
+            Material::CarPaint,
+        ));
     }
     mesh
 }
@@ -451,9 +447,20 @@ pub fn record_session(
 
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0xabcd_ef01);
         let imu_samples = (cfg.duration_s * IMU_HZ).floor() as usize;
-        let mut imu = imu_stream(scene, &walk, imu_samples, &mut rng);
-        let mut gps = gps_stream(scene, &walk, cfg.duration_s, &mut rng);
-        let (mut imu_next, mut gps_next) = (0, 0);
+        // IMU and GPS messages, encoded once and merged in time order, go out between frames.
+        let imu = imu_stream(scene, &walk, imu_samples, &mut rng);
+        let gps = gps_stream(scene, &walk, cfg.duration_s, &mut rng);
+        let gps_count = gps.len();
+        let mut side: Vec<(i64, &str, Vec<u8>)> = imu
+            .iter()
+            .map(|m| (m.header.stamp_ns, "/camera/camera/imu", m.encode()))
+            .chain(
+                gps.iter()
+                    .map(|m| (m.header.stamp_ns, "/gps/fix", m.encode())),
+            )
+            .collect();
+        side.sort_by_key(|m| m.0);
+        let mut side_next = 0;
         let info = camera_info(&k);
         let batch = 8;
         let mut done = 0;
@@ -463,21 +470,10 @@ pub fn record_session(
                 .map(|i| render_frame(scene, cfg, &walk, &k, i))
                 .collect();
             for f in rendered {
-                while imu_next < imu.len() && imu[imu_next].header.stamp_ns <= f.stamp_ns {
-                    let m = &imu[imu_next];
-                    put(
-                        &mut w,
-                        &mut ch,
-                        "/camera/camera/imu",
-                        m.header.stamp_ns,
-                        &m.encode(),
-                    )?;
-                    imu_next += 1;
-                }
-                while gps_next < gps.len() && gps[gps_next].header.stamp_ns <= f.stamp_ns {
-                    let m = &gps[gps_next];
-                    put(&mut w, &mut ch, "/gps/fix", m.header.stamp_ns, &m.encode())?;
-                    gps_next += 1;
+                while side_next < side.len() && side[side_next].0 <= f.stamp_ns {
+                    let (stamp_ns, topic, bytes) = &side[side_next];
+                    put(&mut w, &mut ch, topic, *stamp_ns, bytes)?;
+                    side_next += 1;
                 }
                 let header = |frame: &str| Header {
                     stamp_ns: f.stamp_ns,
@@ -544,24 +540,15 @@ pub fn record_session(
                 on_frame(done, frames);
             }
         }
-        for m in imu.drain(imu_next..) {
-            put(
-                &mut w,
-                &mut ch,
-                "/camera/camera/imu",
-                m.header.stamp_ns,
-                &m.encode(),
-            )?;
-        }
-        for m in gps.drain(gps_next..) {
-            put(&mut w, &mut ch, "/gps/fix", m.header.stamp_ns, &m.encode())?;
+        for (stamp_ns, topic, bytes) in &side[side_next..] {
+            put(&mut w, &mut ch, topic, *stamp_ns, bytes)?;
         }
         w.finish()?;
         drop(w);
         Ok(SessionSummary {
             frames,
             imu: imu_samples,
-            gps: (cfg.duration_s.floor() as usize) + 1,
+            gps: gps_count,
             duration_s: cfg.duration_s,
         })
     })();
