@@ -49,6 +49,28 @@ pub fn to_map_frame(cloud: &mut PointCloud, crs: Crs, georef: &Georef) {
     cloud.crs = None;
 }
 
+/// An initial `map_from_sensor` from a GPS fix and a compass heading (degrees clockwise from
+/// north, the sensor's +x axis): the fix's ENU position in the map frame, yaw from the
+/// heading, level. A guess for [`crate::registration::register`] when no better one exists.
+///
+/// ```
+/// use priormap_formats::georef::{Georef, Wgs84};
+/// use priormap_mapper::georeference::guess_from_gps;
+/// let origin = Wgs84 { lat_deg: 48.0, lon_deg: 11.0, height_m: 500.0 };
+/// let georef = Georef { origin };
+/// let east = guess_from_gps(&georef, &origin, 90.0);
+/// // Heading east is yaw 0 (the map's +x axis is east).
+/// assert!(east.rotation.angle() < 1e-9 && east.translation.vector.norm() < 1e-6);
+/// ```
+pub fn guess_from_gps(georef: &Georef, fix: &Wgs84, heading_deg: f64) -> nalgebra::Isometry3<f64> {
+    let enu = georef.to_enu(*fix);
+    let yaw_rad = (90.0 - heading_deg).to_radians();
+    nalgebra::Isometry3::new(
+        nalgebra::Vector3::from(enu),
+        nalgebra::Vector3::z() * yaw_rad,
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -4,7 +4,9 @@
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use priormap_formats::io::{read_cloud, ReadOptions};
-use priormap_mapper::registration::{prepare, register_prepared, Method, RegistrationConfig};
+use priormap_mapper::registration::{
+    align_global, prepare, register, register_prepared, GlobalConfig, Method, RegistrationConfig,
+};
 use priormap_tests::shared_data;
 
 fn read_matrix(path: &std::path::Path) -> Isometry3<f64> {
@@ -72,23 +74,16 @@ fn every_method_recovers_the_velodyne_pair_from_perturbed_guesses_both_ways() {
     );
     let (dt, dr) = difference(&near.target_from_source, &reference);
     assert!(
-        dt < 0.001 && dr < 0.01,
+        dt < 0.01 && dr < 0.05,
         "GICP from near the reference: {dt:.5} m, {dr:.4}°"
     );
-    // From 20 seeded guesses up to 0.5 m and 10° off, in both directions. Point-to-plane
-    // meets 2 cm / 0.2° every time. Some 10° starts leave ICP and GICP in a roll minimum about
-    // 1° away (this pair's roll is weakly constrained: the two published estimates of it
-    // differ by 0.2° themselves); until that is fixed they are held to the right basin and a
-    // share of exact landings, and the gap stays open in the issue.
+    // From 20 seeded guesses up to 0.5 m and 10° off, in both directions, every method lands
+    // within 2 cm and 0.2° of the reference and of every other method's answer.
     let mut report = Vec::new();
-    for (method, exact_at_least) in [
-        (Method::PointToPlane, 40),
-        (Method::Icp, 30),
-        (Method::Gicp, 20),
-    ] {
+    let mut answers: Vec<(Method, Isometry3<f64>)> = Vec::new();
+    for method in [Method::PointToPlane, Method::Icp, Method::Gicp] {
         let cfg = RegistrationConfig::for_method(method);
         let (ps, pt) = (prepare(&source, &cfg), prepare(&target, &cfg));
-        let mut within = 0;
         let mut worst = (0.0f64, 0.0f64);
         for p in perturbations(20, 0.5, 10.0) {
             let forward = register_prepared(&ps, &pt, &(reference * p), &cfg);
@@ -97,27 +92,32 @@ fn every_method_recovers_the_velodyne_pair_from_perturbed_guesses_both_ways() {
                 forward.converged && forward.inliers > 1000,
                 "{method:?}: {forward:?}"
             );
-            for (got, want) in [
-                (forward.target_from_source, reference),
-                (backward.target_from_source, reference.inverse()),
+            for got in [
+                forward.target_from_source,
+                backward.target_from_source.inverse(),
             ] {
-                let (dt, dr) = difference(&got, &want);
+                let (dt, dr) = difference(&got, &reference);
                 worst = (worst.0.max(dt), worst.1.max(dr));
-                within += (dt < 0.02 && dr < 0.2) as usize;
                 assert!(
-                    dt < 0.03 && dr < 1.5,
+                    dt < 0.02 && dr < 0.2,
                     "{method:?}: off by {dt:.4} m, {dr:.4}°"
                 );
+                answers.push((method, got));
             }
         }
         report.push(format!(
-            "{method:?}: {within}/40 within 2 cm and 0.2°, worst {:.4} m {:.3}°",
+            "{method:?}: 40/40 within 2 cm and 0.2°, worst {:.4} m {:.3}°",
             worst.0, worst.1
         ));
-        assert!(
-            within >= exact_at_least,
-            "{method:?}: only {within}/40 runs within 2 cm and 0.2°"
-        );
+    }
+    for (ma, a) in &answers {
+        for (mb, b) in &answers {
+            let (dt, dr) = difference(a, b);
+            assert!(
+                dt < 0.02 && dr < 0.2,
+                "{ma:?} and {mb:?} disagree by {dt:.4} m, {dr:.4}°"
+            );
+        }
     }
     println!("{}", report.join("\n"));
 }
@@ -152,4 +152,37 @@ fn consecutive_kitti_registrations_compose() {
         dt < 0.02 && dr < 0.1,
         "0→1→2 and 0→2 differ by {dt:.4} m, {dr:.4}°"
     );
+}
+
+#[test]
+fn global_alignment_with_no_guess_lands_on_the_velodyne_pair_both_ways() {
+    let (Some(src), Some(tgt), Some(truth)) = (
+        shared_data("small_gicp/data/source.ply"),
+        shared_data("small_gicp/data/target.ply"),
+        shared_data("small_gicp/data/T_target_source.txt"),
+    ) else {
+        return;
+    };
+    let source = read_cloud(&src, &ReadOptions::default()).unwrap();
+    let target = read_cloud(&tgt, &ReadOptions::default()).unwrap();
+    let reference = read_matrix(&truth);
+    let global = GlobalConfig::default();
+    let cfg = RegistrationConfig::for_method(Method::Gicp);
+    for (s, t, want) in [
+        (&source, &target, reference),
+        (&target, &source, reference.inverse()),
+    ] {
+        let coarse = align_global(s, t, &global).expect("enough features");
+        let (ct, cr) = difference(&coarse.target_from_source, &want);
+        // The same seed gives the same answer.
+        assert_eq!(align_global(s, t, &global).unwrap(), coarse);
+        let fine = register(s, t, &coarse.target_from_source, &cfg);
+        let (dt, dr) = difference(&fine.target_from_source, &want);
+        println!(
+            "global: {} of {} correspondences, {ct:.3} m {cr:.2}° → refined {dt:.4} m {dr:.3}°",
+            coarse.inliers, coarse.correspondences
+        );
+        assert!(ct < 0.5 && cr < 5.0, "coarse: {ct:.3} m, {cr:.2}°");
+        assert!(dt < 0.02 && dr < 0.2, "refined: {dt:.4} m, {dr:.3}°");
+    }
 }

@@ -113,7 +113,11 @@ pub fn register_prepared(
             .coarse_levels
             .get(k)
             .map_or(&cfg.correspondence_schedule_m, |l| &l.1);
-        let r = register_level(s, d, &t, cfg, schedule, f64::INFINITY);
+        let coarse = RegistrationConfig {
+            method: cfg.coarse_method,
+            ..cfg.clone()
+        };
+        let r = register_level(s, d, &t, &coarse, schedule, f64::INFINITY);
         iterations += r.iterations;
         if r.converged {
             t = r.target_from_source;
@@ -181,31 +185,21 @@ fn register_level(
         for _ in 0..cfg.max_iterations_per_stage {
             iterations += 1;
             // Correspondences and the linearized error, in fixed-size chunks summed in order
-            // so the result does not depend on thread timing.
-            let sums: Vec<Sums> = source
-                .points
-                .par_chunks(1024)
-                .enumerate()
-                .map(|(c, chunk)| {
-                    accumulate(
-                        source,
-                        target,
-                        &t,
-                        cfg.method,
-                        max_d,
-                        huber_m,
-                        c * 1024,
-                        chunk,
-                    )
-                })
-                .collect();
-            let mut total = Sums::default();
-            for s in sums {
-                total.h += s.h;
-                total.b += s.b;
-                total.squared_m2 += s.squared_m2;
-                total.inliers += s.inliers;
-            }
+            // so the result does not depend on thread timing. The symmetric objective adds
+            // each target point's nearest source point, so both directions share one minimum.
+            let pass = Pass {
+                t: &t,
+                rotation: t.rotation.to_rotation_matrix().into_inner(),
+                method: cfg.method,
+                max_d2: (max_d * max_d) as f32,
+                huber_m,
+            };
+            let forward = accumulate_forward(source, target, &pass);
+            let total = if cfg.symmetric {
+                forward.add(&accumulate_backward(source, target, &pass))
+            } else {
+                forward
+            };
             last = total.clone();
             if total.inliers < 6 {
                 break;
@@ -240,62 +234,128 @@ fn register_level(
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn accumulate(
+/// The state of one Gauss–Newton iteration.
+struct Pass<'a> {
+    t: &'a Isometry3<f64>,
+    rotation: Matrix3<f64>,
+    method: Method,
+    max_d2: f32,
+    huber_m: f64,
+}
+
+impl Sums {
+    fn add(mut self, o: &Sums) -> Sums {
+        self.h += o.h;
+        self.b += o.b;
+        self.squared_m2 += o.squared_m2;
+        self.inliers += o.inliers;
+        self
+    }
+}
+
+const CHUNK: usize = 1024;
+
+/// Each source point with its nearest target point.
+fn accumulate_forward(source: &Level, target: &Level, pass: &Pass) -> Sums {
+    let sums: Vec<Sums> = source
+        .points
+        .par_chunks(CHUNK)
+        .enumerate()
+        .map(|(c, chunk)| {
+            let mut s = Sums::default();
+            for (k, p) in chunk.iter().enumerate() {
+                let q = pass.t * Point3::from(*p);
+                if let Some((j, d2)) = target.neighbors.nearest(to_f32(&q.coords)) {
+                    if d2 <= pass.max_d2 {
+                        linearize(&mut s, pass, source, target, c * CHUNK + k, j, &q.coords);
+                    }
+                }
+            }
+            s
+        })
+        .collect();
+    sums.iter().fold(Sums::default(), Sums::add)
+}
+
+/// Each target point with its nearest (transformed) source point.
+fn accumulate_backward(source: &Level, target: &Level, pass: &Pass) -> Sums {
+    let inverse = pass.t.inverse();
+    let sums: Vec<Sums> = target
+        .points
+        .par_chunks(CHUNK)
+        .enumerate()
+        .map(|(c, chunk)| {
+            let mut s = Sums::default();
+            for (k, q) in chunk.iter().enumerate() {
+                let p = inverse * Point3::from(*q);
+                if let Some((i, d2)) = source.neighbors.nearest(to_f32(&p.coords)) {
+                    if d2 <= pass.max_d2 {
+                        let moved = pass.t * Point3::from(source.points[i]);
+                        linearize(
+                            &mut s,
+                            pass,
+                            source,
+                            target,
+                            i,
+                            c * CHUNK + k,
+                            &moved.coords,
+                        );
+                    }
+                }
+            }
+            s
+        })
+        .collect();
+    sums.iter().fold(Sums::default(), Sums::add)
+}
+
+fn to_f32(v: &Vector3<f64>) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+/// Adds the pair (source point `i`, moved to `q`; target point `j`) to the normal equations.
+fn linearize(
+    s: &mut Sums,
+    pass: &Pass,
     source: &Level,
     target: &Level,
-    t: &Isometry3<f64>,
-    method: Method,
-    max_d: f64,
-    huber_m: f64,
-    first: usize,
-    chunk: &[Vector3<f64>],
-) -> Sums {
-    let mut s = Sums::default();
-    let max_d2 = (max_d * max_d) as f32;
-    let rotation = t.rotation.to_rotation_matrix().into_inner();
-    for (k, p) in chunk.iter().enumerate() {
-        let q = (t * Point3::from(*p)).coords;
-        let Some((j, d2)) = target
-            .neighbors
-            .nearest([q.x as f32, q.y as f32, q.z as f32])
-        else {
-            continue;
-        };
-        if d2 > max_d2 {
-            continue;
+    i: usize,
+    j: usize,
+    q: &Vector3<f64>,
+) {
+    let d = q - target.points[j];
+    let mut jac = Matrix3x6::zeros();
+    jac.fixed_view_mut::<3, 3>(0, 0)
+        .copy_from(&Matrix3::identity());
+    jac.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(q)));
+    let (h, b, e) = match pass.method {
+        Method::Icp => (jac.transpose() * jac, jac.transpose() * d, d.norm()),
+        Method::PointToPlane => {
+            let n = target.normals[j];
+            let jn = n.transpose() * jac;
+            let r = n.dot(&d);
+            (jn.transpose() * jn, jn.transpose() * r, r.abs())
         }
-        let d = q - target.points[j];
-        let mut jac = Matrix3x6::zeros();
-        jac.fixed_view_mut::<3, 3>(0, 0)
-            .copy_from(&Matrix3::identity());
-        jac.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(&q)));
-        let (h, b, e) = match method {
-            Method::Icp => (jac.transpose() * jac, jac.transpose() * d, d.norm()),
-            Method::PointToPlane => {
-                let n = target.normals[j];
-                let jn = n.transpose() * jac;
-                let r = n.dot(&d);
-                (jn.transpose() * jn, jn.transpose() * r, r.abs())
-            }
-            Method::Gicp => {
-                let c = target.covariances[j]
-                    + rotation * source.covariances[first + k] * rotation.transpose();
-                let Some(omega) = c.try_inverse() else {
-                    continue;
-                };
-                (
-                    jac.transpose() * omega * jac,
-                    jac.transpose() * omega * d,
-                    d.norm(),
-                )
-            }
-        };
-        let w = if e <= huber_m { 1.0 } else { huber_m / e };
-        s.h += h * w;
-        s.b += b * w;
-        s.squared_m2 += d.norm_squared();
-        s.inliers += 1;
-    }
-    s
+        Method::Gicp => {
+            let c = target.covariances[j]
+                + pass.rotation * source.covariances[i] * pass.rotation.transpose();
+            let Some(omega) = c.try_inverse() else {
+                return;
+            };
+            (
+                jac.transpose() * omega * jac,
+                jac.transpose() * omega * d,
+                d.norm(),
+            )
+        }
+    };
+    let w = if e <= pass.huber_m {
+        1.0
+    } else {
+        pass.huber_m / e
+    };
+    s.h += h * w;
+    s.b += b * w;
+    s.squared_m2 += d.norm_squared();
+    s.inliers += 1;
 }

@@ -3,8 +3,12 @@
 //! transform `target_from_source`; not converging is a field of the result, not an error.
 
 mod align;
+mod global;
 
 pub use align::{prepare, register, register_prepared, Level, Prepared};
+pub use global::{
+    align_features, align_global, features, kabsch, Features, GlobalConfig, GlobalResult, FPFH_DIM,
+};
 
 use nalgebra::{Isometry3, Matrix6};
 
@@ -47,6 +51,13 @@ pub struct RegistrationConfig {
     /// Coarse levels run first, each as (voxel size, correspondence schedule), metres: a
     /// coarse cloud smooths the error so a far guess does not stop in a local minimum.
     pub coarse_levels: Vec<(f64, Vec<f64>)>,
+    /// The error the coarse levels minimize (point-to-plane by default: on coarse voxels it
+    /// has the widest basin of the three).
+    pub coarse_method: Method,
+    /// Whether each iteration also pairs every target point with its nearest source point, so
+    /// registering A to B and B to A minimize the same error (on by default: one-way errors
+    /// can have their minima a degree apart on scans of unequal coverage).
+    pub symmetric: bool,
     /// Most Gauss–Newton iterations in each stage.
     pub max_iterations_per_stage: usize,
     /// A stage has converged when an update moves less than this, metres.
@@ -62,16 +73,17 @@ impl Default for RegistrationConfig {
 }
 
 impl RegistrationConfig {
-    /// The defaults of each method, tuned on the real Velodyne pair: 10 cm voxels; GICP with
-    /// 10 neighbours, correspondences out to 2 m then 1 m and no robust kernel (the settings
-    /// of small_gicp's reference); the ICPs shrink to 30 cm with a 5 cm Huber kernel and take
-    /// normals from 30 neighbours. All start on 1 m voxels (correspondences 4 m, then 2 m).
+    /// The defaults of each method, tuned on the real Velodyne pair: 10 cm voxels and 10
+    /// neighbours; GICP with correspondences out to 2 m then 1 m and no robust kernel (the
+    /// settings of small_gicp's reference); the ICPs shrink to 30 cm with a 2 cm Huber kernel.
+    /// All start with point-to-plane on 1 m voxels (correspondences 4 m, then 2 m); ICP also
+    /// on 40 cm voxels. The error is symmetric (both clouds' nearest neighbours).
     pub fn for_method(method: Method) -> RegistrationConfig {
         let (neighbors, schedule, huber_m, iterations) = match method {
             Method::Gicp => (10, vec![2.0, 1.0], f64::INFINITY, 30),
-            Method::PointToPlane => (30, vec![2.0, 1.0, 0.3], 0.05, 30),
+            Method::PointToPlane => (10, vec![2.0, 1.0, 0.3], 0.02, 30),
             // Point-to-point converges linearly: more, smaller steps.
-            Method::Icp => (30, vec![2.0, 1.0, 0.3], 0.05, 100),
+            Method::Icp => (10, vec![2.0, 1.0, 0.3], 0.02, 100),
         };
         RegistrationConfig {
             method,
@@ -84,6 +96,8 @@ impl RegistrationConfig {
             } else {
                 vec![(1.0, vec![4.0, 2.0])]
             },
+            coarse_method: Method::PointToPlane,
+            symmetric: true,
             max_iterations_per_stage: iterations,
             translation_tolerance_m: 1e-4,
             rotation_tolerance_rad: 1e-5,

@@ -7,7 +7,9 @@ use anyhow::{bail, Context, Result};
 use nalgebra::{Isometry3, Matrix4, Translation3, UnitQuaternion, Vector3};
 use priormap_formats::io::{read_cloud, ReadOptions};
 use priormap_formats::transform::{from_rows, to_rows};
-use priormap_mapper::registration::{prepare, register_prepared, Method, RegistrationConfig};
+use priormap_mapper::registration::{
+    align_global, prepare, register_prepared, GlobalConfig, Method, RegistrationConfig,
+};
 use serde_json::json;
 
 /// Arguments of `priormap register`.
@@ -21,6 +23,9 @@ pub struct Args {
     /// a file holding a row-major 4×4 matrix.
     #[arg(long, allow_hyphen_values = true)]
     pub guess: Option<String>,
+    /// Find the initial guess by global alignment (FPFH features and RANSAC) instead.
+    #[arg(long, conflicts_with = "guess")]
+    pub global: bool,
     /// The error to minimize: icp (point-to-point), plane (point-to-plane) or gicp.
     #[arg(long, default_value = "gicp")]
     pub method: String,
@@ -94,6 +99,13 @@ pub fn run(args: Args) -> Result<()> {
         cfg.voxel_size_m = v;
     }
     let t = Instant::now();
+    let guess = if args.global {
+        align_global(&source, &target, &GlobalConfig::default())
+            .context("global alignment found fewer than three feature correspondences")?
+            .target_from_source
+    } else {
+        guess
+    };
     let (ps, pt) = (prepare(&source, &cfg), prepare(&target, &cfg));
     let r = register_prepared(&ps, &pt, &guess, &cfg);
     let elapsed_s = t.elapsed().as_secs_f64();
