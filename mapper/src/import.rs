@@ -14,11 +14,11 @@ use std::path::Path;
 
 use priormap_formats::crs::Crs;
 use priormap_formats::georef::{Georef, Wgs84};
-use priormap_formats::map::{Map, MapWriter};
+use priormap_formats::map::Map;
 use priormap_formats::{FormatError, LabelScheme, PointCloud};
 
 use crate::georeference::{center_wgs84, to_map_frame};
-use crate::tiling::split_into_tiles;
+use crate::tiling::write_map;
 
 /// How clouds are imported.
 #[derive(Debug, Clone)]
@@ -135,14 +135,14 @@ pub fn import_clouds(
     }
 
     // Tiles, written as one new generation.
-    let tiles = split_into_tiles(&merged, options.tile_size_m);
-    let mut writer = MapWriter::create(dir, &options.name, georef, options.tile_size_m)?;
-    let total = tiles.len();
-    for (done, tile) in tiles.iter().enumerate() {
-        writer.put_tile(tile)?;
-        on_tile(done + 1, total);
-    }
-    let map = writer.commit()?;
+    let (map, total) = write_map(
+        dir,
+        &merged,
+        &options.name,
+        georef,
+        options.tile_size_m,
+        on_tile,
+    )?;
     let summary = ImportSummary {
         points: merged.len() as u64,
         dynamic_points_dropped: dropped,

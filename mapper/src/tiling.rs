@@ -2,8 +2,31 @@
 
 use std::collections::BTreeMap;
 
-use priormap_formats::map::{Tile, TileId};
-use priormap_formats::PointCloud;
+use std::path::Path;
+
+use priormap_formats::georef::Georef;
+use priormap_formats::map::{Map, MapWriter, Tile, TileId};
+use priormap_formats::{FormatError, PointCloud};
+
+/// Writes `cloud` (map frame) as a new map generation at `dir`, replacing an existing map
+/// there atomically; `on_tile(done, total)` reports progress. Returns the map and its tile
+/// count.
+pub fn write_map(
+    dir: &Path,
+    cloud: &PointCloud,
+    name: &str,
+    georef: Option<Georef>,
+    tile_size_m: f64,
+    on_tile: &mut dyn FnMut(usize, usize),
+) -> Result<(Map, usize), FormatError> {
+    let tiles = split_into_tiles(cloud, tile_size_m);
+    let mut writer = MapWriter::create(dir, name, georef, tile_size_m)?;
+    for (done, tile) in tiles.iter().enumerate() {
+        writer.put_tile(tile)?;
+        on_tile(done + 1, tiles.len());
+    }
+    Ok((writer.commit()?, tiles.len()))
+}
 
 /// Splits `cloud` (positions in the map frame, metres) into tiles of `tile_size_m`, sorted by
 /// tile id. Each tile's origin is its south-west corner at the cloud's origin height, so the

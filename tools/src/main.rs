@@ -26,6 +26,8 @@ enum Command {
     Import(cmd::import::Args),
     /// Register one cloud to another (ICP, point-to-plane or GICP).
     Register(cmd::register::Args),
+    /// Build a map from a hand-held LiDAR walk: odometry, loop closures, pose graph, tiles.
+    Build(cmd::build::Args),
     /// Measure speeds (reading each cloud format).
     Bench(cmd::bench::Args),
     /// Simulate an intersection, a LiDAR mapping walk, or a wearable session, with truth.
@@ -42,6 +44,7 @@ fn main() {
         Command::Convert(a) => cmd::convert::run(a),
         Command::Import(a) => cmd::import::run(a),
         Command::Register(a) => cmd::register::run(a),
+        Command::Build(a) => cmd::build::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Simulate(c) => cmd::simulate::run(c),
     };

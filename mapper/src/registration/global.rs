@@ -216,6 +216,8 @@ pub fn align_features(
     const BLOCK: usize = 4096;
     let blocks = cfg.max_hypotheses.div_ceil(BLOCK);
     let inlier_d2 = cfg.inlier_distance_m * cfg.inlier_distance_m;
+    // Hypotheses are scored on at most about 2,000 correspondences (an even stride).
+    let stride = pairs.len().div_ceil(2000).max(1);
     let best = (0..blocks)
         .into_par_iter()
         .map(|b| {
@@ -233,7 +235,7 @@ pub fn align_features(
                 let Some(t) = kabsch(k.iter().map(|&i| (src[i], dst[i]))) else {
                     continue;
                 };
-                let n = count_inliers(&src, &dst, &t, inlier_d2);
+                let n = count_inliers(&src, &dst, &t, inlier_d2, stride);
                 if n > best.0 {
                     best = (n, best.1, Some(t));
                 }
@@ -306,9 +308,16 @@ fn edges_agree(
     })
 }
 
-fn count_inliers(src: &[Vector3<f64>], dst: &[Vector3<f64>], t: &Isometry3<f64>, d2: f64) -> usize {
+fn count_inliers(
+    src: &[Vector3<f64>],
+    dst: &[Vector3<f64>],
+    t: &Isometry3<f64>,
+    d2: f64,
+    stride: usize,
+) -> usize {
     src.iter()
         .zip(dst)
+        .step_by(stride)
         .filter(|(s, d)| (t * Point3::from(**s)).coords.metric_distance(d).powi(2) <= d2)
         .count()
 }

@@ -1,6 +1,7 @@
 //! One module per subcommand: parse, call the libraries, print.
 
 pub mod bench;
+pub mod build;
 pub mod convert;
 pub mod demo;
 pub mod import;

@@ -1,0 +1,343 @@
+//! A map from a hand-held LiDAR walk, in two passes over the scans so memory grows with the
+//! map's area, not with the number of scans:
+//!
+//! 1. odometry: each scan, motion-compensated, registered to the local map
+//!    ([`crate::odometry`]); keyframes kept where no keyframe is near yet; each keyframe-worthy
+//!    scan that revisits a place seen long before is registered to that place's keyframe
+//!    (GICP), a loop closure;
+//! 2. the pose graph of odometry and loop-closure edges is optimized ([`crate::pose_graph`]);
+//! 3. merge: every scan is read again, deskewed with the optimized motion, moved by its
+//!    optimized pose and averaged into a voxel grid (centroid, mean intensity, majority class),
+//!    ready to be written as map format v1 tiles ([`crate::tiling::write_map`]).
+
+use std::collections::HashMap;
+
+use nalgebra::{Isometry3, Point3, Vector3};
+use priormap_formats::cloud::Labels;
+use priormap_formats::trajectory::StampedPose;
+use priormap_formats::{ClassId, FormatError, LabelScheme, PointCloud};
+
+use crate::odometry::{deskew, Odometry, OdometryConfig};
+use crate::pose_graph::{isotropic_information, optimize, Edge};
+use crate::registration::{prepare, register_prepared, Method, Prepared, RegistrationConfig};
+
+/// How a map is built. Lengths in metres.
+#[derive(Debug, Clone)]
+pub struct BuildConfig {
+    /// The odometry.
+    pub odometry: OdometryConfig,
+    /// Voxel size of the merged map, metres.
+    pub map_voxel_size_m: f64,
+    /// A scan becomes a keyframe when no keyframe lies within this distance, metres.
+    pub keyframe_spacing_m: f64,
+    /// Revisits are searched among keyframes within this distance, metres.
+    pub loop_radius_m: f64,
+    /// … that were left at least this far back along the walk, metres.
+    pub loop_min_travel_m: f64,
+    /// A loop closure is accepted with at most this RMSE, metres …
+    pub loop_max_rmse_m: f64,
+    /// … and at least this share of the scan's points matched.
+    pub loop_min_overlap: f64,
+    /// The registration of loop closures.
+    pub loop_registration: RegistrationConfig,
+    /// Odometry edge uncertainty per axis: translation m, rotation rad.
+    pub odometry_sigma: (f64, f64),
+    /// Loop-closure edge uncertainty per axis: translation m, rotation rad.
+    pub loop_sigma: (f64, f64),
+}
+
+impl Default for BuildConfig {
+    /// Odometry defaults; 5 cm map voxels; keyframes every 3 m; loops within 8 m after 20 m
+    /// of walking, accepted at RMSE ≤ 15 cm and ≥ 50% overlap (GICP on 20 cm voxels);
+    /// odometry edges 2 cm / 0.1°, loop edges 1 cm / 0.05°.
+    fn default() -> Self {
+        let mut loop_registration = RegistrationConfig::for_method(Method::Gicp);
+        loop_registration.voxel_size_m = 0.2;
+        loop_registration.symmetric = false;
+        BuildConfig {
+            odometry: OdometryConfig::default(),
+            map_voxel_size_m: 0.05,
+            keyframe_spacing_m: 3.0,
+            loop_radius_m: 8.0,
+            loop_min_travel_m: 20.0,
+            loop_max_rmse_m: 0.15,
+            loop_min_overlap: 0.5,
+            loop_registration,
+            odometry_sigma: (0.02, 0.1f64.to_radians()),
+            loop_sigma: (0.01, 0.05f64.to_radians()),
+        }
+    }
+}
+
+/// What a build did.
+#[derive(Debug, Clone)]
+pub struct BuildSummary {
+    /// The optimized `map_from_sensor` of every scan, at its reference stamp.
+    pub poses: Vec<StampedPose>,
+    /// The same before optimization (odometry alone).
+    pub odometry_poses: Vec<StampedPose>,
+    /// Keyframes kept.
+    pub keyframes: usize,
+    /// Loop closures accepted.
+    pub loop_closures: usize,
+    /// Seconds spent on odometry and loop closure, optimization, and merging.
+    pub seconds: [f64; 3],
+}
+
+/// Progress of a build: stage name, done, total.
+pub type Progress<'a> = &'a mut dyn FnMut(&str, usize, usize);
+
+/// Reads scan `i` of `count`.
+pub type ReadScan<'a> = &'a (dyn Fn(usize) -> Result<PointCloud, FormatError> + Sync);
+
+struct Keyframe {
+    node: usize,
+    travelled_m: f64,
+    cloud: Prepared,
+}
+
+/// Builds the merged map cloud (map frame) from `count` scans read by `read` (each in its
+/// sensor frame, with per-point `stamp_ns` when it has them). Write it with
+/// [`crate::tiling::write_map`].
+pub fn build_map(
+    count: usize,
+    read: ReadScan,
+    cfg: &BuildConfig,
+    progress: Progress,
+) -> Result<(PointCloud, BuildSummary), FormatError> {
+    let started = std::time::Instant::now();
+    // 1. Odometry, keyframes, loop closures.
+    let mut odometry = Odometry::new(cfg.odometry.clone());
+    let mut poses: Vec<(i64, Isometry3<f64>)> = Vec::with_capacity(count);
+    let mut keyframes: Vec<Keyframe> = Vec::new();
+    let mut edges: Vec<Edge> = Vec::new();
+    let mut travelled_m = 0.0;
+    let odometry_info = isotropic_information(cfg.odometry_sigma.0, cfg.odometry_sigma.1);
+    let loop_info = isotropic_information(cfg.loop_sigma.0, cfg.loop_sigma.1);
+    let mut loops = 0;
+    for i in 0..count {
+        let scan = read(i)?;
+        let stamp = reference_stamp(&scan, i);
+        let step = odometry.register_scan(&scan, stamp);
+        let pose = step.map_from_sensor;
+        if let Some((_, last)) = poses.last() {
+            travelled_m += (pose.translation.vector - last.translation.vector).norm();
+            edges.push(Edge {
+                from: i - 1,
+                to: i,
+                from_from_to: last.inverse() * pose,
+                information: odometry_info,
+            });
+        }
+        poses.push((stamp, pose));
+        let near =
+            |k: &Keyframe| (poses[k.node].1.translation.vector - pose.translation.vector).norm();
+        if keyframes.iter().all(|k| near(k) > cfg.keyframe_spacing_m) {
+            let cloud = prepare(&sensor_cloud(&step.deskewed), &cfg.loop_registration);
+            // A revisit: the nearest keyframe left long ago.
+            let revisit = keyframes
+                .iter()
+                .filter(|k| travelled_m - k.travelled_m >= cfg.loop_min_travel_m)
+                .filter(|k| near(k) <= cfg.loop_radius_m)
+                .min_by(|a, b| near(a).total_cmp(&near(b)));
+            if let Some(k) = revisit {
+                let guess = poses[k.node].1.inverse() * pose;
+                let r = register_prepared(&cloud, &k.cloud, &guess, &cfg.loop_registration);
+                let points = cloud.levels.last().map_or(0, |l| l.points.len());
+                if r.converged
+                    && r.rmse_m <= cfg.loop_max_rmse_m
+                    && r.inliers as f64 >= cfg.loop_min_overlap * points as f64
+                {
+                    edges.push(Edge {
+                        from: k.node,
+                        to: i,
+                        from_from_to: r.target_from_source,
+                        information: loop_info,
+                    });
+                    loops += 1;
+                }
+            }
+            keyframes.push(Keyframe {
+                node: i,
+                travelled_m,
+                cloud,
+            });
+        }
+        progress("odometry", i + 1, count);
+    }
+    let odometry_s = started.elapsed().as_secs_f64();
+    // 2. The pose graph.
+    let mut nodes: Vec<Isometry3<f64>> = poses.iter().map(|p| p.1).collect();
+    if loops > 0 {
+        optimize(&mut nodes, &edges, 20);
+    }
+    let optimize_s = started.elapsed().as_secs_f64() - odometry_s;
+    // 3. Merge.
+    let mut grid = VoxelGrid::new(cfg.map_voxel_size_m);
+    for i in 0..count {
+        let scan = read(i)?;
+        let (motion, motion_ns) = if i > 0 {
+            (
+                nodes[i - 1].inverse() * nodes[i],
+                poses[i].0 - poses[i - 1].0,
+            )
+        } else if count > 1 {
+            (nodes[0].inverse() * nodes[1], poses[1].0 - poses[0].0)
+        } else {
+            (Isometry3::identity(), 0)
+        };
+        let origin = Vector3::from(scan.origin);
+        let raw: Vec<Vector3<f64>> = scan.xyz.iter().map(|p| to_f64(p) + origin).collect();
+        let points = match (&scan.stamp_ns, cfg.odometry.deskew) {
+            (Some(stamps), true) => deskew(&raw, stamps, poses[i].0, &motion, motion_ns),
+            _ => raw,
+        };
+        let classes = scan.classes();
+        for (k, p) in points.iter().enumerate() {
+            let range = p.norm();
+            if !(cfg.odometry.min_range_m..=cfg.odometry.max_range_m).contains(&range) {
+                continue;
+            }
+            let class = classes.as_ref().map(|c| c[k]);
+            if class.is_some_and(|c| c.is_dynamic()) {
+                continue;
+            }
+            let world = nodes[i] * Point3::from(*p);
+            let intensity = scan.intensity.as_ref().map(|v| v[k]);
+            grid.add(&world.coords, intensity, class);
+        }
+        progress("merge", i + 1, count);
+    }
+    let cloud = grid.into_cloud();
+    let merge_s = started.elapsed().as_secs_f64() - odometry_s - optimize_s;
+    let stamped = |p: &(i64, Isometry3<f64>), pose: Isometry3<f64>| StampedPose {
+        stamp_ns: p.0,
+        map_from_body: pose,
+    };
+    let summary = BuildSummary {
+        poses: poses
+            .iter()
+            .zip(&nodes)
+            .map(|(p, n)| stamped(p, *n))
+            .collect(),
+        odometry_poses: poses.iter().map(|p| stamped(p, p.1)).collect(),
+        keyframes: keyframes.len(),
+        loop_closures: loops,
+        seconds: [odometry_s, optimize_s, merge_s],
+    };
+    Ok((cloud, summary))
+}
+
+/// The scan's reference time: its first point's stamp, or 100 ms per scan index.
+fn reference_stamp(scan: &PointCloud, index: usize) -> i64 {
+    scan.stamp_ns
+        .as_ref()
+        .and_then(|s| s.first().copied())
+        .unwrap_or(index as i64 * 100_000_000)
+}
+
+fn to_f64(p: &[f32; 3]) -> Vector3<f64> {
+    Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+fn sensor_cloud(points: &[Vector3<f64>]) -> PointCloud {
+    PointCloud {
+        xyz: points
+            .iter()
+            .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            .collect(),
+        ..Default::default()
+    }
+}
+
+/// A running average per voxel: centroid, mean intensity, and the majority class (by the
+/// Boyer–Moore vote, exact whenever one class holds most of a voxel's points).
+struct VoxelGrid {
+    inv_m: f64,
+    voxels: HashMap<[i64; 3], Cell>,
+}
+
+struct Cell {
+    sum: [f64; 3],
+    count: u32,
+    intensity_sum: f32,
+    intensity_count: u32,
+    class: Option<ClassId>,
+    votes: i32,
+}
+
+impl VoxelGrid {
+    fn new(voxel_m: f64) -> VoxelGrid {
+        VoxelGrid {
+            inv_m: 1.0 / voxel_m,
+            voxels: HashMap::new(),
+        }
+    }
+
+    fn add(&mut self, p: &Vector3<f64>, intensity: Option<f32>, class: Option<ClassId>) {
+        let key = [p.x, p.y, p.z].map(|v| (v * self.inv_m).floor() as i64);
+        let c = self.voxels.entry(key).or_insert(Cell {
+            sum: [0.0; 3],
+            count: 0,
+            intensity_sum: 0.0,
+            intensity_count: 0,
+            class: None,
+            votes: 0,
+        });
+        for (s, v) in c.sum.iter_mut().zip([p.x, p.y, p.z]) {
+            *s += v;
+        }
+        c.count += 1;
+        if let Some(i) = intensity {
+            c.intensity_sum += i;
+            c.intensity_count += 1;
+        }
+        if let Some(class) = class {
+            if c.votes == 0 {
+                c.class = Some(class);
+                c.votes = 1;
+            } else if c.class == Some(class) {
+                c.votes += 1;
+            } else {
+                c.votes -= 1;
+            }
+        }
+    }
+
+    /// The voxels as a cloud about the first voxel's corner, in key order (deterministic).
+    fn into_cloud(self) -> PointCloud {
+        let mut cells: Vec<([i64; 3], Cell)> = self.voxels.into_iter().collect();
+        cells.sort_unstable_by_key(|c| c.0);
+        let origin = cells
+            .first()
+            .map_or([0.0; 3], |c| c.0.map(|k| (k as f64 / self.inv_m).floor()));
+        let mut cloud = PointCloud {
+            origin,
+            xyz: cells
+                .iter()
+                .map(|(_, c)| {
+                    std::array::from_fn(|k| (c.sum[k] / c.count as f64 - origin[k]) as f32)
+                })
+                .collect(),
+            ..Default::default()
+        };
+        if cells.iter().any(|(_, c)| c.intensity_count > 0) {
+            cloud.intensity = Some(
+                cells
+                    .iter()
+                    .map(|(_, c)| c.intensity_sum / c.intensity_count.max(1) as f32)
+                    .collect(),
+            );
+        }
+        if cells.iter().any(|(_, c)| c.class.is_some()) {
+            cloud.labels = Some(Labels {
+                scheme: LabelScheme::Priormap,
+                ids: cells
+                    .iter()
+                    .map(|(_, c)| c.class.map_or(0, |k| k.0 as u32))
+                    .collect(),
+            });
+        }
+        cloud
+    }
+}

@@ -1,0 +1,354 @@
+//! Scan-to-local-map LiDAR odometry in the manner of KISS-ICP (Vizzo et al. 2023): each scan
+//! is motion-compensated with a constant-velocity model, registered point-to-point against a
+//! voxel hash map of recent scans with a robust kernel whose width adapts to how far the
+//! motion model has been off, and then added to the map. Nearest neighbours come from a k-d
+//! tree over the local map, rebuilt per scan, so the search is exact at any threshold.
+
+mod deskew;
+mod voxel_map;
+
+pub use deskew::{deskew, scale_motion};
+pub use voxel_map::VoxelMap;
+
+use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix6, Point3, Vector3, Vector6};
+use priormap_formats::PointCloud;
+use rayon::prelude::*;
+
+use crate::neighbors::Neighbors;
+use crate::preprocess::voxel_downsample;
+
+/// How odometry runs. Lengths in metres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OdometryConfig {
+    /// Voxel size of the local map, metres; scans join it on half this size and register on
+    /// one and a half times it.
+    pub voxel_size_m: f64,
+    /// Points a map voxel holds at most.
+    pub max_points_per_voxel: usize,
+    /// Returns nearer than this are dropped (the operator, the rig), metres.
+    pub min_range_m: f64,
+    /// Returns farther than this are dropped, and map voxels farther from the sensor, metres.
+    pub max_range_m: f64,
+    /// Kernel width before the motion model has been measured, and its largest value after
+    /// (turns on the spot make the model errors of a walk large), metres.
+    pub initial_threshold_m: f64,
+    /// Motion-model errors below this do not tighten the threshold, metres.
+    pub min_motion_m: f64,
+    /// Gauss–Newton iterations per scan at most.
+    pub max_iterations: usize,
+    /// Iterations stop when an update moves less than this, metres (and as many radians).
+    pub tolerance: f64,
+    /// A registration fitting fewer of the scan's points than this share within one voxel
+    /// is retried from other starts (standing still, turning on the spot).
+    pub min_fit: f64,
+    /// Compensate motion within each sweep from per-point stamps, when the scans have them.
+    pub deskew: bool,
+}
+
+impl Default for OdometryConfig {
+    /// 30 cm local-map voxels of 20 points; ranges 0.8 to 100 m; threshold 2 m until
+    /// measured, motion below 10 cm ignored; 50 iterations to 0.1 mm; deskewing on.
+    fn default() -> Self {
+        OdometryConfig {
+            voxel_size_m: 0.3,
+            max_points_per_voxel: 20,
+            min_range_m: 0.8,
+            max_range_m: 100.0,
+            initial_threshold_m: 1.0,
+            min_motion_m: 0.1,
+            max_iterations: 50,
+            tolerance: 1e-4,
+            min_fit: 0.6,
+            deskew: true,
+        }
+    }
+}
+
+/// What odometry made of one scan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OdometryStep {
+    /// The sensor's pose at the scan's reference time (its first stamp).
+    pub map_from_sensor: Isometry3<f64>,
+    /// The correspondence threshold used, metres (three times the kernel width).
+    pub threshold_m: f64,
+    /// Gauss–Newton iterations taken.
+    pub iterations: usize,
+    /// Source points with a correspondence in the last iteration.
+    pub inliers: usize,
+    /// The motion-compensated scan, in the sensor frame at the reference time.
+    pub deskewed: Vec<Vector3<f64>>,
+}
+
+/// The running odometry: local map, last poses and the adaptive threshold.
+pub struct Odometry {
+    cfg: OdometryConfig,
+    map: VoxelMap,
+    /// (reference stamp, map_from_sensor) of every scan so far.
+    poses: Vec<(i64, Isometry3<f64>)>,
+    model_error_sse: f64,
+    model_error_count: usize,
+}
+
+impl Odometry {
+    /// Starts with an empty map at the identity.
+    pub fn new(cfg: OdometryConfig) -> Odometry {
+        Odometry {
+            map: VoxelMap::new(cfg.voxel_size_m, cfg.max_points_per_voxel),
+            cfg,
+            poses: Vec::new(),
+            model_error_sse: 0.0,
+            model_error_count: 0,
+        }
+    }
+
+    /// The local map.
+    pub fn local_map(&self) -> &VoxelMap {
+        &self.map
+    }
+
+    /// The pose change over the last interval and its length, ns (identity before two scans).
+    fn last_motion(&self) -> (Isometry3<f64>, i64) {
+        match self.poses.as_slice() {
+            [.., (ta, a), (tb, b)] => (a.inverse() * b, tb - ta),
+            _ => (Isometry3::identity(), 0),
+        }
+    }
+
+    fn threshold_m(&self) -> f64 {
+        if self.model_error_count == 0 {
+            self.cfg.initial_threshold_m
+        } else {
+            (self.model_error_sse / self.model_error_count as f64)
+                .sqrt()
+                .min(self.cfg.initial_threshold_m)
+        }
+    }
+
+    /// Registers one scan (sensor frame; per-point stamps used when present; the reference
+    /// time is its first stamp, or `stamp_ns`) and adds it to the map.
+    pub fn register_scan(&mut self, scan: &PointCloud, stamp_ns: i64) -> OdometryStep {
+        let origin = Vector3::from(scan.origin);
+        let raw: Vec<Vector3<f64>> = scan
+            .xyz
+            .iter()
+            .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + origin)
+            .collect();
+        let reference_ns = scan
+            .stamp_ns
+            .as_ref()
+            .and_then(|s| s.first().copied())
+            .unwrap_or(stamp_ns);
+        // 1. Motion compensation with the constant-velocity model.
+        let (motion, motion_ns) = self.last_motion();
+        let points = match (&scan.stamp_ns, self.cfg.deskew) {
+            (Some(stamps), true) => {
+                // Scale the last motion to the time since the previous scan so the velocity,
+                // not the step, is what stays constant.
+                deskew(&raw, stamps, reference_ns, &motion, motion_ns)
+            }
+            _ => raw,
+        };
+        // 2. Range crop, then the two voxel grids: to join the map and to register.
+        let kept: Vec<[f32; 3]> = points
+            .iter()
+            .filter(|p| (self.cfg.min_range_m..=self.cfg.max_range_m).contains(&p.norm()))
+            .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            .collect();
+        let frame = voxel_downsample(
+            &PointCloud {
+                xyz: kept,
+                ..Default::default()
+            },
+            0.5 * self.cfg.voxel_size_m,
+        );
+        let source: Vec<Vector3<f64>> = voxel_downsample(&frame, 1.5 * self.cfg.voxel_size_m)
+            .xyz
+            .iter()
+            .map(to_f64)
+            .collect();
+        // 3. Prediction from the constant-velocity model.
+        let last = self
+            .poses
+            .last()
+            .map(|p| p.1)
+            .unwrap_or_else(Isometry3::identity);
+        let elapsed_ns = self.poses.last().map_or(0, |p| reference_ns - p.0);
+        let step = if motion_ns > 0 {
+            scale_motion(&motion, elapsed_ns as f64 / motion_ns as f64)
+        } else {
+            Isometry3::identity()
+        };
+        let prediction = last * step;
+        // 4. Register against the local map with the adaptive threshold.
+        let sigma = self.threshold_m();
+        let (estimate, iterations, inliers) = if self.map.is_empty() {
+            (prediction, 0, 0)
+        } else {
+            // A k-d tree over the local map for exact nearest neighbours at any threshold.
+            let target = LocalTarget::new(&self.map);
+            let fit_m = self.cfg.voxel_size_m;
+            let first = self.icp(&target, &source, &prediction, 3.0 * sigma, sigma / 3.0);
+            let mut best = (fit(&target, &source, &first.0, fit_m), first);
+            // A poor fit means the motion model broke (a stop, a turn on the spot): try
+            // standing still and turning either way from the last pose and the prediction.
+            if best.0 < self.cfg.min_fit {
+                let wide = (3.0 * sigma).max(2.0);
+                for start in [last, prediction] {
+                    for yaw_deg in [0.0, 12.0, -12.0, 24.0, -24.0] {
+                        let guess =
+                            start * Isometry3::rotation(Vector3::z() * f64::to_radians(yaw_deg));
+                        let r = self.icp(&target, &source, &guess, wide, wide / 9.0);
+                        let f = fit(&target, &source, &r.0, fit_m);
+                        if f > best.0 {
+                            best = (f, r);
+                        }
+                    }
+                }
+            }
+            best.1
+        };
+        // 5. Learn how far the model was off, then grow the map.
+        let deviation = prediction.inverse() * estimate;
+        let lever_m = self.cfg.max_range_m.min(30.0);
+        let model_error = 2.0 * lever_m * (deviation.rotation.angle() / 2.0).sin()
+            + deviation.translation.vector.norm();
+        if model_error > self.cfg.min_motion_m {
+            self.model_error_sse += model_error * model_error;
+            self.model_error_count += 1;
+        }
+        let joined: Vec<Vector3<f64>> = frame
+            .xyz
+            .iter()
+            .map(|p| (estimate * Point3::from(to_f64(p))).coords)
+            .collect();
+        self.map.add(&joined);
+        self.map
+            .remove_far(&estimate.translation.vector, self.cfg.max_range_m);
+        self.poses.push((reference_ns, estimate));
+        OdometryStep {
+            map_from_sensor: estimate,
+            threshold_m: 3.0 * sigma,
+            iterations,
+            inliers,
+            deskewed: points,
+        }
+    }
+
+    /// Point-to-point ICP against the map with a Geman–McClure kernel of width `kernel_m`.
+    fn icp(
+        &self,
+        target: &LocalTarget,
+        source: &[Vector3<f64>],
+        guess: &Isometry3<f64>,
+        max_d_m: f64,
+        kernel_m: f64,
+    ) -> (Isometry3<f64>, usize, usize) {
+        let mut t = *guess;
+        let max_d2 = max_d_m * max_d_m;
+        let mut inliers = 0;
+        for iteration in 1..=self.cfg.max_iterations {
+            let sums: Vec<(Matrix6<f64>, Vector6<f64>, usize)> = source
+                .par_chunks(512)
+                .map(|chunk| {
+                    let mut h = Matrix6::zeros();
+                    let mut b = Vector6::zeros();
+                    let mut n = 0;
+                    for p in chunk {
+                        let q = (t * Point3::from(*p)).coords;
+                        let Some((m, d2)) = target.nearest(&q) else {
+                            continue;
+                        };
+                        if d2 > max_d2 {
+                            continue;
+                        }
+                        let r = q - m;
+                        let mut jac = Matrix3x6::zeros();
+                        jac.fixed_view_mut::<3, 3>(0, 0)
+                            .copy_from(&Matrix3::identity());
+                        jac.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(&q)));
+                        let w = kernel_m * kernel_m / (kernel_m + d2).powi(2);
+                        h += jac.transpose() * jac * w;
+                        b += jac.transpose() * r * w;
+                        n += 1;
+                    }
+                    (h, b, n)
+                })
+                .collect();
+            let (mut h, mut b) = (Matrix6::zeros(), Vector6::zeros());
+            inliers = 0;
+            for (sh, sb, n) in sums {
+                h += sh;
+                b += sb;
+                inliers += n;
+            }
+            if inliers < 6 {
+                return (t, iteration, inliers);
+            }
+            let Some(delta) = h.cholesky().map(|c| -c.solve(&b)) else {
+                return (t, iteration, inliers);
+            };
+            t = Isometry3::new(
+                delta.fixed_rows::<3>(0).into(),
+                delta.fixed_rows::<3>(3).into(),
+            ) * t;
+            if delta.norm() < self.cfg.tolerance {
+                return (t, iteration, inliers);
+            }
+        }
+        (t, self.cfg.max_iterations, inliers)
+    }
+}
+
+/// The share of `source` points (moved by `t`) within `d_m` of the map.
+fn fit(target: &LocalTarget, source: &[Vector3<f64>], t: &Isometry3<f64>, d_m: f64) -> f64 {
+    let near = source
+        .par_iter()
+        .filter(|p| {
+            target
+                .nearest(&(t * Point3::from(**p)).coords)
+                .is_some_and(|(_, d2)| d2 <= d_m * d_m)
+        })
+        .count();
+    near as f64 / source.len().max(1) as f64
+}
+
+/// The local map's points relative to their centroid, in a k-d tree.
+struct LocalTarget {
+    center: Vector3<f64>,
+    tree: Neighbors,
+}
+
+impl LocalTarget {
+    fn new(map: &VoxelMap) -> LocalTarget {
+        let n = map.len().max(1) as f64;
+        let center = map.points().sum::<Vector3<f64>>() / n;
+        let points = map
+            .points()
+            .map(|p| {
+                let d = p - center;
+                [d.x as f32, d.y as f32, d.z as f32]
+            })
+            .collect();
+        LocalTarget {
+            center,
+            tree: Neighbors::new(points),
+        }
+    }
+
+    /// The nearest map point to `q` (map frame) and its squared distance, m².
+    fn nearest(&self, q: &Vector3<f64>) -> Option<(Vector3<f64>, f64)> {
+        let d = q - self.center;
+        let (j, _) = self.tree.nearest([d.x as f32, d.y as f32, d.z as f32])?;
+        let p = self.tree.points[j];
+        let m = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + self.center;
+        Some((m, (m - q).norm_squared()))
+    }
+}
+
+fn to_f64(p: &[f32; 3]) -> Vector3<f64> {
+    Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
+}

@@ -1,0 +1,189 @@
+//! `priormap build SCANS... --out MAP`: a map from a hand-held LiDAR walk.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use priormap_formats::georef::{Georef, Wgs84};
+use priormap_formats::io::{read_cloud, ReadOptions};
+use priormap_formats::trajectory::write_tum;
+use priormap_mapper::build::{build_map, BuildConfig};
+use priormap_mapper::colorize::{colorize, coregister};
+use priormap_mapper::registration::{Method, RegistrationConfig};
+use priormap_mapper::tiling::write_map;
+use serde_json::json;
+
+use crate::progress::bar;
+
+/// Arguments of `priormap build`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// Scans in walking order (files, or folders whose clouds are taken in name order), each
+    /// in the sensor frame; per-point stamps are used for motion compensation.
+    #[arg(required = true)]
+    pub scans: Vec<PathBuf>,
+    /// The map folder to write (an existing map there is replaced atomically).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write the optimized sensor poses here (TUM: stamp tx ty tz qx qy qz qw).
+    #[arg(long)]
+    pub poses_out: Option<PathBuf>,
+    /// A stereo (or RGB-D) cloud of the same place, in its own frame: co-registered to the
+    /// LiDAR map, whose points then take its colours.
+    #[arg(long)]
+    pub stereo: Option<PathBuf>,
+    /// Write the recovered `map_from_stereo` (row-major 4×4) here.
+    #[arg(long, requires = "stereo")]
+    pub stereo_transform_out: Option<PathBuf>,
+    /// WGS84 position of the first scan's frame origin as LAT,LON,H: the map frame is ENU
+    /// about it (without it the map is not georeferenced).
+    #[arg(long, value_parser = Wgs84::parse, allow_hyphen_values = true)]
+    pub origin: Option<Wgs84>,
+    /// Voxel size of the merged map, metres.
+    #[arg(long, default_value_t = 0.05)]
+    pub voxel_size_m: f64,
+    /// Tile edge in metres.
+    #[arg(long, default_value_t = priormap_formats::map::DEFAULT_TILE_SIZE_M)]
+    pub tile_size_m: f64,
+    /// Map name stored in the manifest (default: the folder's name).
+    #[arg(long)]
+    pub name: Option<String>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn scan_paths(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
+    let mut out = Vec::new();
+    for input in inputs {
+        if input.is_dir() {
+            let mut files: Vec<PathBuf> = std::fs::read_dir(input)
+                .with_context(|| format!("listing {}", input.display()))?
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.is_file())
+                .collect();
+            files.sort();
+            out.extend(files);
+        } else {
+            out.push(input.clone());
+        }
+    }
+    if out.is_empty() {
+        bail!("no scans found in the given paths");
+    }
+    Ok(out)
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    if !(args.voxel_size_m.is_finite() && args.voxel_size_m > 0.0) {
+        bail!("--voxel-size-m must be positive");
+    }
+    let paths = scan_paths(&args.scans)?;
+    let cfg = BuildConfig {
+        map_voxel_size_m: args.voxel_size_m,
+        ..Default::default()
+    };
+    let read = |i: usize| read_cloud(&paths[i], &ReadOptions::default());
+    let progress_bar = bar(paths.len() as u64, "odometry");
+    let mut stage = String::new();
+    let (mut cloud, summary) = build_map(paths.len(), &read, &cfg, &mut |what, done, total| {
+        if stage != what {
+            stage = what.to_string();
+            progress_bar.set_message(stage.clone());
+            progress_bar.set_length(total as u64);
+        }
+        progress_bar.set_position(done as u64);
+    })?;
+    progress_bar.finish_and_clear();
+    let mut stereo_report = None;
+    if let Some(path) = &args.stereo {
+        let stereo = read_cloud(path, &ReadOptions::default())?;
+        let reg = RegistrationConfig::for_method(Method::Gicp);
+        let Some(r) = coregister(&stereo, &cloud, None, &reg) else {
+            bail!(
+                "{}: could not align the stereo cloud to the LiDAR map (too few features)",
+                path.display()
+            );
+        };
+        let coloured = colorize(&mut cloud, &stereo, &r.target_from_source, 0.1);
+        if let Some(out) = &args.stereo_transform_out {
+            let text: String = priormap_formats::transform::to_rows(&r.target_from_source)
+                .iter()
+                .map(|row| format!("{:.9} {:.9} {:.9} {:.9}\n", row[0], row[1], row[2], row[3]))
+                .collect();
+            priormap_formats::fsutil::atomic_write(out, |w| {
+                std::io::Write::write_all(w, text.as_bytes())
+            })
+            .with_context(|| format!("writing {}", out.display()))?;
+        }
+        stereo_report = Some((r, coloured));
+    }
+    let name = args.name.clone().unwrap_or_else(|| {
+        args.out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "map".into())
+    });
+    let georef = args.origin.map(|origin| Georef { origin });
+    let tile_bar = bar(0, "tiles");
+    let (_, tiles) = write_map(
+        &args.out,
+        &cloud,
+        &name,
+        georef,
+        args.tile_size_m,
+        &mut |done, total| {
+            tile_bar.set_length(total as u64);
+            tile_bar.set_position(done as u64);
+        },
+    )
+    .with_context(|| format!("writing the map {}", args.out.display()))?;
+    tile_bar.finish_and_clear();
+    if let Some(path) = &args.poses_out {
+        write_tum(path, &summary.poses)?;
+    }
+    let [odometry_s, optimize_s, merge_s] = summary.seconds;
+    if args.json {
+        let mut v = json!({
+            "scans": paths.len(),
+            "points": cloud.len(),
+            "tiles": tiles,
+            "keyframes": summary.keyframes,
+            "loop_closures": summary.loop_closures,
+            "odometry_s": odometry_s,
+            "optimize_s": optimize_s,
+            "merge_s": merge_s,
+            "scans_per_s": paths.len() as f64 / odometry_s.max(1e-9),
+        });
+        if let Some((r, coloured)) = &stereo_report {
+            v["map_from_stereo"] =
+                json!(priormap_formats::transform::to_rows(&r.target_from_source));
+            v["stereo_rmse_m"] = json!(r.rmse_m);
+            v["points_coloured"] = json!(coloured);
+        }
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        eprintln!(
+            "built {} from {} scans: {} points in {} tiles; {} keyframes, {} loop closures; \
+             odometry {:.1} s ({:.1} scans/s), pose graph {:.2} s, merge {:.1} s",
+            args.out.display(),
+            paths.len(),
+            cloud.len(),
+            tiles,
+            summary.keyframes,
+            summary.loop_closures,
+            odometry_s,
+            paths.len() as f64 / odometry_s.max(1e-9),
+            optimize_s,
+            merge_s
+        );
+        if let Some((r, coloured)) = &stereo_report {
+            let t = r.target_from_source.translation.vector;
+            eprintln!(
+                "stereo cloud aligned (rmse {:.3} m, map_from_stereo translation {:.3}, {:.3}, {:.3} m); {coloured} map points coloured",
+                r.rmse_m, t.x, t.y, t.z
+            );
+        }
+    }
+    Ok(())
+}
