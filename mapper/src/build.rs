@@ -1,14 +1,16 @@
-//! A map from a hand-held LiDAR walk, in two passes over the scans so memory grows with the
-//! map's area, not with the number of scans:
+//! A map from a hand-held LiDAR walk, in passes over the scans (read again each time, so
+//! memory grows with the map's area, not with the number of scans):
 //!
 //! 1. odometry: each scan, motion-compensated, registered to the local map
-//!    ([`crate::odometry`]); keyframes kept where no keyframe is near yet; each keyframe-worthy
-//!    scan that revisits a place seen long before is registered to that place's keyframe
-//!    (GICP), a loop closure;
+//!    ([`crate::odometry`]); keyframes kept where no keyframe is near yet; each new keyframe
+//!    that revisits a place seen long before is registered to that place's keyframe (GICP),
+//!    a loop closure;
 //! 2. the pose graph of odometry and loop-closure edges is optimized ([`crate::pose_graph`]);
-//! 3. merge: every scan is read again, deskewed with the optimized motion, moved by its
-//!    optimized pose and averaged into a voxel grid (centroid, mean intensity, majority class),
-//!    ready to be written as map format v1 tiles ([`crate::tiling::write_map`]).
+//! 3. optional refinement rounds: each scan registered point-to-plane to the map all scans
+//!    make (off by default: it has not beaten odometry alone on the simulated walks);
+//! 4. merge: every scan deskewed with the final motion, moved by its pose and averaged into a
+//!    voxel grid (centroid, mean intensity, majority class), ready to be written as map
+//!    format v1 tiles ([`crate::tiling::write_map`]).
 
 use std::collections::HashMap;
 
@@ -26,6 +28,10 @@ use crate::registration::{prepare, register_prepared, Method, Prepared, Registra
 pub struct BuildConfig {
     /// The odometry.
     pub odometry: OdometryConfig,
+    /// Run odometry twice, the second time deskewing each sweep with the motion the first
+    /// measured towards the next scan (better than the constant-velocity guess when the
+    /// sensor sways).
+    pub two_pass_deskew: bool,
     /// Voxel size of the merged map, metres.
     pub map_voxel_size_m: f64,
     /// A scan becomes a keyframe when no keyframe lies within this distance, metres.
@@ -40,6 +46,12 @@ pub struct BuildConfig {
     pub loop_min_overlap: f64,
     /// The registration of loop closures.
     pub loop_registration: RegistrationConfig,
+    /// Rounds of refinement: each scan registered to the map the current poses make.
+    pub refine_rounds: usize,
+    /// Voxel size of that map, metres.
+    pub refine_map_voxel_m: f64,
+    /// The registration of each scan to it.
+    pub refine_registration: RegistrationConfig,
     /// Odometry edge uncertainty per axis: translation m, rotation rad.
     pub odometry_sigma: (f64, f64),
     /// Loop-closure edge uncertainty per axis: translation m, rotation rad.
@@ -47,8 +59,8 @@ pub struct BuildConfig {
 }
 
 impl Default for BuildConfig {
-    /// Odometry defaults; 5 cm map voxels; keyframes every 3 m; loops within 8 m after 20 m
-    /// of walking, accepted at RMSE ≤ 15 cm and ≥ 50% overlap (GICP on 20 cm voxels);
+    /// Odometry defaults, one pass; no refinement; 5 cm map voxels; keyframes every 3 m;
+    /// loops within 8 m after 20 m of walking, accepted at RMSE ≤ 15 cm and ≥ 50% overlap (GICP on 20 cm voxels);
     /// odometry edges 2 cm / 0.1°, loop edges 1 cm / 0.05°.
     fn default() -> Self {
         let mut loop_registration = RegistrationConfig::for_method(Method::Gicp);
@@ -56,6 +68,7 @@ impl Default for BuildConfig {
         loop_registration.symmetric = false;
         BuildConfig {
             odometry: OdometryConfig::default(),
+            two_pass_deskew: false,
             map_voxel_size_m: 0.05,
             keyframe_spacing_m: 3.0,
             loop_radius_m: 8.0,
@@ -63,6 +76,15 @@ impl Default for BuildConfig {
             loop_max_rmse_m: 0.15,
             loop_min_overlap: 0.5,
             loop_registration,
+            refine_rounds: 0,
+            refine_map_voxel_m: 0.1,
+            refine_registration: RegistrationConfig {
+                voxel_size_m: 0.2,
+                correspondence_schedule_m: vec![0.5, 0.2],
+                coarse_levels: Vec::new(),
+                symmetric: false,
+                ..RegistrationConfig::for_method(Method::PointToPlane)
+            },
             odometry_sigma: (0.02, 0.1f64.to_radians()),
             loop_sigma: (0.01, 0.05f64.to_radians()),
         }
@@ -107,6 +129,19 @@ pub fn build_map(
 ) -> Result<(PointCloud, BuildSummary), FormatError> {
     let started = std::time::Instant::now();
     // 1. Odometry, keyframes, loop closures.
+    // A first pass measures each sweep's motion for the second to deskew with.
+    let mut sweep_motions: Vec<Option<(Isometry3<f64>, i64)>> = vec![None; count];
+    if cfg.odometry.deskew && cfg.two_pass_deskew {
+        let mut first = Odometry::new(cfg.odometry.clone());
+        let mut track: Vec<(i64, Isometry3<f64>)> = Vec::with_capacity(count);
+        for i in 0..count {
+            let scan = read(i)?;
+            let stamp = reference_stamp(&scan, i);
+            track.push((stamp, first.register_scan(&scan, stamp).map_from_sensor));
+            progress("odometry 1/2", i + 1, count);
+        }
+        sweep_motions = (0..count).map(|i| forward_motion(&track, i)).collect();
+    }
     let mut odometry = Odometry::new(cfg.odometry.clone());
     let mut poses: Vec<(i64, Isometry3<f64>)> = Vec::with_capacity(count);
     let mut keyframes: Vec<Keyframe> = Vec::new();
@@ -115,10 +150,10 @@ pub fn build_map(
     let odometry_info = isotropic_information(cfg.odometry_sigma.0, cfg.odometry_sigma.1);
     let loop_info = isotropic_information(cfg.loop_sigma.0, cfg.loop_sigma.1);
     let mut loops = 0;
-    for i in 0..count {
+    for (i, &sweep_motion) in sweep_motions.iter().enumerate() {
         let scan = read(i)?;
         let stamp = reference_stamp(&scan, i);
-        let step = odometry.register_scan(&scan, stamp);
+        let step = odometry.register_scan_with_motion(&scan, stamp, sweep_motion);
         let pose = step.map_from_sensor;
         if let Some((_, last)) = poses.last() {
             travelled_m += (pose.translation.vector - last.translation.vector).norm();
@@ -172,43 +207,49 @@ pub fn build_map(
         optimize(&mut nodes, &edges, 20);
     }
     let optimize_s = started.elapsed().as_secs_f64() - odometry_s;
-    // 3. Merge.
-    let mut grid = VoxelGrid::new(cfg.map_voxel_size_m);
-    for i in 0..count {
-        let scan = read(i)?;
-        let (motion, motion_ns) = if i > 0 {
-            (
-                nodes[i - 1].inverse() * nodes[i],
-                poses[i].0 - poses[i - 1].0,
-            )
-        } else if count > 1 {
-            (nodes[0].inverse() * nodes[1], poses[1].0 - poses[0].0)
-        } else {
-            (Isometry3::identity(), 0)
-        };
-        let origin = Vector3::from(scan.origin);
-        let raw: Vec<Vector3<f64>> = scan.xyz.iter().map(|p| to_f64(p) + origin).collect();
-        let points = match (&scan.stamp_ns, cfg.odometry.deskew) {
-            (Some(stamps), true) => deskew(&raw, stamps, poses[i].0, &motion, motion_ns),
-            _ => raw,
-        };
-        let classes = scan.classes();
-        for (k, p) in points.iter().enumerate() {
-            let range = p.norm();
-            if !(cfg.odometry.min_range_m..=cfg.odometry.max_range_m).contains(&range) {
-                continue;
+    // 3. Refinement: every scan registered point-to-plane to the map the others make.
+    let mut track: Vec<(i64, Isometry3<f64>)> =
+        poses.iter().zip(&nodes).map(|(p, n)| (p.0, *n)).collect();
+    for round in 0..cfg.refine_rounds {
+        let map = merge(
+            count,
+            read,
+            &track,
+            cfg,
+            cfg.refine_map_voxel_m,
+            &mut |d, t| {
+                progress(
+                    &format!("refine {}/{} map", round + 1, cfg.refine_rounds),
+                    d,
+                    t,
+                )
+            },
+        )?;
+        let target = prepare(&map, &cfg.refine_registration);
+        for i in 0..count {
+            let scan = deskewed(&read(i)?, &track, i, cfg);
+            let source = prepare(&sensor_cloud(&scan), &cfg.refine_registration);
+            let r = register_prepared(&source, &target, &track[i].1, &cfg.refine_registration);
+            if r.converged {
+                track[i].1 = r.target_from_source;
             }
-            let class = classes.as_ref().map(|c| c[k]);
-            if class.is_some_and(|c| c.is_dynamic()) {
-                continue;
-            }
-            let world = nodes[i] * Point3::from(*p);
-            let intensity = scan.intensity.as_ref().map(|v| v[k]);
-            grid.add(&world.coords, intensity, class);
+            progress(
+                &format!("refine {}/{}", round + 1, cfg.refine_rounds),
+                i + 1,
+                count,
+            );
         }
-        progress("merge", i + 1, count);
     }
-    let cloud = grid.into_cloud();
+    // 4. Merge.
+    let cloud = merge(
+        count,
+        read,
+        &track,
+        cfg,
+        cfg.map_voxel_size_m,
+        &mut |d, t| progress("merge", d, t),
+    )?;
+    let nodes: Vec<Isometry3<f64>> = track.iter().map(|t| t.1).collect();
     let merge_s = started.elapsed().as_secs_f64() - odometry_s - optimize_s;
     let stamped = |p: &(i64, Isometry3<f64>), pose: Isometry3<f64>| StampedPose {
         stamp_ns: p.0,
@@ -226,6 +267,69 @@ pub fn build_map(
         seconds: [odometry_s, optimize_s, merge_s],
     };
     Ok((cloud, summary))
+}
+
+/// Scan `i`'s points in its sensor frame at its reference time, deskewed with the motion of
+/// `track` and cropped to the odometry's ranges.
+fn deskewed(
+    scan: &PointCloud,
+    track: &[(i64, Isometry3<f64>)],
+    i: usize,
+    cfg: &BuildConfig,
+) -> Vec<Vector3<f64>> {
+    let origin = Vector3::from(scan.origin);
+    let raw: Vec<Vector3<f64>> = scan.xyz.iter().map(|p| to_f64(p) + origin).collect();
+    let (motion, motion_ns) = forward_motion(track, i).unwrap_or((Isometry3::identity(), 0));
+    match (&scan.stamp_ns, cfg.odometry.deskew) {
+        (Some(stamps), true) => deskew(&raw, stamps, track[i].0, &motion, motion_ns),
+        _ => raw,
+    }
+}
+
+/// Every scan moved by `track` into a voxel grid of `voxel_m`: centroid, mean intensity,
+/// majority class; dynamic classes and out-of-range returns left out.
+fn merge(
+    count: usize,
+    read: ReadScan,
+    track: &[(i64, Isometry3<f64>)],
+    cfg: &BuildConfig,
+    voxel_m: f64,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<PointCloud, FormatError> {
+    let mut grid = VoxelGrid::new(voxel_m);
+    for i in 0..count {
+        let scan = read(i)?;
+        let points = deskewed(&scan, track, i, cfg);
+        let classes = scan.classes();
+        for (k, p) in points.iter().enumerate() {
+            let range = p.norm();
+            if !(cfg.odometry.min_range_m..=cfg.odometry.max_range_m).contains(&range) {
+                continue;
+            }
+            let class = classes.as_ref().map(|c| c[k]);
+            if class.is_some_and(|c| c.is_dynamic()) {
+                continue;
+            }
+            let world = track[i].1 * Point3::from(*p);
+            let intensity = scan.intensity.as_ref().map(|v| v[k]);
+            grid.add(&world.coords, intensity, class);
+        }
+        progress(i + 1, count);
+    }
+    Ok(grid.into_cloud())
+}
+
+/// The motion over scan `i`'s sweep: towards the next scan (back from the previous one for
+/// the last), as (`sensor_i ← sensor_next`, nanoseconds between them).
+fn forward_motion(track: &[(i64, Isometry3<f64>)], i: usize) -> Option<(Isometry3<f64>, i64)> {
+    let (a, b) = if i + 1 < track.len() {
+        (i, i + 1)
+    } else if i > 0 {
+        (i - 1, i)
+    } else {
+        return None;
+    };
+    Some((track[a].1.inverse() * track[b].1, track[b].0 - track[a].0))
 }
 
 /// The scan's reference time: its first point's stamp, or 100 ms per scan index.

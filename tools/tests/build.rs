@@ -22,11 +22,11 @@ fn priormap(args: &[&str]) -> String {
 }
 
 #[test]
-fn a_straight_stretch_of_the_simulated_walk_builds_within_centimetres_of_the_truth() {
+fn a_straight_stretch_of_the_simulated_walk_builds_within_5_cm_ate() {
     let dir = tempfile::tempdir().unwrap();
     let d = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
     priormap(&["simulate", "scene", "--out", &d("scene")]);
-    // 5 Hz, the first 13 s: the sidewalk up to the first corner.
+    // Every 10 Hz sweep of the first 13 s: the sidewalk up to the first corner.
     priormap(&[
         "simulate",
         "lidar-walk",
@@ -35,9 +35,9 @@ fn a_straight_stretch_of_the_simulated_walk_builds_within_centimetres_of_the_tru
         "--out",
         &d("walk"),
         "--keep-every",
-        "2",
+        "1",
         "--max-scans",
-        "65",
+        "130",
     ]);
     let summary = priormap(&[
         "build",
@@ -49,7 +49,7 @@ fn a_straight_stretch_of_the_simulated_walk_builds_within_centimetres_of_the_tru
         "--json",
     ]);
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
-    assert_eq!(summary["scans"], 65);
+    assert_eq!(summary["scans"], 130);
     let truth = read_tum(&dir.path().join("walk/poses.tum")).unwrap();
     let est = read_tum(&dir.path().join("est.tum")).unwrap();
     assert_eq!(truth.len(), est.len());

@@ -1,5 +1,5 @@
 //! Scan-to-local-map LiDAR odometry in the manner of KISS-ICP (Vizzo et al. 2023): each scan
-//! is motion-compensated with a constant-velocity model, registered point-to-point against a
+//! is motion-compensated with a constant-velocity model, registered point-to-plane against a
 //! voxel hash map of recent scans with a robust kernel whose width adapts to how far the
 //! motion model has been off, and then added to the map. Nearest neighbours come from a k-d
 //! tree over the local map, rebuilt per scan, so the search is exact at any threshold.
@@ -9,6 +9,8 @@ mod voxel_map;
 
 pub use deskew::{deskew, scale_motion};
 pub use voxel_map::VoxelMap;
+
+use std::sync::OnceLock;
 
 use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix6, Point3, Vector3, Vector6};
 use priormap_formats::PointCloud;
@@ -46,8 +48,9 @@ pub struct OdometryConfig {
 }
 
 impl Default for OdometryConfig {
-    /// 30 cm local-map voxels of 20 points; ranges 0.8 to 100 m; threshold 2 m until
-    /// measured, motion below 10 cm ignored; 50 iterations to 0.1 mm; deskewing on.
+    /// 30 cm local-map voxels of 20 points; ranges 0.8 to 100 m; kernel 1 m until measured
+    /// and never wider, motion below 10 cm ignored; 50 iterations to 0.1 mm; restarts below
+    /// a 40% fit; deskewing on.
     fn default() -> Self {
         OdometryConfig {
             voxel_size_m: 0.3,
@@ -58,7 +61,7 @@ impl Default for OdometryConfig {
             min_motion_m: 0.1,
             max_iterations: 50,
             tolerance: 1e-4,
-            min_fit: 0.6,
+            min_fit: 0.4,
             deskew: true,
         }
     }
@@ -106,12 +109,16 @@ impl Odometry {
         &self.map
     }
 
-    /// The pose change over the last interval and its length, ns (identity before two scans).
-    fn last_motion(&self) -> (Isometry3<f64>, i64) {
-        match self.poses.as_slice() {
-            [.., (ta, a), (tb, b)] => (a.inverse() * b, tb - ta),
-            _ => (Isometry3::identity(), 0),
+    /// The motion to deskew with: the pose change over the last `DESKEW_SPAN` intervals
+    /// (one interval's estimate is too noisy at 10 Hz to scale up to a whole sweep).
+    fn deskew_motion(&self) -> (Isometry3<f64>, i64) {
+        let n = self.poses.len();
+        if n < 2 {
+            return (Isometry3::identity(), 0);
         }
+        let (ta, a) = self.poses[n.saturating_sub(1 + DESKEW_SPAN)];
+        let (tb, b) = self.poses[n - 1];
+        (a.inverse() * b, tb - ta)
     }
 
     fn threshold_m(&self) -> f64 {
@@ -127,6 +134,18 @@ impl Odometry {
     /// Registers one scan (sensor frame; per-point stamps used when present; the reference
     /// time is its first stamp, or `stamp_ns`) and adds it to the map.
     pub fn register_scan(&mut self, scan: &PointCloud, stamp_ns: i64) -> OdometryStep {
+        self.register_scan_with_motion(scan, stamp_ns, None)
+    }
+
+    /// [`Odometry::register_scan`], deskewing with a known motion over the sweep (the pose
+    /// change `sensor_then ← sensor_later` over its nanoseconds) instead of the last one: a
+    /// second pass over a walk knows each scan's motion from the first.
+    pub fn register_scan_with_motion(
+        &mut self,
+        scan: &PointCloud,
+        stamp_ns: i64,
+        sweep_motion: Option<(Isometry3<f64>, i64)>,
+    ) -> OdometryStep {
         let origin = Vector3::from(scan.origin);
         let raw: Vec<Vector3<f64>> = scan
             .xyz
@@ -139,7 +158,7 @@ impl Odometry {
             .and_then(|s| s.first().copied())
             .unwrap_or(stamp_ns);
         // 1. Motion compensation with the constant-velocity model.
-        let (motion, motion_ns) = self.last_motion();
+        let (motion, motion_ns) = sweep_motion.unwrap_or_else(|| self.deskew_motion());
         let points = match (&scan.stamp_ns, self.cfg.deskew) {
             (Some(stamps), true) => {
                 // Scale the last motion to the time since the previous scan so the velocity,
@@ -199,7 +218,8 @@ impl Odometry {
                             start * Isometry3::rotation(Vector3::z() * f64::to_radians(yaw_deg));
                         let r = self.icp(&target, &source, &guess, wide, wide / 9.0);
                         let f = fit(&target, &source, &r.0, fit_m);
-                        if f > best.0 {
+                        // Only a clearly better fit replaces the model's answer.
+                        if f > best.0 + 0.1 {
                             best = (f, r);
                         }
                     }
@@ -234,7 +254,7 @@ impl Odometry {
         }
     }
 
-    /// Point-to-point ICP against the map with a Geman–McClure kernel of width `kernel_m`.
+    /// ICP against the map, point-to-plane, with a Geman–McClure kernel of width `kernel_m`.
     fn icp(
         &self,
         target: &LocalTarget,
@@ -255,20 +275,25 @@ impl Odometry {
                     let mut n = 0;
                     for p in chunk {
                         let q = (t * Point3::from(*p)).coords;
-                        let Some((m, d2)) = target.nearest(&q) else {
+                        let Some((j, m, d2)) = target.nearest(&q) else {
                             continue;
                         };
                         if d2 > max_d2 {
                             continue;
                         }
-                        let r = q - m;
                         let mut jac = Matrix3x6::zeros();
                         jac.fixed_view_mut::<3, 3>(0, 0)
                             .copy_from(&Matrix3::identity());
                         jac.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(&q)));
-                        let w = kernel_m * kernel_m / (kernel_m + d2).powi(2);
-                        h += jac.transpose() * jac * w;
-                        b += jac.transpose() * r * w;
+                        // Along the map's local normal: a scan's rings slide along the ground
+                        // they lie on, so point-to-point distances would pin the sensor to
+                        // the last scan's height, tilt and forward position.
+                        let normal = target.normal(j);
+                        let r = normal.dot(&(q - m));
+                        let jn = normal.transpose() * jac;
+                        let w = kernel_m * kernel_m / (kernel_m + r * r).powi(2);
+                        h += jn.transpose() * jn * w;
+                        b += jn.transpose() * r * w;
                         n += 1;
                     }
                     (h, b, n)
@@ -306,42 +331,72 @@ fn fit(target: &LocalTarget, source: &[Vector3<f64>], t: &Isometry3<f64>, d_m: f
         .filter(|p| {
             target
                 .nearest(&(t * Point3::from(**p)).coords)
-                .is_some_and(|(_, d2)| d2 <= d_m * d_m)
+                .is_some_and(|(_, _, d2)| d2 <= d_m * d_m)
         })
         .count();
     near as f64 / source.len().max(1) as f64
 }
 
-/// The local map's points relative to their centroid, in a k-d tree.
+/// The local map's points relative to their centroid, in a k-d tree, with normals computed
+/// on first use (only the points a scan is matched to need one).
 struct LocalTarget {
     center: Vector3<f64>,
     tree: Neighbors,
+    normals: Vec<OnceLock<Vector3<f64>>>,
 }
+
+/// Intervals the deskewing motion is measured over.
+const DESKEW_SPAN: usize = 3;
+
+/// Map points a normal is fitted to.
+const NORMAL_NEIGHBORS: usize = 30;
 
 impl LocalTarget {
     fn new(map: &VoxelMap) -> LocalTarget {
         let n = map.len().max(1) as f64;
         let center = map.points().sum::<Vector3<f64>>() / n;
-        let points = map
+        let points: Vec<[f32; 3]> = map
             .points()
             .map(|p| {
                 let d = p - center;
                 [d.x as f32, d.y as f32, d.z as f32]
             })
             .collect();
+        let normals = (0..points.len()).map(|_| OnceLock::new()).collect();
         LocalTarget {
             center,
             tree: Neighbors::new(points),
+            normals,
         }
     }
 
-    /// The nearest map point to `q` (map frame) and its squared distance, m².
-    fn nearest(&self, q: &Vector3<f64>) -> Option<(Vector3<f64>, f64)> {
+    /// The nearest map point to `q` (map frame): its index, position and squared distance, m².
+    fn nearest(&self, q: &Vector3<f64>) -> Option<(usize, Vector3<f64>, f64)> {
         let d = q - self.center;
         let (j, _) = self.tree.nearest([d.x as f32, d.y as f32, d.z as f32])?;
-        let p = self.tree.points[j];
-        let m = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + self.center;
-        Some((m, (m - q).norm_squared()))
+        let m = to_f64(&self.tree.points[j]) + self.center;
+        Some((j, m, (m - q).norm_squared()))
+    }
+
+    /// The unit normal of the map around point `j`.
+    fn normal(&self, j: usize) -> Vector3<f64> {
+        *self.normals[j].get_or_init(|| {
+            let near = self.tree.k_nearest(self.tree.points[j], NORMAL_NEIGHBORS);
+            if near.len() < 3 {
+                return Vector3::z();
+            }
+            let pts: Vec<Vector3<f64>> = near
+                .iter()
+                .map(|&(i, _)| to_f64(&self.tree.points[i]))
+                .collect();
+            let mean = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
+            let cov: Matrix3<f64> = pts
+                .iter()
+                .map(|p| (p - mean) * (p - mean).transpose())
+                .sum();
+            let eig = cov.symmetric_eigen();
+            eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned()
+        })
     }
 }
 

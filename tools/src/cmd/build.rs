@@ -41,6 +41,10 @@ pub struct Args {
     /// Voxel size of the merged map, metres.
     #[arg(long, default_value_t = 0.05)]
     pub voxel_size_m: f64,
+    /// Rounds of refinement (each scan registered point-to-plane to the map of all scans;
+    /// off by default: on the simulated walks it has not beaten odometry alone).
+    #[arg(long, default_value_t = 0)]
+    pub refine_rounds: usize,
     /// Tile edge in metres.
     #[arg(long, default_value_t = priormap_formats::map::DEFAULT_TILE_SIZE_M)]
     pub tile_size_m: f64,
@@ -81,6 +85,7 @@ pub fn run(args: Args) -> Result<()> {
     let paths = scan_paths(&args.scans)?;
     let cfg = BuildConfig {
         map_voxel_size_m: args.voxel_size_m,
+        refine_rounds: args.refine_rounds,
         ..Default::default()
     };
     let read = |i: usize| read_cloud(&paths[i], &ReadOptions::default());
