@@ -48,13 +48,13 @@ pub struct OdometryConfig {
 }
 
 impl Default for OdometryConfig {
-    /// 30 cm local-map voxels of 20 points; ranges 0.8 to 100 m; kernel 1 m until measured
+    /// 30 cm local-map voxels of 6 points; ranges 0.8 to 100 m; kernel 1 m until measured
     /// and never wider, motion below 10 cm ignored; 50 iterations to 0.1 mm; restarts below
     /// a 40% fit; deskewing on.
     fn default() -> Self {
         OdometryConfig {
             voxel_size_m: 0.3,
-            max_points_per_voxel: 20,
+            max_points_per_voxel: 6,
             min_range_m: 0.8,
             max_range_m: 100.0,
             initial_threshold_m: 1.0,
