@@ -19,6 +19,7 @@ use priormap_formats::cloud::Labels;
 use priormap_formats::trajectory::StampedPose;
 use priormap_formats::{ClassId, FormatError, LabelScheme, PointCloud};
 
+use crate::geometry::to_f64;
 use crate::odometry::{deskew, Odometry, OdometryConfig};
 use crate::pose_graph::{isotropic_information, optimize, Edge};
 use crate::registration::{prepare, register_prepared, Method, Prepared, RegistrationConfig};
@@ -338,10 +339,6 @@ fn reference_stamp(scan: &PointCloud, index: usize) -> i64 {
         .as_ref()
         .and_then(|s| s.first().copied())
         .unwrap_or(index as i64 * 100_000_000)
-}
-
-fn to_f64(p: &[f32; 3]) -> Vector3<f64> {
-    Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
 }
 
 fn sensor_cloud(points: &[Vector3<f64>]) -> PointCloud {

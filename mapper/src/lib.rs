@@ -13,6 +13,7 @@
 
 pub mod build;
 pub mod colorize;
+mod geometry;
 pub mod georeference;
 pub mod import;
 pub mod neighbors;

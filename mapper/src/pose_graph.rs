@@ -2,10 +2,11 @@
 //! an information matrix (odometry between consecutive scans, loop closures between
 //! revisits). Gauss–Newton with a sparse Cholesky factorization (faer); the first node is held.
 
+use crate::geometry::skew;
 use faer::linalg::solvers::Solve;
 use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Side};
-use nalgebra::{Isometry3, Matrix3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
 
 /// A measured relative pose `from ← to` between two nodes.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,10 +51,6 @@ fn edge_error(e: &Edge, from: &Isometry3<f64>, to: &Isometry3<f64>) -> Vector6<f
     v.fixed_rows_mut::<3>(3)
         .copy_from(&d.rotation.scaled_axis());
     v
-}
-
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
 /// The adjoint of `t` acting on (translation, rotation) twists.

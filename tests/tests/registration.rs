@@ -4,6 +4,7 @@
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use priormap_formats::io::{read_cloud, ReadOptions};
+use priormap_formats::PointCloud;
 use priormap_mapper::registration::{
     align_global, prepare, register, register_prepared, GlobalConfig, Method, RegistrationConfig,
 };
@@ -47,18 +48,23 @@ fn perturbations(n: usize, max_m: f64, max_deg: f64) -> Vec<Isometry3<f64>> {
         .collect()
 }
 
+/// The small_gicp Velodyne pair and its reference `target_from_source`, if the data is there.
+fn velodyne_pair() -> Option<(PointCloud, PointCloud, Isometry3<f64>)> {
+    let src = shared_data("small_gicp/data/source.ply")?;
+    let tgt = shared_data("small_gicp/data/target.ply")?;
+    let truth = shared_data("small_gicp/data/T_target_source.txt")?;
+    Some((
+        read_cloud(&src, &ReadOptions::default()).unwrap(),
+        read_cloud(&tgt, &ReadOptions::default()).unwrap(),
+        read_matrix(&truth),
+    ))
+}
+
 #[test]
 fn every_method_recovers_the_velodyne_pair_from_perturbed_guesses_both_ways() {
-    let (Some(src), Some(tgt), Some(truth)) = (
-        shared_data("small_gicp/data/source.ply"),
-        shared_data("small_gicp/data/target.ply"),
-        shared_data("small_gicp/data/T_target_source.txt"),
-    ) else {
+    let Some((source, target, reference)) = velodyne_pair() else {
         return;
     };
-    let source = read_cloud(&src, &ReadOptions::default()).unwrap();
-    let target = read_cloud(&tgt, &ReadOptions::default()).unwrap();
-    let reference = read_matrix(&truth);
     // GICP with small_gicp's settings lands on its published estimate from a guess near it.
     let gicp = RegistrationConfig::for_method(Method::Gicp);
     let (gs, gt) = (prepare(&source, &gicp), prepare(&target, &gicp));
@@ -156,16 +162,9 @@ fn consecutive_kitti_registrations_compose() {
 
 #[test]
 fn global_alignment_with_no_guess_lands_on_the_velodyne_pair_both_ways() {
-    let (Some(src), Some(tgt), Some(truth)) = (
-        shared_data("small_gicp/data/source.ply"),
-        shared_data("small_gicp/data/target.ply"),
-        shared_data("small_gicp/data/T_target_source.txt"),
-    ) else {
+    let Some((source, target, reference)) = velodyne_pair() else {
         return;
     };
-    let source = read_cloud(&src, &ReadOptions::default()).unwrap();
-    let target = read_cloud(&tgt, &ReadOptions::default()).unwrap();
-    let reference = read_matrix(&truth);
     let global = GlobalConfig::default();
     let cfg = RegistrationConfig::for_method(Method::Gicp);
     for (s, t, want) in [

@@ -16,6 +16,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix6, Point3, Vector3, Vector6}
 use priormap_formats::PointCloud;
 use rayon::prelude::*;
 
+use crate::geometry::{skew, to_f64};
 use crate::neighbors::Neighbors;
 use crate::preprocess::voxel_downsample;
 
@@ -398,12 +399,4 @@ impl LocalTarget {
             eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned()
         })
     }
-}
-
-fn to_f64(p: &[f32; 3]) -> Vector3<f64> {
-    Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
-}
-
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }

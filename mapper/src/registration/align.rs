@@ -5,6 +5,7 @@ use priormap_formats::PointCloud;
 use rayon::prelude::*;
 
 use super::{Method, RegistrationConfig, RegistrationResult};
+use crate::geometry::skew;
 use crate::neighbors::{local_shapes, Neighbors};
 use crate::preprocess::voxel_downsample;
 
@@ -86,10 +87,6 @@ struct Sums {
     b: Vector6<f64>,
     squared_m2: f64,
     inliers: usize,
-}
-
-fn skew(v: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -v.z, v.y, v.z, 0.0, -v.x, -v.y, v.x, 0.0)
 }
 
 /// Registers prepared clouds: the coarse levels (plain least squares), then the fine one.

@@ -9,6 +9,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
+use crate::geometry::to_f64;
 use crate::neighbors::{local_shapes, Neighbors};
 use crate::preprocess::voxel_downsample;
 
@@ -145,10 +146,6 @@ pub fn features(cloud: &PointCloud, cfg: &GlobalConfig) -> Features {
         points: pts.into_iter().map(|p| p + origin).collect(),
         descriptors,
     }
-}
-
-fn to_f64(p: &[f32; 3]) -> Vector3<f64> {
-    Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
 }
 
 /// The Darboux-frame angles (φ, α, θ cosines and the angle) between two oriented points.
