@@ -1,5 +1,19 @@
 //! Algorithms that use maps: localizing a pedestrian's camera against a prior map.
 //!
+//! - [`camera`]: pinhole and plumb-bob distortion, scaled scoring resolutions.
 //! - [`map_view`]: the labelled static points of the tiles around a prior.
+//! - [`scoring_view`]: those points in chunks under a BVH, with levels of detail.
+//! - [`ground`]: the ground's height under a particle.
+//! - [`render`]: a particle's label image (cull, project, z-buffered splats).
+//! - [`score`]: mIoU against the segmentation, and its weighted variant.
+//! - [`particles`]: the particle search and its estimate.
+//! - [`estimate`]: status values and the camera-pose convention.
 
+pub mod camera;
+pub mod estimate;
+pub mod ground;
 pub mod map_view;
+pub mod particles;
+pub mod render;
+pub mod score;
+pub mod scoring_view;

@@ -37,6 +37,8 @@ pub struct BuildConfig {
     pub map_voxel_size_m: f64,
     /// A scan becomes a keyframe when no keyframe lies within this distance, metres.
     pub keyframe_spacing_m: f64,
+    /// A keyframe keeps the local map within this distance of it, metres.
+    pub keyframe_radius_m: f64,
     /// Revisits are searched among keyframes within this distance, metres.
     pub loop_radius_m: f64,
     /// … that were left at least this far back along the walk, metres.
@@ -60,24 +62,29 @@ pub struct BuildConfig {
 }
 
 impl Default for BuildConfig {
-    /// Odometry defaults, one pass; no refinement; 5 cm map voxels; keyframes every 3 m;
-    /// loops within 8 m after 20 m of walking, accepted at RMSE ≤ 15 cm and ≥ 50% overlap (GICP on 20 cm voxels);
+    /// Odometry defaults, one pass; two rounds of refinement; 5 cm map voxels; keyframes every 3 m;
+    /// keyframes hold the local map within 30 m; loops within 8 m after 20 m of walking, a scan
+    /// registered to the keyframe (GICP on 20 cm voxels, last window 30 cm) accepted at RMSE
+    /// ≤ 15 cm and ≥ 50% of its points within 30 m matched;
     /// odometry edges 2 cm / 0.1°, loop edges 1 cm / 0.05°.
     fn default() -> Self {
         let mut loop_registration = RegistrationConfig::for_method(Method::Gicp);
         loop_registration.voxel_size_m = 0.2;
         loop_registration.symmetric = false;
+        // The last stage's 30 cm window makes the overlap and RMSE speak of true matches.
+        loop_registration.correspondence_schedule_m = vec![2.0, 1.0, 0.3];
         BuildConfig {
             odometry: OdometryConfig::default(),
             two_pass_deskew: false,
             map_voxel_size_m: 0.05,
             keyframe_spacing_m: 3.0,
+            keyframe_radius_m: 30.0,
             loop_radius_m: 8.0,
             loop_min_travel_m: 20.0,
             loop_max_rmse_m: 0.15,
             loop_min_overlap: 0.5,
             loop_registration,
-            refine_rounds: 0,
+            refine_rounds: 2,
             refine_map_voxel_m: 0.1,
             refine_registration: RegistrationConfig {
                 voxel_size_m: 0.2,
@@ -148,6 +155,7 @@ pub fn build_map(
     let mut keyframes: Vec<Keyframe> = Vec::new();
     let mut edges: Vec<Edge> = Vec::new();
     let mut travelled_m = 0.0;
+    let mut last_loop_check_m = 0.0;
     let odometry_info = isotropic_information(cfg.odometry_sigma.0, cfg.odometry_sigma.1);
     let loop_info = isotropic_information(cfg.loop_sigma.0, cfg.loop_sigma.1);
     let mut loops = 0;
@@ -168,24 +176,38 @@ pub fn build_map(
         poses.push((stamp, pose));
         let near =
             |k: &Keyframe| (poses[k.node].1.translation.vector - pose.translation.vector).norm();
-        if keyframes.iter().all(|k| near(k) > cfg.keyframe_spacing_m) {
-            let cloud = prepare(&sensor_cloud(&step.deskewed), &cfg.loop_registration);
-            // A revisit: the nearest keyframe left long ago.
-            let revisit = keyframes
+        // Keyframes cover the ground walked (one per `keyframe_spacing_m`, so their number
+        // follows the area, not the walk's length); every as much of walking, the scan looks
+        // for a keyframe left long ago nearby: a revisit.
+        let new_ground = keyframes.iter().all(|k| near(k) > cfg.keyframe_spacing_m);
+        let mut revisit = None;
+        if travelled_m - last_loop_check_m >= cfg.keyframe_spacing_m {
+            last_loop_check_m = travelled_m;
+            revisit = keyframes
                 .iter()
                 .filter(|k| travelled_m - k.travelled_m >= cfg.loop_min_travel_m)
                 .filter(|k| near(k) <= cfg.loop_radius_m)
-                .min_by(|a, b| near(a).total_cmp(&near(b)));
-            if let Some(k) = revisit {
-                let guess = poses[k.node].1.inverse() * pose;
-                let r = register_prepared(&cloud, &k.cloud, &guess, &cfg.loop_registration);
+                .min_by(|a, b| near(a).total_cmp(&near(b)))
+                .map(|k| (k.node, &k.cloud));
+        }
+        if let Some((node, target)) = revisit {
+            let near_points: Vec<Vector3<f64>> = step
+                .deskewed
+                .iter()
+                .filter(|p| p.norm() <= cfg.keyframe_radius_m)
+                .copied()
+                .collect();
+            let cloud = prepare(&sensor_cloud(&near_points), &cfg.loop_registration);
+            {
+                let guess = poses[node].1.inverse() * pose;
+                let r = register_prepared(&cloud, target, &guess, &cfg.loop_registration);
                 let points = cloud.levels.last().map_or(0, |l| l.points.len());
                 if r.converged
                     && r.rmse_m <= cfg.loop_max_rmse_m
                     && r.inliers as f64 >= cfg.loop_min_overlap * points as f64
                 {
                     edges.push(Edge {
-                        from: k.node,
+                        from: node,
                         to: i,
                         from_from_to: r.target_from_source,
                         information: loop_info,
@@ -193,10 +215,21 @@ pub fn build_map(
                     loops += 1;
                 }
             }
+        }
+        if new_ground {
+            // The keyframe holds the local map around it (dense where one scan's rings are
+            // sparse), in its sensor frame.
+            let sensor_from_map = pose.inverse();
+            let around: Vec<Vector3<f64>> = odometry
+                .local_map()
+                .points()
+                .filter(|p| (*p - pose.translation.vector).norm() <= cfg.keyframe_radius_m)
+                .map(|p| (sensor_from_map * Point3::from(*p)).coords)
+                .collect();
             keyframes.push(Keyframe {
                 node: i,
                 travelled_m,
-                cloud,
+                cloud: prepare(&sensor_cloud(&around), &cfg.loop_registration),
             });
         }
         progress("odometry", i + 1, count);

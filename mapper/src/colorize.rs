@@ -12,18 +12,60 @@ use crate::registration::{
 };
 
 /// Aligns `stereo` (its own frame) to `lidar` (map frame): `target_from_source` is
-/// `map_from_stereo`. Without a guess, global alignment finds one.
+/// `map_from_stereo`. Without a guess the rigs are taken to have started together (identity:
+/// the map is in the first scan's frame, a stereo camera's fused cloud in its first view's);
+/// when that does not fit, global alignment finds a guess among the rotations that keep z
+/// within 15° of up (both rigs record level clouds).
 pub fn coregister(
     stereo: &PointCloud,
     lidar: &PointCloud,
     guess: Option<Isometry3<f64>>,
     cfg: &RegistrationConfig,
 ) -> Option<RegistrationResult> {
-    let guess = match guess {
-        Some(g) => g,
-        None => align_global(stereo, lidar, &GlobalConfig::default())?.target_from_source,
+    // Stereo depth noise grows with range²: far, scattered points only mislead.
+    let stereo = &crate::preprocess::remove_statistical_outliers(stereo, 20, 1.0);
+    if let Some(guess) = guess {
+        return Some(refine(stereo, lidar, &guess, cfg));
+    }
+    let together = refine(stereo, lidar, &Isometry3::identity(), cfg);
+    if fits(&together, stereo, cfg) {
+        return Some(together);
+    }
+    let global = GlobalConfig {
+        max_tilt_rad: Some(15f64.to_radians()),
+        ..GlobalConfig::default()
     };
-    Some(register(stereo, lidar, &guess, cfg))
+    let guess = align_global(stereo, lidar, &global)?.target_from_source;
+    Some(refine(stereo, lidar, &guess, cfg))
+}
+
+/// Whether a co-registration matched most of the stereo cloud closely.
+fn fits(r: &RegistrationResult, stereo: &PointCloud, cfg: &RegistrationConfig) -> bool {
+    let thinned = crate::preprocess::voxel_downsample(stereo, cfg.voxel_size_m).len();
+    r.converged && r.rmse_m <= 0.1 && r.inliers as f64 >= 0.5 * thinned as f64
+}
+
+/// GICP from `guess` against the part of the map the stereo cloud covers.
+fn refine(
+    stereo: &PointCloud,
+    lidar: &PointCloud,
+    guess: &Isometry3<f64>,
+    cfg: &RegistrationConfig,
+) -> RegistrationResult {
+    // Refine against the part of the map the stereo cloud covers (with a margin for the
+    // guess's error): the rest only costs time.
+    let mut reach = priormap_formats::Aabb::EMPTY;
+    for i in 0..stereo.len() {
+        reach.grow((guess * Point3::from(stereo.point(i))).coords.into());
+    }
+    let margin_m = 3.0;
+    let keep: Vec<usize> = (0..lidar.len())
+        .filter(|&i| {
+            let p = lidar.point(i);
+            (0..3).all(|k| (reach.min[k] - margin_m..=reach.max[k] + margin_m).contains(&p[k]))
+        })
+        .collect();
+    register(stereo, &lidar.select(&keep), guess, cfg)
 }
 
 /// Colours every point of `map` with the colour of the nearest point of `stereo` (moved by

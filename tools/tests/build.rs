@@ -1,8 +1,12 @@
 //! `priormap build`, end to end on a simulated hand-held LiDAR walk: the built trajectory
-//! against the true poses (ATE after SE(3) alignment) and the map read back.
+//! against the true poses (ATE after SE(3) alignment) and the map against the true mesh.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
+use std::collections::HashMap;
 use std::process::Command;
+
+use nalgebra::{Point3, Vector3};
+use priormap_formats::Aabb;
 
 use priormap_formats::map::Map;
 use priormap_formats::trajectory::read_tum;
@@ -22,11 +26,12 @@ fn priormap(args: &[&str]) -> String {
 }
 
 #[test]
-fn a_straight_stretch_of_the_simulated_walk_builds_within_5_cm_ate() {
+fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh() {
     let dir = tempfile::tempdir().unwrap();
     let d = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
     priormap(&["simulate", "scene", "--out", &d("scene")]);
-    // Every 10 Hz sweep of the first 13 s: the sidewalk up to the first corner.
+    // Every 10 Hz sweep of the first 26 s: the sidewalk, the turns on the spot at the first
+    // corner (69°/s, starting and stopping within a sweep), the crossing and the far kerb.
     priormap(&[
         "simulate",
         "lidar-walk",
@@ -37,7 +42,7 @@ fn a_straight_stretch_of_the_simulated_walk_builds_within_5_cm_ate() {
         "--keep-every",
         "1",
         "--max-scans",
-        "130",
+        &SCANS.to_string(),
     ]);
     let summary = priormap(&[
         "build",
@@ -46,10 +51,12 @@ fn a_straight_stretch_of_the_simulated_walk_builds_within_5_cm_ate() {
         &d("map"),
         "--poses-out",
         &d("est.tum"),
+        "--refine-rounds",
+        "2",
         "--json",
     ]);
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
-    assert_eq!(summary["scans"], 130);
+    assert_eq!(summary["scans"], SCANS);
     let truth = read_tum(&dir.path().join("walk/poses.tum")).unwrap();
     let est = read_tum(&dir.path().join("est.tum")).unwrap();
     assert_eq!(truth.len(), est.len());
@@ -77,18 +84,148 @@ fn a_straight_stretch_of_the_simulated_walk_builds_within_5_cm_ate() {
         .collect();
     let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
     let max = errors.iter().copied().fold(0.0, f64::max);
-    println!(
-        "ATE rmse {rmse:.4} m, max {max:.4} m over {} scans",
-        errors.len()
-    );
-    // Measured 5.7 cm RMSE; the goal is 5 cm over the whole loop.
+    println!("ATE rmse {rmse:.4} m, max {max:.4} m over {SCANS} scans");
     assert!(
-        rmse < 0.08 && max < 0.2,
+        rmse <= 0.05 && max < 0.25,
         "ATE rmse {rmse:.4} m, max {max:.4} m"
     );
-    // The map reads back with the walk's classes and points.
+
+    // The map reads back with the walk's points, and lies on the true surfaces once placed
+    // in the scene as the trajectory is (placing it is georeferencing's job, not building's).
     let map = Map::open(&dir.path().join("map")).unwrap();
     let points: u64 = map.manifest().tiles.iter().map(|t| t.points).sum();
     assert_eq!(points, summary["points"].as_u64().unwrap());
     assert!(points > 100_000);
+    let world_from_map = align;
+    let cloud = map
+        .points_in(&Aabb {
+            min: [f64::MIN; 3],
+            max: [f64::MAX; 3],
+        })
+        .unwrap();
+    let mesh = Mesh::read(&dir.path().join("scene/mesh.ply"));
+    let stride = (cloud.len() / 20_000).max(1);
+    let mut distances: Vec<f64> = (0..cloud.len())
+        .step_by(stride)
+        .map(|i| {
+            let p = Vector3::from(cloud.point(i));
+            mesh.distance_m(&(world_from_map * Point3::from(p)).coords)
+        })
+        .collect();
+    distances.sort_by(f64::total_cmp);
+    let median = distances[distances.len() / 2];
+    let p90 = distances[distances.len() * 9 / 10];
+    println!("map to mesh: median {median:.4} m, 90th percentile {p90:.4} m");
+    assert!(
+        median <= 0.03,
+        "median distance to the true mesh {median:.4} m"
+    );
+}
+
+/// Sweeps of the walk the build test uses.
+const SCANS: usize = 260;
+
+/// The simulator's truth mesh (binary PLY: float x y z; uchar-count uint faces, uchar class)
+/// with a 1 m grid over the triangles' footprints for distance queries.
+struct Mesh {
+    vertices: Vec<Vector3<f64>>,
+    triangles: Vec<[usize; 3]>,
+    cells: HashMap<(i64, i64), Vec<usize>>,
+}
+
+impl Mesh {
+    fn read(path: &std::path::Path) -> Mesh {
+        let data = std::fs::read(path).unwrap();
+        let end = data.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        let header = std::str::from_utf8(&data[..end]).unwrap();
+        let count = |element: &str| -> usize {
+            let line = header.lines().find(|l| l.starts_with(element)).unwrap();
+            line.rsplit(' ').next().unwrap().parse().unwrap()
+        };
+        let (nv, nf) = (count("element vertex"), count("element face"));
+        let f32_at = |o: usize| f32::from_le_bytes(data[o..o + 4].try_into().unwrap()) as f64;
+        let u32_at = |o: usize| u32::from_le_bytes(data[o..o + 4].try_into().unwrap()) as usize;
+        let vertices: Vec<Vector3<f64>> = (0..nv)
+            .map(|i| {
+                let o = end + 12 * i;
+                Vector3::new(f32_at(o), f32_at(o + 4), f32_at(o + 8))
+            })
+            .collect();
+        let faces_at = end + 12 * nv;
+        let triangles: Vec<[usize; 3]> = (0..nf)
+            .map(|i| {
+                let o = faces_at + 14 * i;
+                assert_eq!(data[o], 3, "triangles only");
+                [u32_at(o + 1), u32_at(o + 5), u32_at(o + 9)]
+            })
+            .collect();
+        let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+        for (t, tri) in triangles.iter().enumerate() {
+            let (lo, hi) = tri.iter().fold(
+                (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)),
+                |(lo, hi), &v| (lo.inf(&vertices[v]), hi.sup(&vertices[v])),
+            );
+            for x in (lo.x - 0.5).floor() as i64..=(hi.x + 0.5).floor() as i64 {
+                for y in (lo.y - 0.5).floor() as i64..=(hi.y + 0.5).floor() as i64 {
+                    cells.entry((x, y)).or_default().push(t);
+                }
+            }
+        }
+        Mesh {
+            vertices,
+            triangles,
+            cells,
+        }
+    }
+
+    /// Distance from `p` to the nearest triangle whose footprint is within 0.5 m, metres.
+    fn distance_m(&self, p: &Vector3<f64>) -> f64 {
+        let cell = (p.x.floor() as i64, p.y.floor() as i64);
+        self.cells.get(&cell).map_or(f64::INFINITY, |ts| {
+            ts.iter()
+                .map(|&t| {
+                    let [a, b, c] = self.triangles[t].map(|v| self.vertices[v]);
+                    (closest_on_triangle(p, &a, &b, &c) - p).norm()
+                })
+                .fold(f64::INFINITY, f64::min)
+        })
+    }
+}
+
+/// The point of triangle abc closest to p (Ericson, Real-Time Collision Detection, 5.1.5).
+fn closest_on_triangle(
+    p: &Vector3<f64>,
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    c: &Vector3<f64>,
+) -> Vector3<f64> {
+    let (ab, ac, ap) = (b - a, c - a, p - a);
+    let (d1, d2) = (ab.dot(&ap), ac.dot(&ap));
+    if d1 <= 0.0 && d2 <= 0.0 {
+        return *a;
+    }
+    let bp = p - b;
+    let (d3, d4) = (ab.dot(&bp), ac.dot(&bp));
+    if d3 >= 0.0 && d4 <= d3 {
+        return *b;
+    }
+    let vc = d1 * d4 - d3 * d2;
+    if vc <= 0.0 && d1 >= 0.0 && d3 <= 0.0 {
+        return a + ab * (d1 / (d1 - d3));
+    }
+    let cp = p - c;
+    let (d5, d6) = (ab.dot(&cp), ac.dot(&cp));
+    if d6 >= 0.0 && d5 <= d6 {
+        return *c;
+    }
+    let vb = d5 * d2 - d1 * d6;
+    if vb <= 0.0 && d2 >= 0.0 && d6 <= 0.0 {
+        return a + ac * (d2 / (d2 - d6));
+    }
+    let va = d3 * d6 - d5 * d4;
+    if va <= 0.0 && (d4 - d3) >= 0.0 && (d5 - d6) >= 0.0 {
+        return b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)));
+    }
+    let denom = 1.0 / (va + vb + vc);
+    a + ab * (vb * denom) + ac * (vc * denom)
 }

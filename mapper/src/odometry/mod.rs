@@ -4,6 +4,7 @@
 //! motion model has been off, and then added to the map. Nearest neighbours come from a k-d
 //! tree over the local map, rebuilt per scan, so the search is exact at any threshold.
 
+mod continuous;
 mod deskew;
 mod voxel_map;
 
@@ -19,6 +20,7 @@ use rayon::prelude::*;
 use crate::geometry::{skew, to_f64};
 use crate::neighbors::Neighbors;
 use crate::preprocess::voxel_downsample;
+use continuous::{register_sweep, sweep_fit, SweepPoses, TimedPoint};
 
 /// How odometry runs. Lengths in metres.
 #[derive(Debug, Clone, PartialEq)]
@@ -73,6 +75,10 @@ impl Default for OdometryConfig {
 pub struct OdometryStep {
     /// The sensor's pose at the scan's reference time (its first stamp).
     pub map_from_sensor: Isometry3<f64>,
+    /// The sensor's pose at the scan's last stamp.
+    pub map_from_sensor_end: Isometry3<f64>,
+    /// The scan's last stamp, nanoseconds.
+    pub end_stamp_ns: i64,
     /// The correspondence threshold used, metres (three times the kernel width).
     pub threshold_m: f64,
     /// Gauss–Newton iterations taken.
@@ -91,6 +97,15 @@ pub struct Odometry {
     poses: Vec<(i64, Isometry3<f64>)>,
     model_error_sse: f64,
     model_error_count: usize,
+    last_sweep: Option<LastSweep>,
+}
+
+/// The last sweep: its first and last stamp, its span and its poses.
+struct LastSweep {
+    begin_ns: i64,
+    end_ns: i64,
+    span_ns: i64,
+    poses: SweepPoses,
 }
 
 impl Odometry {
@@ -102,6 +117,7 @@ impl Odometry {
             poses: Vec::new(),
             model_error_sse: 0.0,
             model_error_count: 0,
+            last_sweep: None,
         }
     }
 
@@ -153,38 +169,208 @@ impl Odometry {
             .iter()
             .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + origin)
             .collect();
-        let reference_ns = scan
+        let stamps = scan
             .stamp_ns
             .as_ref()
-            .and_then(|s| s.first().copied())
-            .unwrap_or(stamp_ns);
-        // 1. Motion compensation with the constant-velocity model.
-        let (motion, motion_ns) = sweep_motion.unwrap_or_else(|| self.deskew_motion());
-        let points = match (&scan.stamp_ns, self.cfg.deskew) {
-            (Some(stamps), true) => {
-                // Scale the last motion to the time since the previous scan so the velocity,
-                // not the step, is what stays constant.
-                deskew(&raw, stamps, reference_ns, &motion, motion_ns)
-            }
-            _ => raw,
+            .filter(|s| self.cfg.deskew && s.len() == raw.len() && !s.is_empty());
+        let reference_ns = stamps.map_or(stamp_ns, |s| s[0]);
+        let end_ns = stamps.map_or(reference_ns, |s| s.iter().copied().max().unwrap_or(s[0]));
+        let span_ns = end_ns - reference_ns;
+        // The sweep continues the last one: estimate its first and last pose together.
+        let continues = self.last_sweep.as_ref().is_some_and(|last| {
+            let gap_ns = reference_ns - last.end_ns;
+            sweep_motion.is_none() && span_ns > 0 && (0..=span_ns / 2).contains(&gap_ns)
+        });
+        let (sweep, iterations, inliers, model_error) = match (stamps, continues) {
+            (Some(stamps), true) => self.register_continuous(&raw, stamps, reference_ns, span_ns),
+            _ => self.register_deskewed(&raw, stamps, reference_ns, span_ns, sweep_motion),
         };
-        // 2. Range crop, then the two voxel grids: to join the map and to register.
-        let kept: Vec<[f32; 3]> = points
+        // Learn how far the motion model was off.
+        if model_error > self.cfg.min_motion_m {
+            self.model_error_sse += model_error * model_error;
+            self.model_error_count += 1;
+        }
+        // Grow the map with every point seen from its own time's pose.
+        let fraction = |t: i64| {
+            if span_ns > 0 {
+                (t - reference_ns) as f64 / span_ns as f64
+            } else {
+                0.0
+            }
+        };
+        let timed: Vec<TimedPoint> = match stamps {
+            Some(stamps) => raw
+                .iter()
+                .zip(stamps)
+                .map(|(p, &t)| (*p, fraction(t)))
+                .collect(),
+            None => raw.iter().map(|p| (*p, 0.0)).collect(),
+        };
+        let frame = self.crop_and_thin(&timed, 0.5 * self.cfg.voxel_size_m);
+        let joined: Vec<Vector3<f64>> = frame
             .iter()
-            .filter(|p| (self.cfg.min_range_m..=self.cfg.max_range_m).contains(&p.norm()))
-            .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            .map(|(p, s)| (sweep.at(*s) * Point3::from(*p)).coords)
             .collect();
-        let frame = voxel_downsample(
-            &PointCloud {
-                xyz: kept,
-                ..Default::default()
-            },
-            0.5 * self.cfg.voxel_size_m,
-        );
-        let source: Vec<Vector3<f64>> = voxel_downsample(&frame, 1.5 * self.cfg.voxel_size_m)
+        self.map.add(&joined);
+        self.map
+            .remove_far(&sweep.begin.translation.vector, self.cfg.max_range_m);
+        self.poses.push((reference_ns, sweep.begin));
+        self.last_sweep = Some(LastSweep {
+            begin_ns: reference_ns,
+            end_ns,
+            span_ns,
+            poses: sweep,
+        });
+        let begin_inv = sweep.begin.inverse();
+        OdometryStep {
+            map_from_sensor: sweep.begin,
+            map_from_sensor_end: sweep.end,
+            end_stamp_ns: end_ns,
+            threshold_m: 3.0 * self.threshold_m(),
+            iterations,
+            inliers,
+            deskewed: timed
+                .iter()
+                .map(|(p, s)| (begin_inv * sweep.at(*s) * Point3::from(*p)).coords)
+                .collect(),
+        }
+    }
+
+    /// Points within the range limits, one per voxel of `voxel_m` (the centroid, at the time
+    /// of the voxel's first point), in the sensor frame.
+    fn crop_and_thin(&self, points: &[TimedPoint], voxel_m: f64) -> Vec<TimedPoint> {
+        let range = self.cfg.min_range_m..=self.cfg.max_range_m;
+        let kept = points.iter().filter(|p| range.contains(&p.0.norm()));
+        let cloud = PointCloud {
+            xyz: kept
+                .clone()
+                .map(|(p, _)| [p.x as f32, p.y as f32, p.z as f32])
+                .collect(),
+            // The time travels as a stamp in billionths of the sweep.
+            stamp_ns: Some(kept.map(|(_, s)| (s * 1e9).round() as i64).collect()),
+            ..Default::default()
+        };
+        let thinned = voxel_downsample(&cloud, voxel_m);
+        let fractions = thinned.stamp_ns.unwrap_or_default();
+        thinned
             .xyz
             .iter()
-            .map(to_f64)
+            .zip(fractions)
+            .map(|(p, s)| (to_f64(p), s as f64 * 1e-9))
+            .collect()
+    }
+
+    /// Registers a sweep that continues the last one: both its poses, each point at its time.
+    /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
+    fn register_continuous(
+        &self,
+        raw: &[Vector3<f64>],
+        stamps: &[i64],
+        reference_ns: i64,
+        span_ns: i64,
+    ) -> (SweepPoses, usize, usize, f64) {
+        let Some(last) = self.last_sweep.as_ref() else {
+            return (SweepPoses::still(Isometry3::identity()), 0, 0, 0.0);
+        };
+        let per_ns = |d: &Isometry3<f64>, span: i64, ns: i64| {
+            if span > 0 {
+                scale_motion(d, ns as f64 / span as f64)
+            } else {
+                Isometry3::identity()
+            }
+        };
+        // 1. Prediction: the constant-velocity model of the sweeps' first poses, and the
+        // last sweep's own turn.
+        let (motion, motion_ns) = self.deskew_motion();
+        let begin = last.poses.begin * per_ns(&motion, motion_ns, reference_ns - last.begin_ns);
+        let velocity = per_ns(&motion, motion_ns, span_ns);
+        let turn = per_ns(
+            &(last.poses.begin.inverse() * last.poses.end),
+            last.span_ns,
+            span_ns,
+        );
+        let motion_prior = Isometry3::from_parts(velocity.translation, turn.rotation);
+        let predicted = SweepPoses {
+            begin,
+            end: begin * motion_prior,
+        };
+        // 2. The points, timed and thinned.
+        let timed: Vec<TimedPoint> = raw
+            .iter()
+            .zip(stamps)
+            .map(|(p, &t)| (*p, (t - reference_ns) as f64 / span_ns as f64))
+            .collect();
+        let frame = self.crop_and_thin(&timed, 0.5 * self.cfg.voxel_size_m);
+        let source = self.crop_and_thin(&frame, 1.5 * self.cfg.voxel_size_m);
+        // 3. Register both poses against the local map with the adaptive threshold.
+        let sigma = self.threshold_m();
+        let target = LocalTarget::new(&self.map);
+        let run = |guess: SweepPoses, max_d_m: f64, kernel_m: f64| {
+            register_sweep(
+                &target,
+                &source,
+                guess,
+                &motion_prior,
+                max_d_m,
+                kernel_m,
+                self.cfg.max_iterations,
+                self.cfg.tolerance,
+            )
+        };
+        let fit_m = self.cfg.voxel_size_m;
+        let first = run(predicted, 3.0 * sigma, sigma / 3.0);
+        let mut best = (sweep_fit(&target, &source, &first.0, fit_m), first);
+        // A poor fit: the sweep stopped or turned harder than the model says; try the end
+        // standing still and turned either way.
+        if best.0 < self.cfg.min_fit {
+            let wide = (3.0 * sigma).max(2.0);
+            for yaw_deg in [0.0, 7.0, -7.0, 14.0, -14.0] {
+                let turn = Isometry3::rotation(Vector3::z() * f64::to_radians(yaw_deg));
+                let guess = SweepPoses {
+                    begin,
+                    end: begin * turn,
+                };
+                let r = run(guess, wide, wide / 9.0);
+                let f = sweep_fit(&target, &source, &r.0, fit_m);
+                if f > best.0 + 0.1 {
+                    best = (f, r);
+                }
+            }
+        }
+        let (sweep, iterations, inliers) = best.1;
+        (
+            sweep,
+            iterations,
+            inliers,
+            model_error(&predicted.end, &sweep.end, self.cfg.max_range_m),
+        )
+    }
+
+    /// Registers a sweep deskewed with a known or the constant-velocity motion.
+    /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
+    fn register_deskewed(
+        &self,
+        raw: &[Vector3<f64>],
+        stamps: Option<&Vec<i64>>,
+        reference_ns: i64,
+        span_ns: i64,
+        sweep_motion: Option<(Isometry3<f64>, i64)>,
+    ) -> (SweepPoses, usize, usize, f64) {
+        // 1. Motion compensation with the constant-velocity model.
+        let (motion, motion_ns) = sweep_motion.unwrap_or_else(|| self.deskew_motion());
+        let points = match stamps {
+            // Scale the last motion to the time since the previous scan so the velocity,
+            // not the step, is what stays constant.
+            Some(stamps) => deskew(raw, stamps, reference_ns, &motion, motion_ns),
+            None => raw.to_vec(),
+        };
+        // 2. Range crop, then the voxel grid to register on.
+        let timed: Vec<TimedPoint> = points.iter().map(|p| (*p, 0.0)).collect();
+        let frame = self.crop_and_thin(&timed, 0.5 * self.cfg.voxel_size_m);
+        let source: Vec<Vector3<f64>> = self
+            .crop_and_thin(&frame, 1.5 * self.cfg.voxel_size_m)
+            .into_iter()
+            .map(|p| p.0)
             .collect();
         // 3. Prediction from the constant-velocity model.
         let last = self
@@ -193,12 +379,14 @@ impl Odometry {
             .map(|p| p.1)
             .unwrap_or_else(Isometry3::identity);
         let elapsed_ns = self.poses.last().map_or(0, |p| reference_ns - p.0);
-        let step = if motion_ns > 0 {
-            scale_motion(&motion, elapsed_ns as f64 / motion_ns as f64)
-        } else {
-            Isometry3::identity()
+        let scaled = |ns: i64| {
+            if motion_ns > 0 {
+                scale_motion(&motion, ns as f64 / motion_ns as f64)
+            } else {
+                Isometry3::identity()
+            }
         };
-        let prediction = last * step;
+        let prediction = last * scaled(elapsed_ns);
         // 4. Register against the local map with the adaptive threshold.
         let sigma = self.threshold_m();
         let (estimate, iterations, inliers) = if self.map.is_empty() {
@@ -228,31 +416,16 @@ impl Odometry {
             }
             best.1
         };
-        // 5. Learn how far the model was off, then grow the map.
-        let deviation = prediction.inverse() * estimate;
-        let lever_m = self.cfg.max_range_m.min(30.0);
-        let model_error = 2.0 * lever_m * (deviation.rotation.angle() / 2.0).sin()
-            + deviation.translation.vector.norm();
-        if model_error > self.cfg.min_motion_m {
-            self.model_error_sse += model_error * model_error;
-            self.model_error_count += 1;
-        }
-        let joined: Vec<Vector3<f64>> = frame
-            .xyz
-            .iter()
-            .map(|p| (estimate * Point3::from(to_f64(p))).coords)
-            .collect();
-        self.map.add(&joined);
-        self.map
-            .remove_far(&estimate.translation.vector, self.cfg.max_range_m);
-        self.poses.push((reference_ns, estimate));
-        OdometryStep {
-            map_from_sensor: estimate,
-            threshold_m: 3.0 * sigma,
-            iterations,
-            inliers,
-            deskewed: points,
-        }
+        // The points were deskewed to the first stamp: the sweep's poses follow the motion.
+        let sweep = match stamps {
+            Some(_) => SweepPoses {
+                begin: estimate,
+                end: estimate * scaled(span_ns),
+            },
+            None => SweepPoses::still(estimate),
+        };
+        let error = model_error(&prediction, &estimate, self.cfg.max_range_m);
+        (sweep, iterations, inliers, error)
     }
 
     /// ICP against the map, point-to-plane, with a Geman–McClure kernel of width `kernel_m`.
@@ -325,6 +498,14 @@ impl Odometry {
     }
 }
 
+/// How far an estimate is from the model's prediction, metres: its translation plus its
+/// rotation's chord at the far end of the scan (capped at 30 m).
+fn model_error(prediction: &Isometry3<f64>, estimate: &Isometry3<f64>, max_range_m: f64) -> f64 {
+    let deviation = prediction.inverse() * estimate;
+    let lever_m = max_range_m.min(30.0);
+    2.0 * lever_m * (deviation.rotation.angle() / 2.0).sin() + deviation.translation.vector.norm()
+}
+
 /// The share of `source` points (moved by `t`) within `d_m` of the map.
 fn fit(target: &LocalTarget, source: &[Vector3<f64>], t: &Isometry3<f64>, d_m: f64) -> f64 {
     let near = source
@@ -340,7 +521,7 @@ fn fit(target: &LocalTarget, source: &[Vector3<f64>], t: &Isometry3<f64>, d_m: f
 
 /// The local map's points relative to their centroid, in a k-d tree, with normals computed
 /// on first use (only the points a scan is matched to need one).
-struct LocalTarget {
+pub(super) struct LocalTarget {
     center: Vector3<f64>,
     tree: Neighbors,
     normals: Vec<OnceLock<Vector3<f64>>>,
@@ -372,7 +553,7 @@ impl LocalTarget {
     }
 
     /// The nearest map point to `q` (map frame): its index, position and squared distance, m².
-    fn nearest(&self, q: &Vector3<f64>) -> Option<(usize, Vector3<f64>, f64)> {
+    pub(super) fn nearest(&self, q: &Vector3<f64>) -> Option<(usize, Vector3<f64>, f64)> {
         let d = q - self.center;
         let (j, _) = self.tree.nearest([d.x as f32, d.y as f32, d.z as f32])?;
         let m = to_f64(&self.tree.points[j]) + self.center;
@@ -380,7 +561,7 @@ impl LocalTarget {
     }
 
     /// The unit normal of the map around point `j`.
-    fn normal(&self, j: usize) -> Vector3<f64> {
+    pub(super) fn normal(&self, j: usize) -> Vector3<f64> {
         *self.normals[j].get_or_init(|| {
             let near = self.tree.k_nearest(self.tree.points[j], NORMAL_NEIGHBORS);
             if near.len() < 3 {

@@ -2,7 +2,9 @@
 //! (KISS-ICP's structure). Nearest-neighbour queries look at the 27 voxels around a point, so
 //! they are exact up to one voxel of distance.
 
+use std::collections::hash_map::DefaultHasher;
 use std::collections::HashMap;
+use std::hash::BuildHasherDefault;
 
 use nalgebra::Vector3;
 
@@ -10,7 +12,8 @@ use nalgebra::Vector3;
 pub struct VoxelMap {
     voxel_size_m: f64,
     max_points_per_voxel: usize,
-    voxels: HashMap<[i32; 3], Vec<Vector3<f64>>>,
+    /// A fixed hasher: the same scans give the same iteration order, so the same map.
+    voxels: HashMap<[i32; 3], Vec<Vector3<f64>>, BuildHasherDefault<DefaultHasher>>,
 }
 
 impl VoxelMap {
@@ -19,7 +22,7 @@ impl VoxelMap {
         VoxelMap {
             voxel_size_m,
             max_points_per_voxel: max_points_per_voxel.max(1),
-            voxels: HashMap::new(),
+            voxels: HashMap::default(),
         }
     }
 

@@ -32,11 +32,14 @@ pub struct GlobalConfig {
     pub max_hypotheses: usize,
     /// Seed of the sampler: the same inputs and seed give the same answer.
     pub seed: u64,
+    /// When both clouds are level (z up, as gravity-aligned rigs record them), hypotheses
+    /// tilting z by more than this are discarded, radians; `None` allows any rotation.
+    pub max_tilt_rad: Option<f64>,
 }
 
 impl Default for GlobalConfig {
     /// 50 cm voxels, normals from 20 neighbours, features over 2.5 m (at most 100 points),
-    /// inliers within 75 cm, edges within 10%, 200,000 hypotheses.
+    /// inliers within 75 cm, edges within 10%, 200,000 hypotheses, any rotation.
     fn default() -> Self {
         GlobalConfig {
             voxel_size_m: 0.5,
@@ -46,6 +49,7 @@ impl Default for GlobalConfig {
             inlier_distance_m: 0.75,
             edge_similarity: 0.9,
             max_hypotheses: 200_000,
+            max_tilt_rad: None,
             seed: 0x5eed,
         }
     }
@@ -232,6 +236,13 @@ pub fn align_features(
                 let Some(t) = kabsch(k.iter().map(|&i| (src[i], dst[i]))) else {
                     continue;
                 };
+                // Both clouds level (gravity-aligned rigs): a hypothesis that tilts is wrong.
+                if cfg
+                    .max_tilt_rad
+                    .is_some_and(|max| (t.rotation * Vector3::z()).z < max.cos())
+                {
+                    continue;
+                }
                 let n = count_inliers(&src, &dst, &t, inlier_d2, stride);
                 if n > best.0 {
                     best = (n, best.1, Some(t));

@@ -41,9 +41,10 @@ pub struct Args {
     /// Voxel size of the merged map, metres.
     #[arg(long, default_value_t = 0.05)]
     pub voxel_size_m: f64,
-    /// Rounds of refinement (each scan registered point-to-plane to the map of all scans;
-    /// off by default: on the simulated walks it has not beaten odometry alone).
-    #[arg(long, default_value_t = 0)]
+    /// Rounds of refinement: each scan registered point-to-plane to the map all scans make
+    /// (on the simulated walk two rounds take the ATE from 4.8 to 2.8 cm and the map's
+    /// median distance to the true surfaces from 3.6 to 2.0 cm; 0 skips it).
+    #[arg(long, default_value_t = 2)]
     pub refine_rounds: usize,
     /// Tile edge in metres.
     #[arg(long, default_value_t = priormap_formats::map::DEFAULT_TILE_SIZE_M)]

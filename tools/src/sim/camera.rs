@@ -3,37 +3,24 @@
 
 use nalgebra::{Isometry3, Point3, Vector3};
 use priormap_formats::ClassId;
+use priormap_localizer::camera::Camera;
 
 use super::mesh::TriMesh;
 
-/// Pinhole intrinsics (no distortion), pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    /// Columns.
-    pub width: u32,
-    /// Rows.
-    pub height: u32,
-    /// Focal length along x, pixels.
-    pub fx: f64,
-    /// Focal length along y, pixels.
-    pub fy: f64,
-    /// Principal point x, pixels.
-    pub cx: f64,
-    /// Principal point y, pixels.
-    pub cy: f64,
-}
+/// Pinhole intrinsics, pixels: the localizer's camera model (the simulator's has no
+/// distortion).
+pub type Intrinsics = Camera;
 
-impl Intrinsics {
-    /// A D435i colour stream at 848 × 480.
-    pub const D435I_848X480: Intrinsics = Intrinsics {
-        width: 848,
-        height: 480,
-        fx: 606.0,
-        fy: 605.8,
-        cx: 423.7,
-        cy: 241.2,
-    };
-}
+/// A D435i colour stream at 848 × 480.
+pub const D435I_848X480: Intrinsics = Camera {
+    width: 848,
+    height: 480,
+    fx: 606.0,
+    fy: 605.8,
+    cx: 423.7,
+    cy: 241.2,
+    distortion: [0.0; 5],
+};
 
 /// What a frame shows at each pixel.
 pub struct Rendering {

@@ -196,7 +196,9 @@ pub struct WalkSummary {
     pub duration_s: f64,
 }
 
-/// The known transform of the stereo rig's cloud frame: the map (LiDAR) frame from it.
+/// The known transform of the stereo rig's cloud frame: the frame of the walk's first LiDAR
+/// scan (a build's map frame) from it. Both rigs start level-ish on one carrier, so it is
+/// small: the stereo camera started a step away and turned a little.
 pub fn map_from_stereo() -> Isometry3<f64> {
     Isometry3::new(
         Vector3::new(0.8, -0.5, 0.3),
@@ -206,7 +208,8 @@ pub fn map_from_stereo() -> Isometry3<f64> {
 
 /// Records the mapping walk into `out`: `scans/NNNNNN.pcd` (sensor frame, true class as
 /// label), `poses.tum` (map_from_lidar at each scan's first point), `stereo.ply` (coloured, in
-/// the stereo frame) and `map_from_stereo.txt` (row-major 4×4).
+/// the stereo frame) and `map_from_stereo.txt` (row-major 4×4: the first scan's frame from the
+/// stereo frame).
 pub fn record_walk(
     scene: &Scene,
     cfg: &LidarConfig,
@@ -243,7 +246,20 @@ pub fn record_walk(
         on_scan(n + 1, kept.len());
     }
     write_tum(&out.join("poses.tum"), &poses)?;
-    let stereo = stereo_cloud(scene, &caster, &walk, cfg.seed);
+    // The stereo rig records alongside the LiDAR: over the same stretch of the walk.
+    let recorded_s = kept.last().map_or(0.0, |&k| (k + 1) as f64 / cfg.rate_hz);
+    let world_from_stereo = poses
+        .first()
+        .map_or_else(Isometry3::identity, |p| p.map_from_body)
+        * map_from_stereo();
+    let stereo = stereo_cloud(
+        scene,
+        &caster,
+        &walk,
+        recorded_s,
+        &world_from_stereo,
+        cfg.seed,
+    );
     write_cloud(&out.join("stereo.ply"), &stereo)?;
     let rows = priormap_formats::transform::to_rows(&map_from_stereo());
     let text: String = rows
@@ -260,15 +276,23 @@ pub fn record_walk(
     })
 }
 
-/// The stereo rig's cloud: depth from viewpoints every 2 m of the walk, noise growing with
-/// range², coloured by class, range up to 15 m, in the stereo frame.
-pub fn stereo_cloud(scene: &Scene, caster: &Caster, walk: &Walk, seed: u64) -> PointCloud {
+/// The stereo rig's cloud: depth from viewpoints every 2 m of the walk's first `duration_s`,
+/// noise growing with range², coloured by class, range up to 15 m, in the stereo frame
+/// (placed in the scene by `world_from_stereo`).
+pub fn stereo_cloud(
+    scene: &Scene,
+    caster: &Caster,
+    walk: &Walk,
+    duration_s: f64,
+    world_from_stereo: &Isometry3<f64>,
+    seed: u64,
+) -> PointCloud {
     const MAX_RANGE_M: f64 = 15.0;
     const SIGMA_AT_1M: f64 = 0.004;
-    let stereo_from_map = map_from_stereo().inverse();
+    let stereo_from_map = world_from_stereo.inverse();
     let views: Vec<f64> = (0..)
         .map(|k| k as f64 * 2.0 / 1.2)
-        .take_while(|&t| t < walk.duration_s())
+        .take_while(|&t| t < walk.duration_s().min(duration_s))
         .collect();
     let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5151);
     let mut grid = std::collections::BTreeMap::new();

@@ -31,7 +31,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use super::camera::{body_from_camera, render, Intrinsics, Rendering};
+use super::camera::{body_from_camera, render, Intrinsics, Rendering, D435I_848X480};
 use super::layout::{Material, Object};
 use super::lidar::{crossing_loop, EPOCH_NS};
 use super::mesh::TriMesh;
@@ -357,7 +357,7 @@ pub fn record_session(
     out: &Path,
     on_frame: &mut dyn FnMut(usize, usize),
 ) -> Result<SessionSummary> {
-    let k = Intrinsics::D435I_848X480;
+    let k = D435I_848X480;
     let walk = pedestrian_walk(scene, cfg.duration_s);
     let frames = (cfg.duration_s * cfg.fps).floor() as usize;
     let tmp = priormap_formats::fsutil::temp_path_beside(out);
@@ -693,7 +693,7 @@ pub fn true_labels(
     walk: &Walk,
     t_s: f64,
 ) -> (Isometry3<f64>, Rendering) {
-    let k = Intrinsics::D435I_848X480;
+    let k = D435I_848X480;
     let map_from_camera = camera_pose(scene, walk, t_s);
     let dynamic = occluders(scene, cfg, t_s);
     (

@@ -4,7 +4,7 @@
 use nalgebra::{Point3, Vector3};
 use priormap_formats::ClassId;
 
-use super::camera::Intrinsics;
+use super::camera::D435I_848X480;
 use super::lidar::{mapping_walk, record_walk, sweep, LidarConfig};
 use super::params::{SceneParams, PRESETS};
 use super::raycast::Caster;
@@ -44,7 +44,7 @@ fn rasterized_labels_match_ray_cast_labels() {
         ..Default::default()
     };
     let walk = pedestrian_walk(&scene, 20.0);
-    let k = Intrinsics::D435I_848X480;
+    let k = D435I_848X480;
     let (mut agree, mut total) = (0usize, 0usize);
     for t in [2.0, 7.0, 12.0, 18.0] {
         let (map_from_camera, r) = true_labels(&scene, &cfg, &walk, t);

@@ -1,0 +1,340 @@
+//! Global 6-DoF localization by frustum-projected particle scoring (the first source
+//! system's method): particles drawn around a prior, each rendered and scored by mIoU against
+//! the segmentation, then rounds of resampling around the best with shrinking spread; the
+//! estimate is the score-weighted mean of the best particles, with their covariance, the best
+//! and runner-up scores and a status.
+
+use nalgebra::{Isometry3, Matrix6, UnitQuaternion, Vector3, Vector6};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use crate::camera::Camera;
+use crate::estimate::{map_from_camera, yaw_pitch_roll, Status};
+use crate::ground::GroundGrid;
+use crate::render::{render, RenderBuffers, RenderConfig};
+use crate::score::{confusion, Segmentation, CLASS_SLOTS};
+use crate::scoring_view::ScoringView;
+
+/// Where the camera probably is: GPS position, compass heading, gravity's tilt, its height.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Prior {
+    /// Position in the map frame, metres.
+    pub xy_m: [f64; 2],
+    /// Its uncertainty per axis (1σ), metres.
+    pub sigma_xy_m: f64,
+    /// Viewing direction, counter-clockwise from the map's +x axis, radians.
+    pub yaw_rad: f64,
+    /// Its uncertainty (1σ), radians.
+    pub sigma_yaw_rad: f64,
+    /// Downward tilt of the viewing direction (from gravity), radians.
+    pub pitch_rad: f64,
+    /// Roll of the image (from gravity), radians.
+    pub roll_rad: f64,
+    /// Uncertainty of pitch and roll (1σ), radians.
+    pub sigma_tilt_rad: f64,
+    /// Camera height above the ground, metres.
+    pub camera_height_m: f64,
+    /// Its uncertainty (1σ), metres.
+    pub sigma_height_m: f64,
+}
+
+/// How the search runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParticleConfig {
+    /// Particles of the first round, drawn from the prior.
+    pub first_round: usize,
+    /// Particles of each later round, drawn around the best so far.
+    pub per_round: usize,
+    /// Later rounds.
+    pub rounds: usize,
+    /// Particles the later rounds resample around.
+    pub elite: usize,
+    /// Spread of the first resampling round: metres, radians (yaw), radians (tilt), metres
+    /// (height); each round halves it.
+    pub spread: [f64; 4],
+    /// Scoring resolution relative to the segmentation (0.25: a quarter per side).
+    pub scoring_scale: f64,
+    /// The renderer.
+    pub render: RenderConfig,
+    /// Per-class weights of the score (`None`: plain mIoU).
+    pub weights: Option<[f64; CLASS_SLOTS]>,
+    /// A class counts in the score from this share of the scored pixels (see [`crate::score`]).
+    pub min_class_share: f64,
+    /// Fewer scored pixels than this share of the image: `no_signal`.
+    pub min_labelled_share: f64,
+    /// Particles the estimate averages.
+    pub estimate_from: usize,
+    /// A runner-up this far from the best (metres, or radians of yaw) …
+    pub separation: (f64, f64),
+    /// … scoring within this of the best makes the answer `ambiguous`.
+    pub ambiguity_margin: f64,
+    /// Seed of the sampling.
+    pub seed: u64,
+}
+
+impl Default for ParticleConfig {
+    /// 2000 particles from the prior, then 5 rounds of 800 around the best 40, spreads from
+    /// 1.5 m / 8° / 1° / 5 cm halving each round; quarter resolution; classes from 0.5% of the
+    /// scored pixels; at least 5% of the image
+    /// labelled; the estimate from the best 20; ambiguous when a pose 1.5 m or 15° away
+    /// scores within 0.02.
+    fn default() -> Self {
+        ParticleConfig {
+            first_round: 2000,
+            per_round: 800,
+            rounds: 7,
+            elite: 40,
+            spread: [1.5, 8f64.to_radians(), 1f64.to_radians(), 0.05],
+            scoring_scale: 0.25,
+            render: RenderConfig::default(),
+            weights: None,
+            min_class_share: 0.005,
+            min_labelled_share: 0.05,
+            estimate_from: 20,
+            separation: (1.5, 15f64.to_radians()),
+            ambiguity_margin: 0.02,
+            seed: 1,
+        }
+    }
+}
+
+/// A particle: camera position (metres, map frame) and heading, tilt, roll (radians).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Particle {
+    /// Position, map frame, metres.
+    pub position_m: Vector3<f64>,
+    /// Yaw, pitch, roll, radians (see [`map_from_camera`]).
+    pub angles_rad: [f64; 3],
+    /// mIoU score, 0 to 1.
+    pub score: f64,
+}
+
+impl Particle {
+    /// The particle's camera pose.
+    pub fn map_from_camera(&self) -> Isometry3<f64> {
+        let [yaw, pitch, roll] = self.angles_rad;
+        map_from_camera(&self.position_m, yaw, pitch, roll)
+    }
+}
+
+/// The answer of a particle search.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParticleEstimate {
+    /// The estimate: score-weighted mean of the best particles.
+    pub map_from_camera: Isometry3<f64>,
+    /// Covariance of (x, y, z in metres; yaw, pitch, roll in radians) over those particles.
+    pub covariance: Matrix6<f64>,
+    /// How far to trust it.
+    pub status: Status,
+    /// The best particle's score.
+    pub score: f64,
+    /// The best score of a particle well away from the best.
+    pub runner_up_score: f64,
+    /// The best particle.
+    pub best: Particle,
+    /// Particles scored.
+    pub particles_scored: usize,
+    /// Share of the scoring image holding a scored class.
+    pub labelled_share: f64,
+}
+
+/// Localizes a camera seeing `segmentation` against `view` from `prior`.
+pub fn localize(
+    view: &ScoringView,
+    ground: &GroundGrid,
+    camera: &Camera,
+    segmentation: &Segmentation,
+    prior: &Prior,
+    cfg: &ParticleConfig,
+) -> ParticleEstimate {
+    // 1. The scoring resolution: the camera scaled, the segmentation's block majorities.
+    let small = camera.scaled(cfg.scoring_scale);
+    let seg = segmentation.downsampled(small.width, small.height);
+    let labelled_share = seg.labelled_share();
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let height =
+        |xy: [f64; 2], dz: f64| ground.height_at(xy).map(|g| g + prior.camera_height_m + dz);
+    // 2. The first round from the prior.
+    let mut scored: Vec<Particle> = Vec::new();
+    let first: Vec<Particle> = (0..cfg.first_round)
+        .filter_map(|_| {
+            let xy = [
+                prior.xy_m[0] + prior.sigma_xy_m * gauss(&mut rng),
+                prior.xy_m[1] + prior.sigma_xy_m * gauss(&mut rng),
+            ];
+            let z = height(xy, prior.sigma_height_m * gauss(&mut rng))?;
+            Some(Particle {
+                position_m: Vector3::new(xy[0], xy[1], z),
+                angles_rad: [
+                    prior.yaw_rad + prior.sigma_yaw_rad * gauss(&mut rng),
+                    prior.pitch_rad + prior.sigma_tilt_rad * gauss(&mut rng),
+                    prior.roll_rad + prior.sigma_tilt_rad * gauss(&mut rng),
+                ],
+                score: 0.0,
+            })
+        })
+        .collect();
+    if labelled_share >= cfg.min_labelled_share {
+        scored.extend(score_all(view, &small, &seg, first, cfg));
+        // 3. Rounds of resampling around the best, the spread halving each round.
+        for round in 0..cfg.rounds {
+            scored.sort_by(|a, b| b.score.total_cmp(&a.score));
+            let elite: Vec<Particle> = scored.iter().take(cfg.elite.max(1)).copied().collect();
+            let f = 0.5f64.powi(round as i32);
+            let [s_xy, s_yaw, s_tilt, s_z] = cfg.spread.map(|s| s * f);
+            let next: Vec<Particle> = (0..cfg.per_round)
+                .filter_map(|k| {
+                    let parent = &elite[k % elite.len()];
+                    let xy = [
+                        parent.position_m.x + s_xy * gauss(&mut rng),
+                        parent.position_m.y + s_xy * gauss(&mut rng),
+                    ];
+                    let dz = parent.position_m.z
+                        - height([parent.position_m.x, parent.position_m.y], 0.0)
+                            .unwrap_or(parent.position_m.z);
+                    let z = height(xy, dz + s_z * gauss(&mut rng))?;
+                    let [yaw, pitch, roll] = parent.angles_rad;
+                    Some(Particle {
+                        position_m: Vector3::new(xy[0], xy[1], z),
+                        angles_rad: [
+                            yaw + s_yaw * gauss(&mut rng),
+                            pitch + s_tilt * gauss(&mut rng),
+                            roll + s_tilt * gauss(&mut rng),
+                        ],
+                        score: 0.0,
+                    })
+                })
+                .collect();
+            scored.extend(score_all(view, &small, &seg, next, cfg));
+        }
+    }
+    scored.sort_by(|a, b| b.score.total_cmp(&a.score));
+    // 4. The estimate and how far to trust it.
+    summarize(&scored, prior, labelled_share, cfg)
+}
+
+/// Scores particles in parallel, one render buffer per worker.
+fn score_all(
+    view: &ScoringView,
+    camera: &Camera,
+    seg: &Segmentation,
+    particles: Vec<Particle>,
+    cfg: &ParticleConfig,
+) -> Vec<Particle> {
+    particles
+        .into_par_iter()
+        .map_init(RenderBuffers::default, |buffers, mut p| {
+            render(view, camera, &p.map_from_camera(), &cfg.render, buffers);
+            p.score = confusion(&seg.class, &buffers.class)
+                .miou(cfg.weights.as_ref(), cfg.min_class_share);
+            p
+        })
+        .collect()
+}
+
+/// The weighted mean and covariance of the best particles, the runner-up, the status.
+fn summarize(
+    sorted: &[Particle],
+    prior: &Prior,
+    labelled_share: f64,
+    cfg: &ParticleConfig,
+) -> ParticleEstimate {
+    let Some(best) = sorted.first().copied() else {
+        let still = Particle {
+            position_m: Vector3::new(prior.xy_m[0], prior.xy_m[1], prior.camera_height_m),
+            angles_rad: [prior.yaw_rad, prior.pitch_rad, prior.roll_rad],
+            score: 0.0,
+        };
+        return ParticleEstimate {
+            map_from_camera: still.map_from_camera(),
+            covariance: Matrix6::identity() * f64::INFINITY,
+            status: Status::NoSignal,
+            score: 0.0,
+            runner_up_score: 0.0,
+            best: still,
+            particles_scored: 0,
+            labelled_share,
+        };
+    };
+    let apart = |p: &Particle| {
+        (p.position_m - best.position_m).xy().norm() > cfg.separation.0
+            || angle_diff(p.angles_rad[0], best.angles_rad[0]).abs() > cfg.separation.1
+    };
+    let runner_up_score = sorted.iter().find(|p| apart(p)).map_or(0.0, |p| p.score);
+    // The best particles of the best mode, weighted by score.
+    let mode: Vec<&Particle> = sorted
+        .iter()
+        .filter(|p| !apart(p))
+        .take(cfg.estimate_from.max(1))
+        .collect();
+    let total: f64 = mode.iter().map(|p| p.score.max(1e-9)).sum();
+    let w = |p: &Particle| p.score.max(1e-9) / total;
+    let position: Vector3<f64> = mode.iter().map(|p| p.position_m * w(p)).sum();
+    let mean_angle = |k: usize| {
+        let (s, c) = mode.iter().fold((0.0, 0.0), |(s, c), p| {
+            (
+                s + w(p) * p.angles_rad[k].sin(),
+                c + w(p) * p.angles_rad[k].cos(),
+            )
+        });
+        s.atan2(c)
+    };
+    let angles = [mean_angle(0), mean_angle(1), mean_angle(2)];
+    let mean = Particle {
+        position_m: position,
+        angles_rad: angles,
+        score: best.score,
+    };
+    let mut covariance = Matrix6::zeros();
+    for p in &mode {
+        let d = Vector6::new(
+            p.position_m.x - position.x,
+            p.position_m.y - position.y,
+            p.position_m.z - position.z,
+            angle_diff(p.angles_rad[0], angles[0]),
+            angle_diff(p.angles_rad[1], angles[1]),
+            angle_diff(p.angles_rad[2], angles[2]),
+        );
+        covariance += d * d.transpose() * w(p);
+    }
+    let status = if labelled_share < cfg.min_labelled_share || best.score <= 0.0 {
+        Status::NoSignal
+    } else if runner_up_score >= best.score - cfg.ambiguity_margin {
+        Status::Ambiguous
+    } else {
+        Status::Ok
+    };
+    let estimate = mean.map_from_camera();
+    debug_assert!(yaw_pitch_roll(&estimate).0.is_finite());
+    ParticleEstimate {
+        map_from_camera: Isometry3::from_parts(
+            estimate.translation,
+            UnitQuaternion::new_normalize(*estimate.rotation.quaternion()),
+        ),
+        covariance,
+        status,
+        score: best.score,
+        runner_up_score,
+        best,
+        particles_scored: sorted.len(),
+        labelled_share,
+    }
+}
+
+/// `a − b` wrapped to (−π, π].
+fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(std::f64::consts::TAU);
+    if d > std::f64::consts::PI {
+        d - std::f64::consts::TAU
+    } else {
+        d
+    }
+}
+
+/// A standard normal sample (Box–Muller).
+fn gauss(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(1e-300);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}

@@ -1,0 +1,207 @@
+//! Scoring a rendering against the wearable's segmentation by mean intersection over union.
+//!
+//! The exact definition: over the pixels where the segmentation holds a static map class
+//! (unlabeled pixels and dynamic classes such as person or car are ignored, so a car in front
+//! of the camera does not drag the score down), for each class c present in either image,
+//! IoU_c = |seg = c ∧ render = c| / |seg = c ∨ render = c|; empty rendered pixels belong to no
+//! class. A class counts when it covers at least `min_share` of the scored pixels in the two
+//! images together (a few stray pixels of segmentation noise are not a class the camera
+//! sees). mIoU is the mean of IoU_c over the classes that count; the weighted variant is
+//! Σ w_c IoU_c / Σ w_c over the same classes.
+//!
+//! ```
+//! use priormap_localizer::score::{Segmentation, miou};
+//! use priormap_formats::ClassId;
+//!
+//! let (road, sidewalk) = (ClassId::ROAD.0, ClassId::SIDEWALK.0);
+//! let seg = Segmentation::new(2, 2, vec![road, road, sidewalk, sidewalk]).unwrap();
+//! // One sidewalk pixel rendered as road: road 2/3, sidewalk 1/2.
+//! let score = miou(&seg.class, &[road, road, road, sidewalk], None);
+//! assert!((score - (2.0 / 3.0 + 0.5) / 2.0).abs() < 1e-12);
+//! ```
+
+use priormap_formats::ClassId;
+
+/// Classes the score counts (the taxonomy's ids fit below this).
+pub const CLASS_SLOTS: usize = 32;
+
+/// A segmentation image in the map's taxonomy, row-major.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Segmentation {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Class per pixel; anything that is not a static map class is ignored.
+    pub class: Vec<u8>,
+}
+
+impl Segmentation {
+    /// A segmentation of `width × height` pixels; `None` if the sizes disagree.
+    pub fn new(width: u32, height: u32, class: Vec<u8>) -> Option<Segmentation> {
+        (class.len() == (width as usize) * (height as usize)).then_some(Segmentation {
+            width,
+            height,
+            class: class
+                .into_iter()
+                .map(|c| if scored(c) { c } else { IGNORED })
+                .collect(),
+        })
+    }
+
+    /// The segmentation at `width × height` (smaller), each pixel the most frequent value of
+    /// the block it covers, ignored pixels included (so stray labels in the sky stay out).
+    pub fn downsampled(&self, width: u32, height: u32) -> Segmentation {
+        let (w, h) = (width.max(1), height.max(1));
+        let mut out = Vec::with_capacity((w * h) as usize);
+        for v in 0..h {
+            let (y0, y1) = (
+                v * self.height / h,
+                ((v + 1) * self.height / h).max(v * self.height / h + 1),
+            );
+            for u in 0..w {
+                let (x0, x1) = (
+                    u * self.width / w,
+                    ((u + 1) * self.width / w).max(u * self.width / w + 1),
+                );
+                let mut counts = [0u32; CLASS_SLOTS];
+                let mut ignored = 0;
+                for y in y0..y1.min(self.height) {
+                    for x in x0..x1.min(self.width) {
+                        match self.class[(y * self.width + x) as usize] {
+                            IGNORED => ignored += 1,
+                            c => counts[c as usize % CLASS_SLOTS] += 1,
+                        }
+                    }
+                }
+                let best = (0..CLASS_SLOTS).max_by_key(|&c| (counts[c], std::cmp::Reverse(c)));
+                out.push(match best {
+                    Some(c) if counts[c] > ignored => c as u8,
+                    _ => IGNORED,
+                });
+            }
+        }
+        Segmentation {
+            width: w,
+            height: h,
+            class: out,
+        }
+    }
+
+    /// The share of pixels holding a scored class, 0 to 1.
+    pub fn labelled_share(&self) -> f64 {
+        let n = self.class.iter().filter(|&&c| c != IGNORED).count();
+        n as f64 / self.class.len().max(1) as f64
+    }
+}
+
+/// Marks pixels the score ignores.
+pub const IGNORED: u8 = u8::MAX;
+
+/// Whether class `c` takes part in the score: a static map class.
+fn scored(c: u8) -> bool {
+    (c as usize) < CLASS_SLOTS && ClassId(c).is_static_labelled()
+}
+
+/// Intersection and union counts per class of one rendering.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Confusion {
+    /// Scored pixels of the segmentation.
+    pub scored: u32,
+    /// Pixels of class c in the segmentation plus those in the rendering.
+    pub present: [u32; CLASS_SLOTS],
+    /// Pixels where both images hold class c.
+    pub intersection: [u32; CLASS_SLOTS],
+    /// Pixels where either does.
+    pub union: [u32; CLASS_SLOTS],
+}
+
+/// Counts intersection and union per class over the scored pixels of `seg`.
+pub fn confusion(seg: &[u8], rendered: &[u8]) -> Confusion {
+    let mut inter = [0u32; CLASS_SLOTS];
+    let mut seg_n = [0u32; CLASS_SLOTS];
+    let mut ren_n = [0u32; CLASS_SLOTS];
+    for (&s, &r) in seg.iter().zip(rendered) {
+        if s == IGNORED {
+            continue;
+        }
+        seg_n[s as usize] += 1;
+        if (r as usize) < CLASS_SLOTS && r != ClassId::UNLABELED.0 {
+            ren_n[r as usize] += 1;
+            inter[s as usize] += u32::from(r == s);
+        }
+    }
+    let union = std::array::from_fn(|c| seg_n[c] + ren_n[c] - inter[c]);
+    Confusion {
+        scored: seg_n.iter().sum(),
+        present: std::array::from_fn(|c| seg_n[c] + ren_n[c]),
+        intersection: inter,
+        union,
+    }
+}
+
+impl Confusion {
+    /// mIoU over the classes that count (see the module), optionally weighted per class.
+    pub fn miou(&self, weights: Option<&[f64; CLASS_SLOTS]>, min_share: f64) -> f64 {
+        let min_pixels = (min_share * self.scored as f64).max(1.0);
+        let (mut sum, mut total) = (0.0, 0.0);
+        for c in 0..CLASS_SLOTS {
+            if self.union[c] == 0 || (self.present[c] as f64) < min_pixels {
+                continue;
+            }
+            let w = weights.map_or(1.0, |w| w[c]);
+            sum += w * self.intersection[c] as f64 / self.union[c] as f64;
+            total += w;
+        }
+        if total > 0.0 {
+            sum / total
+        } else {
+            0.0
+        }
+    }
+}
+
+/// mIoU of `rendered` against a segmentation's pixels (see the module's definition), every
+/// class present counting.
+pub fn miou(seg: &[u8], rendered: &[u8], weights: Option<&[f64; CLASS_SLOTS]>) -> f64 {
+    confusion(seg, rendered).miou(weights, 0.0)
+}
+
+/// Weights that count crosswalks and tactile plates three times, curbs and ramps twice.
+pub fn crossing_weights() -> [f64; CLASS_SLOTS] {
+    let mut w = [1.0; CLASS_SLOTS];
+    for c in [
+        ClassId::CROSSWALK,
+        ClassId::TACTILE_WARNING,
+        ClassId::TACTILE_GUIDING,
+    ] {
+        w[c.0 as usize] = 3.0;
+    }
+    for c in [ClassId::CURB, ClassId::CURB_RAMP] {
+        w[c.0 as usize] = 2.0;
+    }
+    w
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dynamic_and_unlabeled_pixels_do_not_count() {
+        let (road, car) = (ClassId::ROAD.0, ClassId::CAR.0);
+        let seg = Segmentation::new(4, 1, vec![road, car, 0, road]).unwrap();
+        // The rendering sees the road behind the car and a building where nothing was labelled.
+        let rendered = [road, road, ClassId::BUILDING.0, road];
+        assert_eq!(miou(&seg.class, &rendered, None), 1.0);
+        assert!((seg.labelled_share() - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn downsampling_takes_the_block_majority() {
+        let (r, s) = (ClassId::ROAD.0, ClassId::SIDEWALK.0);
+        let seg = Segmentation::new(4, 2, vec![r, r, s, s, r, s, s, s]).unwrap();
+        let small = seg.downsampled(2, 1);
+        assert_eq!(small.class, vec![r, s]);
+    }
+}

@@ -1,0 +1,240 @@
+//! The map view organized for rendering many particles: labelled points grouped into square
+//! chunks, a BVH (obvhs) over the chunks' boxes for frustum culling, and within each chunk
+//! the points ordered coarse to fine so that a prefix is an even subsample: distant chunks
+//! render from a short prefix (level of detail).
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use glam::Vec3A;
+use obvhs::aabb::Aabb as BvhAabb;
+use obvhs::bvh2::builder::build_bvh2;
+use obvhs::bvh2::Bvh2;
+use obvhs::BvhBuildParams;
+use priormap_formats::{ClassId, PointCloud};
+
+/// How the view is organized. Lengths in metres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ViewConfig {
+    /// Side of a chunk in x and y, metres.
+    pub chunk_m: f64,
+    /// Point spacing of the finest level, metres (points are thinned to it).
+    pub base_spacing_m: f64,
+    /// Levels of detail, each twice the spacing of the one before.
+    pub levels: usize,
+}
+
+impl Default for ViewConfig {
+    /// 4 m chunks; 10 cm finest spacing; 4 levels (10, 20, 40, 80 cm).
+    fn default() -> Self {
+        ViewConfig {
+            chunk_m: 4.0,
+            base_spacing_m: 0.1,
+            levels: 4,
+        }
+    }
+}
+
+/// One chunk: a run of points, finest level last.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Chunk {
+    /// First point.
+    pub start: u32,
+    /// Points up to the end of each level (coarsest first); the last is the chunk's length.
+    pub level_end: [u32; MAX_LEVELS],
+    /// Box, view frame (metres from the view's origin).
+    pub min: [f32; 3],
+    /// Box, view frame.
+    pub max: [f32; 3],
+}
+
+/// The most levels of detail a view holds.
+pub const MAX_LEVELS: usize = 6;
+
+/// Labelled points ready to render (positions relative to `origin`, metres).
+pub struct ScoringView {
+    /// The view frame's origin in the map frame, metres.
+    pub origin: [f64; 3],
+    /// Point positions, view frame.
+    pub xyz: Vec<[f32; 3]>,
+    /// Point classes.
+    pub class: Vec<u8>,
+    /// The chunks.
+    pub chunks: Vec<Chunk>,
+    /// Spacing of each level, metres (coarsest first).
+    pub level_spacing_m: Vec<f32>,
+    /// BVH over the chunk boxes.
+    pub bvh: Bvh2,
+}
+
+impl ScoringView {
+    /// Organizes the static labelled points of `cloud`; others are left out.
+    pub fn new(cloud: &PointCloud, cfg: &ViewConfig) -> ScoringView {
+        let levels = cfg.levels.clamp(1, MAX_LEVELS);
+        let classes = cloud.classes().unwrap_or_default();
+        let origin = cloud.origin;
+        // 1. Thin to the finest spacing (first point per voxel) and bucket by chunk.
+        let key = |p: &[f32; 3], size: f64| -> [i64; 3] {
+            std::array::from_fn(|k| ((origin[k] + p[k] as f64) / size).floor() as i64)
+        };
+        let mut seen: HashMap<[i64; 3], ()> = HashMap::new();
+        let mut by_chunk: HashMap<[i64; 2], Vec<usize>> = HashMap::new();
+        for (i, p) in cloud.xyz.iter().enumerate() {
+            if !classes.get(i).is_some_and(|c| c.is_static_labelled()) {
+                continue;
+            }
+            if seen.insert(key(p, cfg.base_spacing_m), ()).is_some() {
+                continue;
+            }
+            let c = key(p, cfg.chunk_m);
+            by_chunk.entry([c[0], c[1]]).or_default().push(i);
+        }
+        let mut chunk_keys: Vec<[i64; 2]> = by_chunk.keys().copied().collect();
+        chunk_keys.sort_unstable();
+        let level_spacing_m: Vec<f32> = (0..levels)
+            .map(|l| (cfg.base_spacing_m * (1 << (levels - 1 - l)) as f64) as f32)
+            .collect();
+        // 2. Within a chunk, order points by the coarsest level they represent.
+        let mut view = ScoringView {
+            origin,
+            xyz: Vec::new(),
+            class: Vec::new(),
+            chunks: Vec::with_capacity(chunk_keys.len()),
+            level_spacing_m,
+            bvh: Bvh2::default(),
+        };
+        for ck in chunk_keys {
+            let members = &by_chunk[&ck];
+            // Each coarser level's representative of a voxel is the point nearest its
+            // centre (the first point would shift coarse renderings towards the scan order).
+            let mut level_of: Vec<usize> = vec![levels - 1; members.len()];
+            for l in 0..levels - 1 {
+                let size = view.level_spacing_m[l] as f64;
+                let mut nearest: HashMap<[i64; 3], (f64, usize)> = HashMap::new();
+                for (m, &i) in members.iter().enumerate() {
+                    if level_of[m] < l {
+                        continue;
+                    }
+                    let p = &cloud.xyz[i];
+                    let k = key(p, size);
+                    let d2: f64 = (0..3)
+                        .map(|a| {
+                            let centre = (k[a] as f64 + 0.5) * size - origin[a];
+                            (p[a] as f64 - centre).powi(2)
+                        })
+                        .sum();
+                    let e = nearest.entry(k).or_insert((f64::MAX, m));
+                    if d2 < e.0 {
+                        *e = (d2, m);
+                    }
+                }
+                // A voxel already represented at a coarser level needs no new point.
+                let represented: std::collections::HashSet<[i64; 3]> = members
+                    .iter()
+                    .enumerate()
+                    .filter(|(m, _)| level_of[*m] < l)
+                    .map(|(_, &i)| key(&cloud.xyz[i], size))
+                    .collect();
+                for (k, (_, m)) in nearest {
+                    if !represented.contains(&k) {
+                        level_of[m] = level_of[m].min(l);
+                    }
+                }
+            }
+            let mut ranked: Vec<(usize, usize)> = members
+                .iter()
+                .enumerate()
+                .map(|(m, &i)| (level_of[m], i))
+                .collect();
+            ranked.sort_by_key(|r| r.0);
+            let start = view.xyz.len() as u32;
+            let mut level_end = [0u32; MAX_LEVELS];
+            let (mut min, mut max) = ([f32::MAX; 3], [f32::MIN; 3]);
+            for &(level, i) in &ranked {
+                let p = cloud.xyz[i];
+                for k in 0..3 {
+                    min[k] = min[k].min(p[k]);
+                    max[k] = max[k].max(p[k]);
+                }
+                view.xyz.push(p);
+                view.class.push(classes[i].0);
+                level_end[level] = view.xyz.len() as u32;
+            }
+            // Empty levels end where the previous one does.
+            for l in 0..MAX_LEVELS {
+                let previous = if l == 0 { start } else { level_end[l - 1] };
+                level_end[l] = level_end[l].max(previous);
+            }
+            view.chunks.push(Chunk {
+                start,
+                level_end,
+                min,
+                max,
+            });
+        }
+        // 3. The BVH over the chunk boxes.
+        let boxes: Vec<BvhAabb> = view
+            .chunks
+            .iter()
+            .map(|c| BvhAabb::new(Vec3A::from_array(c.min), Vec3A::from_array(c.max)))
+            .collect();
+        if !boxes.is_empty() {
+            view.bvh = build_bvh2(
+                &boxes,
+                BvhBuildParams::fast_build(),
+                &mut Duration::default(),
+            );
+        }
+        view
+    }
+
+    /// Points held (finest level).
+    pub fn len(&self) -> usize {
+        self.xyz.len()
+    }
+
+    /// Whether the view holds no points.
+    pub fn is_empty(&self) -> bool {
+        self.xyz.is_empty()
+    }
+
+    /// Calls `visit(chunk)` for every chunk whose box is not wholly outside one of `planes`
+    /// (view frame; a point p is inside where n·p + d ≥ 0 for every plane (n, d)).
+    pub fn visit_chunks(&self, planes: &[([f32; 3], f32)], mut visit: impl FnMut(&Chunk)) {
+        if self.chunks.is_empty() || self.bvh.nodes.is_empty() {
+            return;
+        }
+        let outside = |min: Vec3A, max: Vec3A| {
+            planes.iter().any(|(n, d)| {
+                // The box corner farthest along the normal.
+                let far = Vec3A::new(
+                    if n[0] >= 0.0 { max.x } else { min.x },
+                    if n[1] >= 0.0 { max.y } else { min.y },
+                    if n[2] >= 0.0 { max.z } else { min.z },
+                );
+                far.dot(Vec3A::from_array(*n)) + d < 0.0
+            })
+        };
+        let mut stack: Vec<u32> = vec![0];
+        while let Some(index) = stack.pop() {
+            let node = &self.bvh.nodes[index as usize];
+            if outside(node.aabb.min, node.aabb.max) {
+                continue;
+            }
+            if node.prim_count == 0 {
+                stack.push(node.first_index);
+                stack.push(node.first_index + 1);
+                continue;
+            }
+            for k in 0..node.prim_count {
+                let id = self.bvh.primitive_indices[(node.first_index + k) as usize];
+                visit(&self.chunks[id as usize]);
+            }
+        }
+    }
+
+    /// The class of point `i`.
+    pub fn class_of(&self, i: usize) -> ClassId {
+        ClassId(self.class[i])
+    }
+}
