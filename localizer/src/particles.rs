@@ -4,13 +4,13 @@
 //! estimate is the score-weighted mean of the best particles, with their covariance, the best
 //! and runner-up scores and a status.
 
-use nalgebra::{Isometry3, Matrix6, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, Matrix6, Vector3, Vector6};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use crate::camera::Camera;
-use crate::estimate::{map_from_camera, yaw_pitch_roll, Status};
+use crate::estimate::{map_from_camera, Status};
 use crate::ground::GroundGrid;
 use crate::render::{render, RenderBuffers, RenderConfig};
 use crate::score::{confusion, Segmentation, CLASS_SLOTS};
@@ -305,13 +305,8 @@ fn summarize(
     } else {
         Status::Ok
     };
-    let estimate = mean.map_from_camera();
-    debug_assert!(yaw_pitch_roll(&estimate).0.is_finite());
     ParticleEstimate {
-        map_from_camera: Isometry3::from_parts(
-            estimate.translation,
-            UnitQuaternion::new_normalize(*estimate.rotation.quaternion()),
-        ),
+        map_from_camera: mean.map_from_camera(),
         covariance,
         status,
         score: best.score,

@@ -181,16 +181,7 @@ impl Odometry {
             let gap_ns = reference_ns - last.end_ns;
             sweep_motion.is_none() && span_ns > 0 && (0..=span_ns / 2).contains(&gap_ns)
         });
-        let (sweep, iterations, inliers, model_error) = match (stamps, continues) {
-            (Some(stamps), true) => self.register_continuous(&raw, stamps, reference_ns, span_ns),
-            _ => self.register_deskewed(&raw, stamps, reference_ns, span_ns, sweep_motion),
-        };
-        // Learn how far the motion model was off.
-        if model_error > self.cfg.min_motion_m {
-            self.model_error_sse += model_error * model_error;
-            self.model_error_count += 1;
-        }
-        // Grow the map with every point seen from its own time's pose.
+        // Each point with its time as a fraction of the sweep; the frame that joins the map.
         let fraction = |t: i64| {
             if span_ns > 0 {
                 (t - reference_ns) as f64 / span_ns as f64
@@ -207,6 +198,16 @@ impl Odometry {
             None => raw.iter().map(|p| (*p, 0.0)).collect(),
         };
         let frame = self.crop_and_thin(&timed, 0.5 * self.cfg.voxel_size_m);
+        let (sweep, iterations, inliers, model_error) = match (stamps, continues) {
+            (Some(_), true) => self.register_continuous(&frame, reference_ns, span_ns),
+            _ => self.register_deskewed(&raw, stamps, reference_ns, span_ns, sweep_motion),
+        };
+        // Learn how far the motion model was off.
+        if model_error > self.cfg.min_motion_m {
+            self.model_error_sse += model_error * model_error;
+            self.model_error_count += 1;
+        }
+        // Grow the map with every point seen from its own time's pose.
         let joined: Vec<Vector3<f64>> = frame
             .iter()
             .map(|(p, s)| (sweep.at(*s) * Point3::from(*p)).coords)
@@ -264,27 +265,20 @@ impl Odometry {
     /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
     fn register_continuous(
         &self,
-        raw: &[Vector3<f64>],
-        stamps: &[i64],
+        frame: &[TimedPoint],
         reference_ns: i64,
         span_ns: i64,
     ) -> (SweepPoses, usize, usize, f64) {
         let Some(last) = self.last_sweep.as_ref() else {
             return (SweepPoses::still(Isometry3::identity()), 0, 0, 0.0);
         };
-        let per_ns = |d: &Isometry3<f64>, span: i64, ns: i64| {
-            if span > 0 {
-                scale_motion(d, ns as f64 / span as f64)
-            } else {
-                Isometry3::identity()
-            }
-        };
         // 1. Prediction: the constant-velocity model of the sweeps' first poses, and the
         // last sweep's own turn.
         let (motion, motion_ns) = self.deskew_motion();
-        let begin = last.poses.begin * per_ns(&motion, motion_ns, reference_ns - last.begin_ns);
-        let velocity = per_ns(&motion, motion_ns, span_ns);
-        let turn = per_ns(
+        let begin =
+            last.poses.begin * motion_over(&motion, motion_ns, reference_ns - last.begin_ns);
+        let velocity = motion_over(&motion, motion_ns, span_ns);
+        let turn = motion_over(
             &(last.poses.begin.inverse() * last.poses.end),
             last.span_ns,
             span_ns,
@@ -294,14 +288,8 @@ impl Odometry {
             begin,
             end: begin * motion_prior,
         };
-        // 2. The points, timed and thinned.
-        let timed: Vec<TimedPoint> = raw
-            .iter()
-            .zip(stamps)
-            .map(|(p, &t)| (*p, (t - reference_ns) as f64 / span_ns as f64))
-            .collect();
-        let frame = self.crop_and_thin(&timed, 0.5 * self.cfg.voxel_size_m);
-        let source = self.crop_and_thin(&frame, 1.5 * self.cfg.voxel_size_m);
+        // 2. The points to register: the frame thinned again.
+        let source = self.crop_and_thin(frame, 1.5 * self.cfg.voxel_size_m);
         // 3. Register both poses against the local map with the adaptive threshold.
         let sigma = self.threshold_m();
         let target = LocalTarget::new(&self.map);
@@ -379,13 +367,7 @@ impl Odometry {
             .map(|p| p.1)
             .unwrap_or_else(Isometry3::identity);
         let elapsed_ns = self.poses.last().map_or(0, |p| reference_ns - p.0);
-        let scaled = |ns: i64| {
-            if motion_ns > 0 {
-                scale_motion(&motion, ns as f64 / motion_ns as f64)
-            } else {
-                Isometry3::identity()
-            }
-        };
+        let scaled = |ns: i64| motion_over(&motion, motion_ns, ns);
         let prediction = last * scaled(elapsed_ns);
         // 4. Register against the local map with the adaptive threshold.
         let sigma = self.threshold_m();
@@ -495,6 +477,15 @@ impl Odometry {
             }
         }
         (t, self.cfg.max_iterations, inliers)
+    }
+}
+
+/// The part of `motion` (taken over `motion_ns`) that a constant velocity makes over `ns`.
+fn motion_over(motion: &Isometry3<f64>, motion_ns: i64, ns: i64) -> Isometry3<f64> {
+    if motion_ns > 0 {
+        scale_motion(motion, ns as f64 / motion_ns as f64)
+    } else {
+        Isometry3::identity()
     }
 }
 
