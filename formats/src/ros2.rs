@@ -113,7 +113,7 @@ pub fn split_stamp(stamp_ns: i64) -> (i32, u32) {
 }
 
 /// `std_msgs/Header`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Header {
     /// Stamp, nanoseconds since the Unix epoch.
     pub stamp_ns: i64,

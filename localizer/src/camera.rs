@@ -15,6 +15,7 @@
 //! ```
 
 use nalgebra::Vector3;
+use priormap_formats::ros2::CameraInfo;
 
 /// Intrinsics in pixels and plumb-bob distortion (k1, k2, p1, p2, k3; all zero for none).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -46,6 +47,39 @@ impl Camera {
             cx,
             cy,
             distortion: [0.0; 5],
+        }
+    }
+
+    /// The camera a ROS `CameraInfo` describes (its `K` and plumb-bob `D`; missing
+    /// coefficients are zero, a fifth-order rational model's extra terms are not modelled).
+    pub fn from_camera_info(info: &CameraInfo) -> Camera {
+        let mut distortion = [0.0; 5];
+        for (d, v) in distortion.iter_mut().zip(&info.d) {
+            *d = *v;
+        }
+        Camera {
+            width: info.width,
+            height: info.height,
+            fx: info.k[0],
+            fy: info.k[4],
+            cx: info.k[2],
+            cy: info.k[5],
+            distortion,
+        }
+    }
+
+    /// The `CameraInfo` of this camera (no rectification; projection = intrinsics).
+    pub fn to_camera_info(&self) -> CameraInfo {
+        let (fx, fy, cx, cy) = (self.fx, self.fy, self.cx, self.cy);
+        CameraInfo {
+            header: Default::default(),
+            height: self.height,
+            width: self.width,
+            distortion_model: "plumb_bob".into(),
+            d: self.distortion.to_vec(),
+            k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+            p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
         }
     }
 

@@ -51,10 +51,16 @@ pub struct ParticleConfig {
     /// Particles the later rounds resample around.
     pub elite: usize,
     /// Spread of the first resampling round: metres, radians (yaw), radians (tilt), metres
-    /// (height); each round halves it.
+    /// (height); each round multiplies it by `shrink`.
     pub spread: [f64; 4],
-    /// Scoring resolution relative to the segmentation (0.25: a quarter per side).
+    /// Factor of the spread from one round to the next.
+    pub shrink: f64,
+    /// Scoring resolution relative to the segmentation (0.125: an eighth per side).
     pub scoring_scale: f64,
+    /// The coarser resolution of the early rounds.
+    pub coarse_scale: f64,
+    /// The first round and this many resampling rounds score at `coarse_scale`.
+    pub coarse_rounds: usize,
     /// The renderer.
     pub render: RenderConfig,
     /// Per-class weights of the score (`None`: plain mIoU).
@@ -69,24 +75,32 @@ pub struct ParticleConfig {
     pub separation: (f64, f64),
     /// … scoring within this of the best makes the answer `ambiguous`.
     pub ambiguity_margin: f64,
+    /// Particles scoring within this of the best are plausible poses; their spread is the
+    /// covariance.
+    pub plausible_margin: f64,
+    /// A plausible spread wider than this (metres, radians of yaw; 1σ) is `ambiguous`.
+    pub max_ok_sigma: (f64, f64),
     /// Seed of the sampling.
     pub seed: u64,
 }
 
 impl Default for ParticleConfig {
-    /// 2000 particles from the prior, then 5 rounds of 800 around the best 40, spreads from
-    /// 1.5 m / 8° / 1° / 5 cm halving each round; quarter resolution; classes from 0.5% of the
-    /// scored pixels; at least 5% of the image
-    /// labelled; the estimate from the best 20; ambiguous when a pose 1.5 m or 15° away
-    /// scores within 0.02.
+    /// 2000 particles from the prior, then 7 rounds of 800 around the best 40, spreads from
+    /// 1.5 m / 8° / 1° / 5 cm halving each round; the first round and 4 resampling rounds at
+    /// a sixteenth of the segmentation's resolution, the last 3 at an eighth; classes from 0.5%
+    /// of the scored pixels; at least 5% of the image labelled; the estimate from the best 20;
+    /// ambiguous when a pose 1.5 m or 15° away scores within 0.02.
     fn default() -> Self {
         ParticleConfig {
             first_round: 2000,
             per_round: 800,
-            rounds: 7,
+            rounds: 9,
             elite: 40,
             spread: [1.5, 8f64.to_radians(), 1f64.to_radians(), 0.05],
+            shrink: 0.6,
             scoring_scale: 0.25,
+            coarse_scale: 0.125,
+            coarse_rounds: 5,
             render: RenderConfig::default(),
             weights: None,
             min_class_share: 0.005,
@@ -94,6 +108,8 @@ impl Default for ParticleConfig {
             estimate_from: 20,
             separation: (1.5, 15f64.to_radians()),
             ambiguity_margin: 0.02,
+            plausible_margin: 0.03,
+            max_ok_sigma: (0.3, 3f64.to_radians()),
             seed: 1,
         }
     }
@@ -148,11 +164,13 @@ pub fn localize(
     prior: &Prior,
     cfg: &ParticleConfig,
 ) -> ParticleEstimate {
-    // 1. The scoring resolution: the camera scaled, the segmentation's block majorities.
-    let small = camera.scaled(cfg.scoring_scale);
-    let seg = segmentation.downsampled(small.width, small.height);
-    let labelled_share = seg.labelled_share();
+    // 1. Two scoring resolutions (the camera scaled, the segmentation's block majorities):
+    //    coarse for the wide early rounds, fine for the last ones and the answer.
+    let fine = Resolution::new(camera, segmentation, cfg.scoring_scale);
+    let coarse = Resolution::new(camera, segmentation, cfg.coarse_scale);
+    let labelled_share = fine.seg.labelled_share();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let mut count = 0;
     let height =
         |xy: [f64; 2], dz: f64| ground.height_at(xy).map(|g| g + prior.camera_height_m + dz);
     // 2. The first round from the prior.
@@ -176,12 +194,21 @@ pub fn localize(
         })
         .collect();
     if labelled_share >= cfg.min_labelled_share {
-        scored.extend(score_all(view, &small, &seg, first, cfg));
+        let mut at = if cfg.coarse_rounds > 0 { &coarse } else { &fine };
+        scored.extend(score_all(view, at, first, cfg, &mut count));
         // 3. Rounds of resampling around the best, the spread halving each round.
         for round in 0..cfg.rounds {
             scored.sort_by(|a, b| b.score.total_cmp(&a.score));
+            if round == cfg.coarse_rounds && !std::ptr::eq(at, &fine) {
+                // Scores of the two resolutions do not compare: the best so far, and the best
+                // of each other mode, are scored again at the fine one.
+                at = &fine;
+                let keep = leaders(&scored, cfg);
+                scored = score_all(view, at, keep, cfg, &mut count);
+                scored.sort_by(|a, b| b.score.total_cmp(&a.score));
+            }
             let elite: Vec<Particle> = scored.iter().take(cfg.elite.max(1)).copied().collect();
-            let f = 0.5f64.powi(round as i32);
+            let f = cfg.shrink.powi(round as i32);
             let [s_xy, s_yaw, s_tilt, s_z] = cfg.spread.map(|s| s * f);
             let next: Vec<Particle> = (0..cfg.per_round)
                 .filter_map(|k| {
@@ -206,27 +233,69 @@ pub fn localize(
                     })
                 })
                 .collect();
-            scored.extend(score_all(view, &small, &seg, next, cfg));
+            scored.extend(score_all(view, at, next, cfg, &mut count));
+        }
+        if !std::ptr::eq(at, &fine) {
+            let keep = leaders(&scored, cfg);
+            scored = score_all(view, &fine, keep, cfg, &mut count);
         }
     }
     scored.sort_by(|a, b| b.score.total_cmp(&a.score));
     // 4. The estimate and how far to trust it.
-    summarize(&scored, prior, labelled_share, cfg)
+    summarize(&scored, count, prior, labelled_share, cfg)
+}
+
+/// A scoring resolution: the camera and the segmentation at one scale.
+struct Resolution {
+    camera: Camera,
+    seg: Segmentation,
+}
+
+impl Resolution {
+    fn new(camera: &Camera, segmentation: &Segmentation, scale: f64) -> Resolution {
+        let camera = camera.scaled(scale);
+        let seg = segmentation.downsampled(camera.width, camera.height);
+        Resolution { camera, seg }
+    }
+}
+
+/// The best `cfg.elite` particles of `sorted` and the best of each other mode (up to
+/// `cfg.elite` of them), modes `cfg.separation` apart.
+fn leaders(sorted: &[Particle], cfg: &ParticleConfig) -> Vec<Particle> {
+    let mut keep: Vec<Particle> = sorted.iter().take(cfg.elite.max(1)).copied().collect();
+    let mut modes: Vec<Particle> = Vec::new();
+    for p in sorted {
+        if modes.len() >= cfg.elite.max(1) {
+            break;
+        }
+        if modes.iter().all(|m| apart(p, m, cfg.separation)) {
+            modes.push(*p);
+        }
+    }
+    keep.extend(modes.into_iter().skip(1));
+    keep
+}
+
+/// Whether two particles lie in different modes: `separation` (metres, radians of yaw) apart.
+fn apart(a: &Particle, b: &Particle, separation: (f64, f64)) -> bool {
+    (a.position_m - b.position_m).xy().norm() > separation.0
+        || angle_diff(a.angles_rad[0], b.angles_rad[0]).abs() > separation.1
 }
 
 /// Scores particles in parallel, one render buffer per worker.
 fn score_all(
     view: &ScoringView,
-    camera: &Camera,
-    seg: &Segmentation,
+    at: &Resolution,
     particles: Vec<Particle>,
     cfg: &ParticleConfig,
+    count: &mut usize,
 ) -> Vec<Particle> {
+    *count += particles.len();
     particles
         .into_par_iter()
         .map_init(RenderBuffers::default, |buffers, mut p| {
-            render(view, camera, &p.map_from_camera(), &cfg.render, buffers);
-            p.score = confusion(&seg.class, &buffers.class)
+            render(view, &at.camera, &p.map_from_camera(), &cfg.render, buffers);
+            p.score = confusion(&at.seg.class, &buffers.class)
                 .miou(cfg.weights.as_ref(), cfg.min_class_share);
             p
         })
@@ -236,6 +305,7 @@ fn score_all(
 /// The weighted mean and covariance of the best particles, the runner-up, the status.
 fn summarize(
     sorted: &[Particle],
+    particles_scored: usize,
     prior: &Prior,
     labelled_share: f64,
     cfg: &ParticleConfig,
@@ -257,10 +327,7 @@ fn summarize(
             labelled_share,
         };
     };
-    let apart = |p: &Particle| {
-        (p.position_m - best.position_m).xy().norm() > cfg.separation.0
-            || angle_diff(p.angles_rad[0], best.angles_rad[0]).abs() > cfg.separation.1
-    };
+    let apart = |p: &Particle| apart(p, &best, cfg.separation);
     let runner_up_score = sorted.iter().find(|p| apart(p)).map_or(0.0, |p| p.score);
     // The best particles of the best mode, weighted by score.
     let mode: Vec<&Particle> = sorted
@@ -286,8 +353,15 @@ fn summarize(
         angles_rad: angles,
         score: best.score,
     };
+    // The covariance of every pose that scores about as well as the best (within
+    // `plausible_margin`): the region the score cannot tell apart, not just the last round's
+    // spread.
+    let plausible: Vec<&Particle> = sorted
+        .iter()
+        .take_while(|p| p.score >= best.score - cfg.plausible_margin)
+        .collect();
     let mut covariance = Matrix6::zeros();
-    for p in &mode {
+    for p in &plausible {
         let d = Vector6::new(
             p.position_m.x - position.x,
             p.position_m.y - position.y,
@@ -296,11 +370,21 @@ fn summarize(
             angle_diff(p.angles_rad[1], angles[1]),
             angle_diff(p.angles_rad[2], angles[2]),
         );
-        covariance += d * d.transpose() * w(p);
+        covariance += d * d.transpose() / plausible.len() as f64;
     }
+    let sigma_xy_m = covariance
+        .fixed_view::<2, 2>(0, 0)
+        .symmetric_eigenvalues()
+        .max()
+        .max(0.0)
+        .sqrt();
+    let sigma_yaw_rad = covariance[(3, 3)].max(0.0).sqrt();
     let status = if labelled_share < cfg.min_labelled_share || best.score <= 0.0 {
         Status::NoSignal
-    } else if runner_up_score >= best.score - cfg.ambiguity_margin {
+    } else if runner_up_score >= best.score - cfg.ambiguity_margin
+        || sigma_xy_m > cfg.max_ok_sigma.0
+        || sigma_yaw_rad > cfg.max_ok_sigma.1
+    {
         Status::Ambiguous
     } else {
         Status::Ok
@@ -312,7 +396,7 @@ fn summarize(
         score: best.score,
         runner_up_score,
         best,
-        particles_scored: sorted.len(),
+        particles_scored,
         labelled_share,
     }
 }

@@ -18,6 +18,8 @@ pub struct RenderBuffers {
     pub class: Vec<u8>,
     /// Points projected by the last rendering.
     pub points_drawn: usize,
+    /// The chunks the last rendering drew.
+    pub runs: Vec<Draw>,
 }
 
 /// What the renderer looks at.
@@ -29,6 +31,9 @@ pub struct RenderConfig {
     pub max_range_m: f32,
     /// Largest splat half-width, pixels.
     pub max_splat_px: i32,
+    /// A splat is this many point spacings wide (above 1, so that an unevenly sampled
+    /// surface stays closed).
+    pub splat_factor: f32,
     /// A chunk renders the coarsest level whose spacing is at most this many pixels at the
     /// chunk's nearest distance.
     pub lod_pixels: f32,
@@ -41,17 +46,78 @@ impl Default for RenderConfig {
             near_m: 0.3,
             max_range_m: 40.0,
             max_splat_px: 4,
-            lod_pixels: 1.5,
+            splat_factor: 1.5,
+            lod_pixels: 1.0,
         }
     }
 }
 
-/// Renders `view` from `map_from_camera` (optical frame) into `out` at `camera`'s size.
+/// A run of points to draw: one chunk at its level of detail.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Draw {
+    /// First point.
+    pub start: u32,
+    /// One past the last point.
+    pub end: u32,
+    /// Point spacing at that level, metres.
+    pub spacing_m: f32,
+}
+
+/// Renders `view` from `map_from_camera` (optical frame) into `out` at `camera`'s size:
+/// [`cull`] then [`draw`].
 pub fn render(
     view: &ScoringView,
     camera: &Camera,
     map_from_camera: &Isometry3<f64>,
     cfg: &RenderConfig,
+    out: &mut RenderBuffers,
+) {
+    let mut runs = std::mem::take(&mut out.runs);
+    cull(view, camera, map_from_camera, cfg, &mut runs);
+    draw(view, camera, map_from_camera, cfg, &runs, out);
+    out.runs = runs;
+}
+
+/// Stage 1: the chunks inside the frustum, each at the coarsest level whose spacing is at most
+/// `cfg.lod_pixels` at the chunk's nearest distance.
+pub fn cull(
+    view: &ScoringView,
+    camera: &Camera,
+    map_from_camera: &Isometry3<f64>,
+    cfg: &RenderConfig,
+    runs: &mut Vec<Draw>,
+) {
+    runs.clear();
+    let center = map_from_camera.translation.vector - Vector3::from(view.origin);
+    let c = [center.x as f32, center.y as f32, center.z as f32];
+    let planes = frustum_planes(camera, map_from_camera, &center, cfg);
+    let px_per_m = camera.fx as f32 / cfg.lod_pixels;
+    let finest = view.level_spacing_m.len() - 1;
+    view.visit_chunks(&planes, |chunk| {
+        let d2: f32 = (0..3)
+            .map(|k| (c[k].clamp(chunk.min[k], chunk.max[k]) - c[k]).powi(2))
+            .sum();
+        let max_spacing = d2.sqrt().max(cfg.near_m) / px_per_m;
+        let level = view
+            .level_spacing_m
+            .iter()
+            .position(|&s| s <= max_spacing)
+            .unwrap_or(finest);
+        runs.push(Draw {
+            start: chunk.start,
+            end: chunk.level_end[level],
+            spacing_m: view.level_spacing_m[level],
+        });
+    });
+}
+
+/// Stage 2: projects the points of `runs` and splats them into the z-buffer, nearest winning.
+pub fn draw(
+    view: &ScoringView,
+    camera: &Camera,
+    map_from_camera: &Isometry3<f64>,
+    cfg: &RenderConfig,
+    runs: &[Draw],
     out: &mut RenderBuffers,
 ) {
     let (w, h) = (camera.width as i32, camera.height as i32);
@@ -61,72 +127,107 @@ pub fn render(
     out.class.clear();
     out.class.resize(n, ClassId::UNLABELED.0);
     out.points_drawn = 0;
-    // 1. The camera in the view frame and the frustum's planes.
-    let origin = Vector3::from(view.origin);
-    let center = map_from_camera.translation.vector - origin;
-    let rotation = map_from_camera.rotation.to_rotation_matrix();
-    let r = rotation.matrix();
-    // Rows of camera_from_view's rotation: the camera axes in the view frame.
+    // The camera axes in the view frame (rows of camera_from_view's rotation).
+    let center = map_from_camera.translation.vector - Vector3::from(view.origin);
+    let c = [center.x as f32, center.y as f32, center.z as f32];
+    let r = map_from_camera.rotation.to_rotation_matrix();
+    let r = r.matrix();
     let axis = |k: usize| [r[(0, k)] as f32, r[(1, k)] as f32, r[(2, k)] as f32];
     let (ax, ay, az) = (axis(0), axis(1), axis(2));
-    let c = [center.x as f32, center.y as f32, center.z as f32];
-    let planes = frustum_planes(camera, map_from_camera, &center, cfg);
     let dot = |a: &[f32; 3], b: &[f32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     let (fx, fy, cx, cy) = (
         camera.fx as f32,
         camera.fy as f32,
-        camera.cx as f32,
-        camera.cy as f32,
+        camera.cx as f32 + 0.5,
+        camera.cy as f32 + 0.5,
     );
     let distorted = camera.is_distorted();
-    // 2. Chunks in view, each at its level of detail; points projected and splatted.
-    view.visit_chunks(&planes, |chunk| {
-        let nearest: [f32; 3] = std::array::from_fn(|k| c[k].clamp(chunk.min[k], chunk.max[k]));
-        let d = (0..3)
-            .map(|k| (nearest[k] - c[k]).powi(2))
-            .sum::<f32>()
-            .sqrt()
-            .max(cfg.near_m);
-        let m_per_px = d / fx;
-        let level = view
-            .level_spacing_m
-            .iter()
-            .position(|&s| s <= cfg.lod_pixels * m_per_px)
-            .unwrap_or(view.level_spacing_m.len() - 1);
-        let spacing = view.level_spacing_m[level];
-        let end = chunk.level_end[level] as usize;
-        for i in chunk.start as usize..end {
-            let p = view.xyz[i];
-            let rel = [p[0] - c[0], p[1] - c[1], p[2] - c[2]];
-            let z = dot(&az, &rel);
-            if z <= cfg.near_m || z > cfg.max_range_m {
-                continue;
+    let max_size = 2 * cfg.max_splat_px + 1;
+    let mut drawn = 0;
+    let mut splats = [Splat::default(); BLOCK];
+    let (mut depth, mut image_x, mut image_y) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
+    for run in runs {
+        let size_scale = cfg.splat_factor * run.spacing_m * fx;
+        for block_start in (run.start as usize..run.end as usize).step_by(BLOCK) {
+            let block = block_start..(block_start + BLOCK).min(run.end as usize);
+            let n = block.len();
+            let (xs, ys, zs) = (&view.x[block.clone()], &view.y[block.clone()], &view.z[block]);
+            // a. Project a block of points without branches (so it vectorizes): each gets a
+            //    square splat as wide as the point spacing (at least a pixel) centred on its
+            //    pixel, or size 0 when it is out of range or off the image.
+            for k in 0..n {
+                let rel = [xs[k] - c[0], ys[k] - c[1], zs[k] - c[2]];
+                depth[k] = dot(&az, &rel);
+                let inv_z = 1.0 / depth[k];
+                image_x[k] = dot(&ax, &rel) * inv_z;
+                image_y[k] = dot(&ay, &rel) * inv_z;
             }
-            let (mut x, mut y) = (dot(&ax, &rel) / z, dot(&ay, &rel) / z);
             if distorted {
-                let (dx, dy) = camera.distort(x as f64, y as f64);
-                (x, y) = (dx as f32, dy as f32);
+                for k in 0..n {
+                    let (dx, dy) = camera.distort(image_x[k] as f64, image_y[k] as f64);
+                    (image_x[k], image_y[k]) = (dx as f32, dy as f32);
+                }
             }
-            let u = (fx * x + cx + 0.5).floor() as i32;
-            let v = (fy * y + cy + 0.5).floor() as i32;
-            let half = ((0.5 * spacing * fx / z).round() as i32).min(cfg.max_splat_px);
-            if u + half < 0 || u - half >= w || v + half < 0 || v - half >= h {
-                continue;
+            for (k, s) in splats[..n].iter_mut().enumerate() {
+                let z = depth[k];
+                // (Rounding by casts: `floor` and `ceil` are library calls on baseline x86-64.)
+                let size = ((size_scale / z + 0.999) as i32).clamp(1, max_size);
+                let u0 = floor_i32(fx * image_x[k] + cx) - (size - 1) / 2;
+                let v0 = floor_i32(fy * image_y[k] + cy) - (size - 1) / 2;
+                let visible = (z > cfg.near_m)
+                    & (z <= cfg.max_range_m)
+                    & (u0 + size > 0)
+                    & (u0 < w)
+                    & (v0 + size > 0)
+                    & (v0 < h);
+                *s = Splat {
+                    z,
+                    u0,
+                    v0,
+                    size: if visible { size } else { 0 },
+                };
             }
-            out.points_drawn += 1;
-            let class = view.class[i];
-            for pv in (v - half).max(0)..=(v + half).min(h - 1) {
-                let row = (pv * w) as usize;
-                for pu in (u - half).max(0)..=(u + half).min(w - 1) {
-                    let k = row + pu as usize;
-                    if z < out.depth_m[k] {
-                        out.depth_m[k] = z;
-                        out.class[k] = class;
+            // b. Splat the visible ones into the z-buffer, nearest winning.
+            for (s, &class) in splats[..n].iter().zip(&view.class[block_start..block_start + n]) {
+                if s.size == 0 {
+                    continue;
+                }
+                drawn += 1;
+                let (u0, u1) = (s.u0.max(0) as usize, (s.u0 + s.size).min(w) as usize);
+                for pv in s.v0.max(0)..(s.v0 + s.size).min(h) {
+                    let row = (pv * w) as usize;
+                    let depth = &mut out.depth_m[row + u0..row + u1];
+                    let classes = &mut out.class[row + u0..row + u1];
+                    for (d, k) in depth.iter_mut().zip(classes.iter_mut()) {
+                        if s.z < *d {
+                            *d = s.z;
+                            *k = class;
+                        }
                     }
                 }
             }
         }
-    });
+    }
+    out.points_drawn = drawn;
+}
+
+/// Points projected per block.
+const BLOCK: usize = 256;
+
+/// A projected point: depth, top-left pixel and side of its splat (0: not drawn).
+#[derive(Debug, Clone, Copy, Default)]
+struct Splat {
+    z: f32,
+    u0: i32,
+    v0: i32,
+    size: i32,
+}
+
+/// `⌊x⌋` for |x| < 2²⁰ without a call to `floor`: far outside any image either way.
+#[inline]
+fn floor_i32(x: f32) -> i32 {
+    const SHIFT: i32 = 1 << 20;
+    (x.clamp(-(SHIFT as f32), SHIFT as f32) + SHIFT as f32) as i32 - SHIFT
 }
 
 /// The frustum's near, far and four side planes in the view frame, inward normals.

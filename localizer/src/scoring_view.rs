@@ -1,4 +1,4 @@
-//! The map view organized for rendering many particles: labelled points grouped into square
+//! The map view organized for rendering many particles: labelled points grouped into cubic
 //! chunks, a BVH (obvhs) over the chunks' boxes for frustum culling, and within each chunk
 //! the points ordered coarse to fine so that a prefix is an even subsample: distant chunks
 //! render from a short prefix (level of detail).
@@ -16,7 +16,7 @@ use priormap_formats::{ClassId, PointCloud};
 /// How the view is organized. Lengths in metres.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ViewConfig {
-    /// Side of a chunk in x and y, metres.
+    /// Side of a chunk (a cube), metres.
     pub chunk_m: f64,
     /// Point spacing of the finest level, metres (points are thinned to it).
     pub base_spacing_m: f64,
@@ -28,9 +28,9 @@ impl Default for ViewConfig {
     /// 4 m chunks; 10 cm finest spacing; 4 levels (10, 20, 40, 80 cm).
     fn default() -> Self {
         ViewConfig {
-            chunk_m: 4.0,
+            chunk_m: 2.0,
             base_spacing_m: 0.1,
-            levels: 4,
+            levels: 6,
         }
     }
 }
@@ -55,8 +55,12 @@ pub const MAX_LEVELS: usize = 6;
 pub struct ScoringView {
     /// The view frame's origin in the map frame, metres.
     pub origin: [f64; 3],
-    /// Point positions, view frame.
-    pub xyz: Vec<[f32; 3]>,
+    /// Point x, view frame, metres (structure of arrays, so projection vectorizes).
+    pub x: Vec<f32>,
+    /// Point y, view frame, metres.
+    pub y: Vec<f32>,
+    /// Point z, view frame, metres.
+    pub z: Vec<f32>,
     /// Point classes.
     pub class: Vec<u8>,
     /// The chunks.
@@ -78,7 +82,7 @@ impl ScoringView {
             std::array::from_fn(|k| ((origin[k] + p[k] as f64) / size).floor() as i64)
         };
         let mut seen: HashMap<[i64; 3], ()> = HashMap::new();
-        let mut by_chunk: HashMap<[i64; 2], Vec<usize>> = HashMap::new();
+        let mut by_chunk: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
         for (i, p) in cloud.xyz.iter().enumerate() {
             if !classes.get(i).is_some_and(|c| c.is_static_labelled()) {
                 continue;
@@ -87,9 +91,9 @@ impl ScoringView {
                 continue;
             }
             let c = key(p, cfg.chunk_m);
-            by_chunk.entry([c[0], c[1]]).or_default().push(i);
+            by_chunk.entry(c).or_default().push(i);
         }
-        let mut chunk_keys: Vec<[i64; 2]> = by_chunk.keys().copied().collect();
+        let mut chunk_keys: Vec<[i64; 3]> = by_chunk.keys().copied().collect();
         chunk_keys.sort_unstable();
         let level_spacing_m: Vec<f32> = (0..levels)
             .map(|l| (cfg.base_spacing_m * (1 << (levels - 1 - l)) as f64) as f32)
@@ -97,7 +101,9 @@ impl ScoringView {
         // 2. Within a chunk, order points by the coarsest level they represent.
         let mut view = ScoringView {
             origin,
-            xyz: Vec::new(),
+            x: Vec::new(),
+            y: Vec::new(),
+            z: Vec::new(),
             class: Vec::new(),
             chunks: Vec::with_capacity(chunk_keys.len()),
             level_spacing_m,
@@ -147,7 +153,7 @@ impl ScoringView {
                 .map(|(m, &i)| (level_of[m], i))
                 .collect();
             ranked.sort_by_key(|r| r.0);
-            let start = view.xyz.len() as u32;
+            let start = view.x.len() as u32;
             let mut level_end = [0u32; MAX_LEVELS];
             let (mut min, mut max) = ([f32::MAX; 3], [f32::MIN; 3]);
             for &(level, i) in &ranked {
@@ -156,9 +162,11 @@ impl ScoringView {
                     min[k] = min[k].min(p[k]);
                     max[k] = max[k].max(p[k]);
                 }
-                view.xyz.push(p);
+                view.x.push(p[0]);
+                view.y.push(p[1]);
+                view.z.push(p[2]);
                 view.class.push(classes[i].0);
-                level_end[level] = view.xyz.len() as u32;
+                level_end[level] = view.x.len() as u32;
             }
             // Empty levels end where the previous one does.
             for l in 0..MAX_LEVELS {
@@ -190,12 +198,12 @@ impl ScoringView {
 
     /// Points held (finest level).
     pub fn len(&self) -> usize {
-        self.xyz.len()
+        self.x.len()
     }
 
     /// Whether the view holds no points.
     pub fn is_empty(&self) -> bool {
-        self.xyz.is_empty()
+        self.x.is_empty()
     }
 
     /// Calls `visit(chunk)` for every chunk whose box is not wholly outside one of `planes`

@@ -28,7 +28,9 @@ enum Command {
     Register(cmd::register::Args),
     /// Build a map from a hand-held LiDAR walk: odometry, loop closures, pose graph, tiles.
     Build(cmd::build::Args),
-    /// Measure speeds (reading each cloud format).
+    /// Localize one camera frame against a map by particle scoring.
+    LocalizeFrame(cmd::localize_frame::Args),
+    /// Measure speeds (reading each cloud format, particle scoring).
     Bench(cmd::bench::Args),
     /// Simulate an intersection, a LiDAR mapping walk, or a wearable session, with truth.
     #[command(subcommand)]
@@ -45,6 +47,7 @@ fn main() {
         Command::Import(a) => cmd::import::run(a),
         Command::Register(a) => cmd::register::run(a),
         Command::Build(a) => cmd::build::run(a),
+        Command::LocalizeFrame(a) => cmd::localize_frame::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Simulate(c) => cmd::simulate::run(c),
     };

@@ -7,6 +7,7 @@
 //! # Ok::<(), priormap_formats::FormatError>(())
 //! ```
 
+pub mod camera_info;
 pub mod fields;
 pub mod kitti;
 pub mod las;

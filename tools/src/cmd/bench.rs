@@ -18,8 +18,15 @@ use serde_json::json;
 /// Arguments of `priormap bench`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// What to measure: `formats`.
+    /// What to measure: `formats` (reading each cloud format) or `particles` (particle
+    /// scoring on a simulated intersection).
     pub what: String,
+    /// `particles`: the scene preset.
+    #[arg(long, default_value = "plain")]
+    pub preset: String,
+    /// `particles`: simulated queries to localize.
+    #[arg(long, default_value_t = 5)]
+    pub queries: usize,
     /// Points in the synthetic cloud.
     #[arg(long, default_value_t = 1_000_000)]
     pub points: usize,
@@ -76,9 +83,43 @@ fn best_of<T>(repeats: usize, mut f: impl FnMut() -> Result<T>) -> Result<(f64, 
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
-    if args.what != "formats" {
-        bail!("unknown benchmark {:?}; expected: formats", args.what);
+    match args.what.as_str() {
+        "formats" => formats(args),
+        "particles" => {
+            let report = super::bench_particles::run(&args.preset, args.queries)?;
+            print_report(&report, args.json)
+        }
+        other => bail!("unknown benchmark {other:?}; expected: formats, particles"),
     }
+}
+
+/// Prints a report as JSON, or as indented `key: value` lines.
+fn print_report(report: &serde_json::Value, as_json: bool) -> Result<()> {
+    if as_json {
+        println!("{}", serde_json::to_string_pretty(report)?);
+        return Ok(());
+    }
+    fn lines(v: &serde_json::Value, indent: usize) {
+        if let Some(map) = v.as_object() {
+            for (k, v) in map {
+                if v.is_object() || v.is_array() {
+                    println!("{:indent$}{k}:", "");
+                    lines(v, indent + 2);
+                } else {
+                    println!("{:indent$}{k}: {v}", "");
+                }
+            }
+        } else if let Some(items) = v.as_array() {
+            for item in items {
+                println!("{:indent$}- {item}", "");
+            }
+        }
+    }
+    lines(report, 0);
+    Ok(())
+}
+
+fn formats(args: Args) -> Result<()> {
     let dir = tempfile_dir()?;
     let cloud = synthetic(args.points);
     let mut files: Vec<(String, PathBuf)> = Vec::new();

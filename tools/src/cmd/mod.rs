@@ -1,11 +1,13 @@
 //! One module per subcommand: parse, call the libraries, print.
 
 pub mod bench;
+pub mod bench_particles;
 pub mod build;
 pub mod convert;
 pub mod demo;
 pub mod import;
 pub mod info;
+pub mod localize_frame;
 pub mod register;
 pub mod simulate;
 

@@ -5,7 +5,16 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 
+use std::io::Write;
+
+use priormap_formats::fsutil::atomic_write;
+use priormap_localizer::estimate::yaw_pitch_roll;
+use priormap_mapper::import::{import_clouds, ImportOptions};
+
+use crate::sim::exports::write_png;
 use crate::sim::lidar::{record_walk, LidarConfig};
+use crate::sim::map_points::sample_mesh;
+use crate::sim::queries::{query_at_time, QueryConfig};
 use crate::sim::params::{SceneParams, PRESETS};
 use crate::sim::scene::Scene;
 use crate::sim::session::{record_session, SessionConfig};
@@ -19,6 +28,47 @@ pub enum Command {
     LidarWalk(LidarArgs),
     /// Record a wearable session (RGB-D, segmentation, IMU, GPS, truth) as rosbag2 MCAP.
     Session(SessionArgs),
+    /// Write a perfect labelled map of a scene: its truth mesh sampled, as map format v1.
+    Map(MapArgs),
+    /// Write one wearable frame: segmentation and depth PNGs, camera_info YAML, truth JSON.
+    Frame(FrameArgs),
+}
+
+/// Arguments of `priormap simulate map`.
+#[derive(clap::Args)]
+pub struct MapArgs {
+    /// A scene folder written by `priormap simulate scene`.
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// The map folder to write.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Mean spacing of the sampled points, metres.
+    #[arg(long, default_value_t = 0.07)]
+    pub spacing_m: f64,
+    /// Seed of the sampling.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// Arguments of `priormap simulate frame`.
+#[derive(clap::Args)]
+pub struct FrameArgs {
+    /// A scene folder written by `priormap simulate scene`.
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// The folder to write (seg.png, depth.png, camera_info.yaml, truth.json).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Time along the pedestrian's walk, seconds.
+    #[arg(long, default_value_t = 15.0)]
+    pub t_s: f64,
+    /// Share of pixels the simulated segmentation network gets wrong.
+    #[arg(long, default_value_t = 0.1)]
+    pub seg_error_rate: f64,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 /// Arguments of `priormap simulate session`.
@@ -93,7 +143,90 @@ pub fn run(command: Command) -> Result<()> {
         Command::Scene(a) => scene(a),
         Command::LidarWalk(a) => lidar_walk(a),
         Command::Session(a) => session(a),
+        Command::Map(a) => sample_map(a),
+        Command::Frame(a) => frame(a),
     }
+}
+
+fn sample_map(args: MapArgs) -> Result<()> {
+    if !(args.spacing_m >= 0.01) {
+        bail!("expected --spacing-m of at least 0.01 m");
+    }
+    let scene = Scene::load(&args.scene)?;
+    let t = Instant::now();
+    let cloud = sample_mesh(&scene.mesh, args.spacing_m, args.seed);
+    let options = ImportOptions {
+        name: "simulated".into(),
+        origin: Some(scene.georef.origin),
+        labels: None,
+        tile_size_m: priormap_formats::map::DEFAULT_TILE_SIZE_M,
+        ignore_crs: false,
+    };
+    let points = cloud.len();
+    let (map, _) = import_clouds(&args.out, vec![(args.scene.join("mesh"), cloud)], &options, &mut |_, _| {})
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    eprintln!(
+        "map: {points} labelled points in {} tiles, written to {} in {:.1} s",
+        map.manifest().tiles.len(),
+        args.out.display(),
+        t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn frame(args: FrameArgs) -> Result<()> {
+    let scene = Scene::load(&args.scene)?;
+    let cfg = QueryConfig {
+        seg_error_rate: args.seg_error_rate,
+        seed: args.seed,
+        ..QueryConfig::default()
+    };
+    let q = query_at_time(&scene, args.t_s, &cfg);
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let (w, h) = (q.camera.width, q.camera.height);
+    // Ignored pixels (sky, people, cars) keep their true class in the written image: the
+    // network labels them; the localizer decides what to ignore.
+    let seg: Vec<u8> = q.labels.clone();
+    let seg_img = image::GrayImage::from_raw(w, h, seg).context("segmentation size")?;
+    write_png(&args.out.join("seg.png"), &image::DynamicImage::ImageLuma8(seg_img))?;
+    let depth: Vec<u16> = q
+        .depth_m
+        .iter()
+        .map(|&d| if d.is_finite() { (d * 1000.0).round().clamp(0.0, 65535.0) as u16 } else { 0 })
+        .collect();
+    let depth_img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, depth)
+        .context("depth size")?;
+    write_png(&args.out.join("depth.png"), &image::DynamicImage::ImageLuma16(depth_img))?;
+    let yaml = priormap_formats::io::camera_info::to_yaml(&q.camera.to_camera_info(), "color");
+    atomic_write(&args.out.join("camera_info.yaml"), |f| f.write_all(yaml.as_bytes()))?;
+    let m = q.map_from_camera.to_homogeneous();
+    let rows: Vec<Vec<f64>> = (0..4).map(|r| (0..4).map(|c| m[(r, c)]).collect()).collect();
+    let (yaw, pitch, roll) = yaw_pitch_roll(&q.map_from_camera);
+    let p = q.map_from_camera.translation.vector;
+    let truth = serde_json::json!({
+        "t_s": q.t_s,
+        "map_from_camera": rows,
+        "position_m": [p.x, p.y, p.z],
+        "yaw_deg": yaw.to_degrees(),
+        "pitch_deg": pitch.to_degrees(),
+        "roll_deg": roll.to_degrees(),
+        "height_above_ground_m": p.z - scene.plan.surface_at(p.x, p.y).z_m,
+        "prior": [q.prior.xy_m[0], q.prior.xy_m[1], q.prior.yaw_rad.to_degrees()],
+    });
+    let text = serde_json::to_string_pretty(&truth)?;
+    atomic_write(&args.out.join("truth.json"), |f| f.write_all(text.as_bytes()))?;
+    eprintln!(
+        "frame at {:.1} s: seg.png, depth.png, camera_info.yaml, truth.json in {}; a prior {:.0} m and {:.0}° off: --prior {:.2},{:.2},{:.1}",
+        q.t_s,
+        args.out.display(),
+        cfg.offset_m,
+        cfg.offset_rad.to_degrees(),
+        q.prior.xy_m[0],
+        q.prior.xy_m[1],
+        q.prior.yaw_rad.to_degrees()
+    );
+    Ok(())
 }
 
 fn scene(args: SceneArgs) -> Result<()> {

@@ -11,13 +11,17 @@
 //! - [`camera`]: the wearable camera model and a z-buffer rasterizer.
 //! - [`session`]: the wearable session written as rosbag2 MCAP.
 //! - [`lidar`]: the mapping walk: LiDAR scans, true poses, the stereo cloud.
+//! - [`map_points`]: a perfect labelled map, the truth mesh sampled.
+//! - [`queries`]: localization queries along the walk, with priors off the truth.
 
 pub mod camera;
 pub mod exports;
 pub mod layout;
 pub mod lidar;
+pub mod map_points;
 pub mod mesh;
 pub mod params;
+pub mod queries;
 pub mod raycast;
 pub mod scene;
 pub mod session;

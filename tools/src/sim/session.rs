@@ -295,22 +295,16 @@ fn render_frame(
     index: usize,
 ) -> Frame {
     let t = index as f64 / cfg.fps;
-    let map_from_camera = camera_pose(scene, walk, t);
-    let dynamic = occluders(scene, cfg, t);
-    let r: Rendering = render(&[&scene.mesh, &dynamic], &map_from_camera, k, 60.0);
     let mut rng = ChaCha8Rng::seed_from_u64(
         cfg.seed
             .wrapping_mul(0x2545_f491_4f6c_dd1d)
             .wrapping_add(index as u64),
     );
-    let mut labels = r.class.clone();
-    add_segmentation_errors(
-        &mut labels,
-        k.width as usize,
-        k.height as usize,
-        cfg.seg_error_rate,
-        &mut rng,
-    );
+    let SegmentedFrame {
+        map_from_camera,
+        rendering: r,
+        labels,
+    } = segmented_frame(scene, cfg, walk, k, t, &mut rng);
     let mut depth_mm = Vec::with_capacity(r.depth_m.len() * 2);
     for &d in &r.depth_m {
         let d = d as f64;
@@ -340,6 +334,44 @@ fn render_frame(
         map_from_camera,
         colour,
         depth_mm,
+        labels,
+    }
+}
+
+/// One camera frame as the wearable's network sees it.
+pub struct SegmentedFrame {
+    /// The true camera pose (optical frame).
+    pub map_from_camera: Isometry3<f64>,
+    /// The true rendering (class, depth, shade), occluders included.
+    pub rendering: Rendering,
+    /// The segmentation: the true classes with the network's mistakes.
+    pub labels: Vec<u8>,
+}
+
+/// Renders the camera at `t_s` on `walk`, pedestrians and cars included, and segments it with
+/// `cfg.seg_error_rate` of mistakes drawn from `rng`.
+pub fn segmented_frame(
+    scene: &Scene,
+    cfg: &SessionConfig,
+    walk: &Walk,
+    k: &Intrinsics,
+    t_s: f64,
+    rng: &mut ChaCha8Rng,
+) -> SegmentedFrame {
+    let map_from_camera = camera_pose(scene, walk, t_s);
+    let dynamic = occluders(scene, cfg, t_s);
+    let rendering = render(&[&scene.mesh, &dynamic], &map_from_camera, k, 60.0);
+    let mut labels = rendering.class.clone();
+    add_segmentation_errors(
+        &mut labels,
+        k.width as usize,
+        k.height as usize,
+        cfg.seg_error_rate,
+        rng,
+    );
+    SegmentedFrame {
+        map_from_camera,
+        rendering,
         labels,
     }
 }

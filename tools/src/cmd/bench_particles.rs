@@ -1,0 +1,170 @@
+//! `priormap bench particles`: particle scores per second on a simulated intersection.
+//!
+//! The map is the scene's truth mesh sampled with labels (over a million points); queries are
+//! simulated frames along the pedestrian's walk (848 × 480 segmentation with 10% mistakes and
+//! occluders) with priors 5 m and 30° off. Each query is localized with the default search;
+//! the particles it scored over its wall time give the throughput. Stage times (cull, project,
+//! score) are measured one particle at a time on one thread. The baseline, timed in the same
+//! run, is how the source system rendered: every point of the frustum, no level of detail, at
+//! the segmentation's full resolution.
+
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use nalgebra::{Translation3, UnitQuaternion, Vector3};
+use priormap_localizer::camera::Camera;
+use priormap_localizer::estimate::Status;
+use priormap_localizer::ground::GroundGrid;
+use priormap_localizer::particles::{localize, ParticleConfig};
+use priormap_localizer::render::{cull, draw, RenderBuffers, RenderConfig};
+use priormap_localizer::score::{confusion, Segmentation};
+use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
+use serde_json::{json, Value};
+
+use crate::sim::map_points::sample_mesh;
+use crate::sim::params::SceneParams;
+use crate::sim::queries::{queries, Query, QueryConfig};
+use crate::sim::scene::Scene;
+
+/// Spacing of the sampled map, metres.
+const MAP_SPACING_M: f64 = 0.07;
+
+/// Runs the benchmark on `preset` with `count` queries; returns the JSON report.
+pub fn run(preset: &str, count: usize) -> Result<Value> {
+    let Some(params) = SceneParams::preset(preset) else {
+        bail!("unknown preset {preset:?}");
+    };
+    let scene = Scene::new(params);
+    let cloud = sample_mesh(&scene.mesh, MAP_SPACING_M, 1);
+    let t = Instant::now();
+    let view = ScoringView::new(&cloud, &ViewConfig::default());
+    let view_build_s = t.elapsed().as_secs_f64();
+    let ground = GroundGrid::new(&cloud, 1.0);
+    let cfg = ParticleConfig::default();
+    let queries = queries(&scene, count.max(1), &QueryConfig::default());
+    // 1. Whole searches, all cores.
+    let (mut scored, mut search_s, mut within, mut wrong_ok) = (0usize, 0.0, 0usize, 0usize);
+    let mut results = Vec::new();
+    for q in &queries {
+        let t = Instant::now();
+        let e = localize(&view, &ground, &q.camera, &q.segmentation, &q.prior, &cfg);
+        search_s += t.elapsed().as_secs_f64();
+        scored += e.particles_scored;
+        let d = e.map_from_camera.inverse() * q.map_from_camera;
+        let (error_m, error_deg) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
+        within += usize::from(error_m <= 0.3 && error_deg <= 3.0);
+        wrong_ok += usize::from(error_m > 1.0 && e.status == Status::Ok);
+        let score_at = |pose: &nalgebra::Isometry3<f64>| {
+            let cam = q.camera.scaled(cfg.scoring_scale);
+            let seg = q.segmentation.downsampled(cam.width, cam.height);
+            let mut b = RenderBuffers::default();
+            priormap_localizer::render::render(&view, &cam, pose, &cfg.render, &mut b);
+            confusion(&seg.class, &b.class).miou(None, cfg.min_class_share)
+        };
+        results.push(json!({
+            "truth_score": score_at(&q.map_from_camera),
+            "sigma_xy_m": e.covariance.fixed_view::<2, 2>(0, 0).symmetric_eigenvalues().max().max(0.0).sqrt(),
+            "sigma_yaw_deg": e.covariance[(3, 3)].max(0.0).sqrt().to_degrees(),
+            "runner_up": e.runner_up_score,
+            "best_score": score_at(&e.best.map_from_camera()),
+            "t_s": q.t_s,
+            "status": e.status.name(),
+            "error_m": error_m,
+            "error_deg": error_deg,
+            "score": e.score,
+        }));
+    }
+    // 2. Stage times, and the baseline, one thread.
+    let stages = stage_times(&view, &queries, &cfg.render, cfg.scoring_scale, 200);
+    let full = RenderConfig {
+        lod_pixels: 0.0,
+        ..cfg.render
+    };
+    let baseline = stage_times(&view, &queries, &full, 1.0, 10);
+    let per_s = scored as f64 / search_s.max(1e-9);
+    Ok(json!({
+        "benchmark": "particles",
+        "preset": preset,
+        "map_points": cloud.len(),
+        "view_points": view.len(),
+        "view_bytes": view.len() * 13 + view.chunks.len() * std::mem::size_of_val(&view.chunks[0]),
+        "view_build_s": view_build_s,
+        "threads": rayon::current_num_threads(),
+        "particles_scored": scored,
+        "search_s": search_s,
+        "particle_scores_per_s": per_s,
+        "stages_one_thread": stages,
+        "baseline_full_resolution_no_lod_one_thread": baseline,
+        "speedup_vs_baseline_one_thread": baseline["particle_us"].as_f64().unwrap_or(0.0)
+            / stages["particle_us"].as_f64().unwrap_or(f64::INFINITY),
+        "peak_rss_bytes": peak_rss_bytes(),
+        "within_30cm_3deg": within as f64 / queries.len() as f64,
+        "ok_over_1m": wrong_ok,
+        "queries": results,
+    }))
+}
+
+/// Mean microseconds per particle of each stage, over `per_query` particles around each
+/// query's truth (the spread of the search's middle rounds).
+fn stage_times(
+    view: &ScoringView,
+    queries: &[Query],
+    render: &RenderConfig,
+    scale: f64,
+    per_query: usize,
+) -> Value {
+    let (mut cull_s, mut draw_s, mut score_s, mut points, mut n) = (0.0, 0.0, 0.0, 0usize, 0);
+    let mut iterated = 0usize;
+    let runs_len = |r: &[priormap_localizer::render::Draw]| r.iter().map(|d| (d.end - d.start) as usize).sum::<usize>();
+    let mut buffers = RenderBuffers::default();
+    for q in queries {
+        let camera: Camera = q.camera.scaled(scale);
+        let seg: Segmentation = q
+            .segmentation
+            .downsampled(camera.width, camera.height);
+        for k in 0..per_query {
+            let a = k as f64 * 2.399;
+            let offset = Vector3::new(0.3 * a.cos(), 0.3 * a.sin(), 0.0) * (k % 5) as f64;
+            let turn = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.01 * (k % 7) as f64);
+            let pose = Translation3::from(offset) * q.map_from_camera * turn;
+            let t = Instant::now();
+            cull(view, &camera, &pose, render, &mut buffers.runs);
+            let t1 = Instant::now();
+            let runs = std::mem::take(&mut buffers.runs);
+            draw(view, &camera, &pose, render, &runs, &mut buffers);
+            buffers.runs = runs;
+            let t2 = Instant::now();
+            let score = confusion(&seg.class, &buffers.class).miou(None, 0.005);
+            let t3 = Instant::now();
+            std::hint::black_box(score);
+            cull_s += (t1 - t).as_secs_f64();
+            draw_s += (t2 - t1).as_secs_f64();
+            score_s += (t3 - t2).as_secs_f64();
+            points += buffers.points_drawn;
+            iterated += runs_len(&buffers.runs);
+            n += 1;
+        }
+    }
+    let us = |s: f64| s * 1e6 / n.max(1) as f64;
+    json!({
+        "particles": n,
+        "iterated_per_particle": iterated as f64 / n.max(1) as f64,
+        "cull_us": us(cull_s),
+        "project_us": us(draw_s),
+        "score_us": us(score_s),
+        "particle_us": us(cull_s + draw_s + score_s),
+        "points_per_particle": points as f64 / n.max(1) as f64,
+    })
+}
+
+/// The process's peak resident memory, bytes (Linux; 0 elsewhere).
+pub fn peak_rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
+        .map_or(0, |kb| kb * 1024)
+}

@@ -1,0 +1,276 @@
+//! `priormap localize-frame`: one camera frame's global pose by particle scoring.
+//!
+//! The map view holds only the tiles within `--range-m` of the prior; the segmentation is
+//! remapped to the map's taxonomy; the answer comes with its covariance, score and status, and
+//! optionally a PNG: the segmentation, the map rendered at the estimate, and where they agree.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use image::{Rgb, RgbImage};
+use nalgebra::Isometry3;
+use priormap_formats::georef::Wgs84;
+use priormap_formats::io::camera_info;
+use priormap_formats::map::Map;
+use priormap_formats::{ClassId, LabelScheme};
+use priormap_localizer::camera::Camera;
+use priormap_localizer::ground::GroundGrid;
+use priormap_localizer::map_view::MapView;
+use priormap_localizer::particles::{localize, ParticleConfig, ParticleEstimate, Prior};
+use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
+use priormap_localizer::score::{Segmentation, IGNORED};
+use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
+use serde_json::json;
+
+use crate::sim::exports::write_png;
+
+/// Arguments of `priormap localize-frame`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The map (format v1).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// The segmentation image: one class id per pixel (8- or 16-bit grey PNG).
+    #[arg(long)]
+    pub seg: PathBuf,
+    /// The scheme of the segmentation's ids: priormap, cityscapes, semantickitti, asprs.
+    #[arg(long, default_value = "priormap", value_parser = super::parse_scheme)]
+    pub seg_labels: LabelScheme,
+    /// The camera's calibration, ROS camera_info YAML.
+    #[arg(long)]
+    pub camera_info: PathBuf,
+    /// The prior in the map frame: X,Y in metres and the viewing direction's yaw in degrees,
+    /// counter-clockwise from the map's +x axis.
+    #[arg(long, value_parser = parse_triple, allow_hyphen_values = true)]
+    pub prior: Option<[f64; 3]>,
+    /// The prior as LAT,LON in degrees (WGS84) and yaw in degrees (the map must be
+    /// georeferenced).
+    #[arg(long, value_parser = parse_triple, allow_hyphen_values = true)]
+    pub prior_wgs84: Option<[f64; 3]>,
+    /// Uncertainty of the prior position (1σ), metres.
+    #[arg(long, default_value_t = 5.0)]
+    pub sigma_m: f64,
+    /// Uncertainty of the prior yaw (1σ), degrees.
+    #[arg(long, default_value_t = 30.0)]
+    pub sigma_yaw_deg: f64,
+    /// Downward tilt of the camera from gravity, degrees.
+    #[arg(long, default_value_t = 15.0, allow_hyphen_values = true)]
+    pub pitch_deg: f64,
+    /// Roll of the camera from gravity, degrees.
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    pub roll_deg: f64,
+    /// Camera height above the ground, metres.
+    #[arg(long, default_value_t = 1.6)]
+    pub camera_height_m: f64,
+    /// Map tiles within this distance of the prior are loaded, metres.
+    #[arg(long, default_value_t = 60.0)]
+    pub range_m: f64,
+    /// Seed of the particle sampling.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Write the segmentation, the rendering at the estimate and their agreement side by side.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
+    /// Print the estimate as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn parse_triple(text: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let values: Result<Vec<f64>, _> = parts.iter().map(|p| p.parse::<f64>()).collect();
+    match values {
+        Ok(v) if v.len() == 3 && v.iter().all(|x| x.is_finite()) => Ok([v[0], v[1], v[2]]),
+        _ => Err(format!("expected three numbers A,B,C, found {text:?}")),
+    }
+}
+
+/// Reads a segmentation PNG as classes of the map's taxonomy.
+pub fn read_segmentation(path: &Path, scheme: LabelScheme) -> Result<Segmentation> {
+    let img = image::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let ids: Vec<u32> = match &img {
+        image::DynamicImage::ImageLuma8(g) => g.pixels().map(|p| p.0[0] as u32).collect(),
+        image::DynamicImage::ImageLuma16(g) => g.pixels().map(|p| p.0[0] as u32).collect(),
+        _ => bail!(
+            "{}: expected a grey PNG of class ids (8 or 16 bit), found {:?}",
+            path.display(),
+            img.color()
+        ),
+    };
+    let class: Vec<u8> = ids.iter().map(|&id| scheme.to_class(id).0).collect();
+    Segmentation::new(img.width(), img.height(), class)
+        .with_context(|| format!("{}: image size", path.display()))
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    let t0 = Instant::now();
+    let map = Map::open(&args.map)?;
+    let info = camera_info::read(&args.camera_info)?;
+    let camera = Camera::from_camera_info(&info);
+    let seg = read_segmentation(&args.seg, args.seg_labels)?;
+    if (seg.width, seg.height) != (camera.width, camera.height) {
+        bail!(
+            "{} is {}×{} pixels but {} describes a {}×{} camera",
+            args.seg.display(),
+            seg.width,
+            seg.height,
+            args.camera_info.display(),
+            camera.width,
+            camera.height
+        );
+    }
+    let [x, y, yaw_deg] = match (args.prior, args.prior_wgs84) {
+        (Some(p), None) => p,
+        (None, Some([lat, lon, yaw])) => {
+            let Some(georef) = map.manifest().georef else {
+                bail!("--prior-wgs84 needs a georeferenced map; {} is not", args.map.display());
+            };
+            let enu = georef.to_enu(Wgs84 {
+                lat_deg: lat,
+                lon_deg: lon,
+                height_m: georef.origin.height_m,
+            });
+            [enu[0], enu[1], yaw]
+        }
+        _ => bail!("give exactly one of --prior X,Y,YAW_DEG and --prior-wgs84 LAT,LON,YAW_DEG"),
+    };
+    // 1. The map view: only the tiles within range of the prior.
+    let view = MapView::load_around(&map, [x, y], args.range_m)?;
+    if view.points.is_empty() {
+        bail!(
+            "{} has no labelled points within {} m of ({x:.1}, {y:.1})",
+            args.map.display(),
+            args.range_m
+        );
+    }
+    let scoring = ScoringView::new(&view.points, &ViewConfig::default());
+    let ground = GroundGrid::new(&view.points, 1.0);
+    let load_s = t0.elapsed().as_secs_f64();
+    // 2. The search.
+    let prior = Prior {
+        xy_m: [x, y],
+        sigma_xy_m: args.sigma_m,
+        yaw_rad: yaw_deg.to_radians(),
+        sigma_yaw_rad: args.sigma_yaw_deg.to_radians(),
+        pitch_rad: args.pitch_deg.to_radians(),
+        roll_rad: args.roll_deg.to_radians(),
+        sigma_tilt_rad: 1f64.to_radians(),
+        camera_height_m: args.camera_height_m,
+        sigma_height_m: 0.1,
+    };
+    let cfg = ParticleConfig {
+        seed: args.seed,
+        ..ParticleConfig::default()
+    };
+    let t1 = Instant::now();
+    let est = localize(&scoring, &ground, &camera, &seg, &prior, &cfg);
+    let search_s = t1.elapsed().as_secs_f64();
+    if let Some(png) = &args.png {
+        let picture = side_by_side(&scoring, &camera, &seg, &est.map_from_camera, &cfg);
+        write_png(png, &image::DynamicImage::ImageRgb8(picture))?;
+    }
+    report(&args, &map, &est, view.tiles.len(), load_s, search_s)
+}
+
+fn report(
+    args: &Args,
+    map: &Map,
+    est: &ParticleEstimate,
+    tiles: usize,
+    load_s: f64,
+    search_s: f64,
+) -> Result<()> {
+    let m = est.map_from_camera.to_homogeneous();
+    let rows: Vec<Vec<f64>> = (0..4).map(|r| (0..4).map(|c| m[(r, c)]).collect()).collect();
+    let cov: Vec<Vec<f64>> = (0..6)
+        .map(|r| (0..6).map(|c| est.covariance[(r, c)]).collect())
+        .collect();
+    let (yaw, pitch, roll) = priormap_localizer::estimate::yaw_pitch_roll(&est.map_from_camera);
+    let p = est.map_from_camera.translation.vector;
+    let wgs84 = map.manifest().georef.map(|g| g.to_wgs84([p.x, p.y, p.z]));
+    if args.json {
+        let v = json!({
+            "map_from_camera": rows,
+            "status": est.status.name(),
+            "score": est.score,
+            "runner_up_score": est.runner_up_score,
+            "covariance": cov,
+            "position_m": [p.x, p.y, p.z],
+            "yaw_deg": yaw.to_degrees(),
+            "pitch_deg": pitch.to_degrees(),
+            "roll_deg": roll.to_degrees(),
+            "wgs84": wgs84.map(|w| json!({"lat_deg": w.lat_deg, "lon_deg": w.lon_deg, "height_m": w.height_m})),
+            "labelled_share": est.labelled_share,
+            "particles_scored": est.particles_scored,
+            "tiles_loaded": tiles,
+            "load_s": load_s,
+            "search_s": search_s,
+        });
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        println!(
+            "{}: x {:.3} m, y {:.3} m, z {:.3} m, yaw {:.2}°, pitch {:.2}°, roll {:.2}°",
+            est.status.name(),
+            p.x,
+            p.y,
+            p.z,
+            yaw.to_degrees(),
+            pitch.to_degrees(),
+            roll.to_degrees()
+        );
+        println!(
+            "score {:.3} (runner-up {:.3}), σ x {:.2} m, y {:.2} m, yaw {:.2}°; {} particles in {:.2} s, {} tiles loaded in {:.2} s",
+            est.score,
+            est.runner_up_score,
+            est.covariance[(0, 0)].max(0.0).sqrt(),
+            est.covariance[(1, 1)].max(0.0).sqrt(),
+            est.covariance[(3, 3)].max(0.0).sqrt().to_degrees(),
+            est.particles_scored,
+            search_s,
+            tiles,
+            load_s
+        );
+    }
+    Ok(())
+}
+
+/// Segmentation | rendering at the estimate | agreement (green: same class, red: different,
+/// grey: ignored or empty), at the segmentation's resolution.
+fn side_by_side(
+    view: &ScoringView,
+    camera: &Camera,
+    seg: &Segmentation,
+    map_from_camera: &Isometry3<f64>,
+    cfg: &ParticleConfig,
+) -> RgbImage {
+    let mut buffers = RenderBuffers::default();
+    // Splats may grow as much as at the scoring resolution.
+    let full = RenderConfig {
+        max_splat_px: (cfg.render.max_splat_px as f64 / cfg.scoring_scale).ceil() as i32,
+        ..cfg.render
+    };
+    render(view, camera, map_from_camera, &full, &mut buffers);
+    let (w, h) = (camera.width, camera.height);
+    let colour = |c: u8| match c {
+        IGNORED | 0 => [40, 40, 40],
+        c => ClassId(c).info().map_or([255, 0, 255], |i| i.rgb),
+    };
+    let mut img = RgbImage::new(w * 3, h);
+    for v in 0..h {
+        for u in 0..w {
+            let i = (v * w + u) as usize;
+            let (s, r) = (seg.class[i], buffers.class[i]);
+            let agree = match (s, r) {
+                (IGNORED, _) | (_, 0) => [90, 90, 90],
+                (a, b) if a == b => [40, 200, 60],
+                _ => [220, 40, 40],
+            };
+            img.put_pixel(u, v, Rgb(colour(s)));
+            img.put_pixel(w + u, v, Rgb(colour(r)));
+            img.put_pixel(2 * w + u, v, Rgb(agree));
+        }
+    }
+    img
+}

@@ -1,0 +1,125 @@
+//! Localization queries with truth: frames along the pedestrian's walk, segmented with the
+//! network's mistakes and occluded by pedestrians and cars, each with a prior a given distance
+//! and angle off the true pose (as a GPS fix and a compass would give).
+
+use nalgebra::Isometry3;
+use priormap_localizer::camera::Camera;
+use priormap_localizer::estimate::yaw_pitch_roll;
+use priormap_localizer::particles::Prior;
+use priormap_localizer::score::Segmentation;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::camera::D435I_848X480;
+use super::gauss;
+use super::scene::Scene;
+use super::session::{pedestrian_walk, segmented_frame, SessionConfig, CAMERA_HEIGHT_M};
+use super::walk::Walk;
+
+/// One query: what the camera saw and where it truly was.
+pub struct Query {
+    /// When on the walk, seconds.
+    pub t_s: f64,
+    /// The camera.
+    pub camera: Camera,
+    /// The network's labels per pixel (priormap ids, mistakes included; sky, people and cars
+    /// too).
+    pub labels: Vec<u8>,
+    /// The same as the localizer scores it (classes not in the map ignored).
+    pub segmentation: Segmentation,
+    /// Depth along the optical axis per pixel, metres (infinity where none).
+    pub depth_m: Vec<f32>,
+    /// The true pose (optical frame).
+    pub map_from_camera: Isometry3<f64>,
+    /// The prior: `offset_m` away in a random direction, yaw `offset_rad` off either way.
+    pub prior: Prior,
+}
+
+/// How queries are drawn.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QueryConfig {
+    /// Distance of the prior from the truth, metres.
+    pub offset_m: f64,
+    /// Yaw error of the prior, radians (the sign drawn at random).
+    pub offset_rad: f64,
+    /// Share of pixels the network gets wrong.
+    pub seg_error_rate: f64,
+    /// Seed of every random choice.
+    pub seed: u64,
+}
+
+impl Default for QueryConfig {
+    /// 5 m and 30° off, 10% segmentation errors.
+    fn default() -> Self {
+        QueryConfig {
+            offset_m: 5.0,
+            offset_rad: 30f64.to_radians(),
+            seg_error_rate: 0.1,
+            seed: 1,
+        }
+    }
+}
+
+/// `count` queries at evenly spread times along the pedestrian's walk of `scene`.
+pub fn queries(scene: &Scene, count: usize, cfg: &QueryConfig) -> Vec<Query> {
+    let walk = pedestrian_walk(scene, WALK_S);
+    let duration = walk.duration_s();
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    (0..count)
+        .map(|i| {
+            let t_s = duration * (i as f64 + 0.5) / count.max(1) as f64;
+            query_at(scene, &walk, t_s, cfg, &mut rng)
+        })
+        .collect()
+}
+
+/// The longest walk queries are drawn from, seconds (the loop is shorter).
+const WALK_S: f64 = 600.0;
+
+/// The query at `t_s` seconds along the pedestrian's walk of `scene` (clamped to the walk).
+pub fn query_at_time(scene: &Scene, t_s: f64, cfg: &QueryConfig) -> Query {
+    let walk = pedestrian_walk(scene, WALK_S);
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    query_at(scene, &walk, t_s.clamp(0.0, walk.duration_s()), cfg, &mut rng)
+}
+
+fn query_at(scene: &Scene, walk: &Walk, t_s: f64, cfg: &QueryConfig, rng: &mut ChaCha8Rng) -> Query {
+    let session = SessionConfig {
+        seg_error_rate: cfg.seg_error_rate,
+        seed: cfg.seed,
+        ..SessionConfig::default()
+    };
+    let k = D435I_848X480;
+    let frame = segmented_frame(scene, &session, walk, &k, t_s, rng);
+    let truth = frame.map_from_camera;
+    let (yaw, pitch, roll) = yaw_pitch_roll(&truth);
+    let bearing = rng.random_range(0.0..std::f64::consts::TAU);
+    let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
+    let p = truth.translation.vector;
+    let prior = Prior {
+        xy_m: [
+            p.x + cfg.offset_m * bearing.cos(),
+            p.y + cfg.offset_m * bearing.sin(),
+        ],
+        sigma_xy_m: cfg.offset_m.max(0.5),
+        yaw_rad: yaw + sign * cfg.offset_rad,
+        sigma_yaw_rad: cfg.offset_rad.max(2f64.to_radians()),
+        // Gravity from the IMU gives tilt and roll within about a degree.
+        pitch_rad: pitch + 0.5f64.to_radians() * gauss(rng),
+        roll_rad: roll + 0.5f64.to_radians() * gauss(rng),
+        sigma_tilt_rad: 1f64.to_radians(),
+        camera_height_m: CAMERA_HEIGHT_M,
+        sigma_height_m: 0.1,
+    };
+    let segmentation = Segmentation::new(k.width, k.height, frame.labels.clone())
+        .unwrap_or_else(|| unreachable!("the rendering has the camera's size"));
+    Query {
+        t_s,
+        camera: k,
+        labels: frame.labels,
+        segmentation,
+        depth_m: frame.rendering.depth_m,
+        map_from_camera: truth,
+        prior,
+    }
+}
