@@ -194,7 +194,11 @@ pub fn localize(
         })
         .collect();
     if labelled_share >= cfg.min_labelled_share {
-        let mut at = if cfg.coarse_rounds > 0 { &coarse } else { &fine };
+        let mut at = if cfg.coarse_rounds > 0 {
+            &coarse
+        } else {
+            &fine
+        };
         scored.extend(score_all(view, at, first, cfg, &mut count));
         // 3. Rounds of resampling around the best, the spread halving each round.
         for round in 0..cfg.rounds {

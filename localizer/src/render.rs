@@ -151,7 +151,11 @@ pub fn draw(
         for block_start in (run.start as usize..run.end as usize).step_by(BLOCK) {
             let block = block_start..(block_start + BLOCK).min(run.end as usize);
             let n = block.len();
-            let (xs, ys, zs) = (&view.x[block.clone()], &view.y[block.clone()], &view.z[block]);
+            let (xs, ys, zs) = (
+                &view.x[block.clone()],
+                &view.y[block.clone()],
+                &view.z[block],
+            );
             // a. Project a block of points without branches (so it vectorizes): each gets a
             //    square splat as wide as the point spacing (at least a pixel) centred on its
             //    pixel, or size 0 when it is out of range or off the image.
@@ -188,7 +192,10 @@ pub fn draw(
                 };
             }
             // b. Splat the visible ones into the z-buffer, nearest winning.
-            for (s, &class) in splats[..n].iter().zip(&view.class[block_start..block_start + n]) {
+            for (s, &class) in splats[..n]
+                .iter()
+                .zip(&view.class[block_start..block_start + n])
+            {
                 if s.size == 0 {
                     continue;
                 }

@@ -29,10 +29,18 @@ pub fn read(path: &Path) -> Result<CameraInfo> {
 /// Parses camera_info YAML text (`path` names it in errors).
 pub fn parse(path: &Path, text: &str) -> Result<CameraInfo> {
     let docs = YamlLoader::load_from_str(text).map_err(|e| {
-        FormatError::invalid(path, Location::Line(e.marker().line()), e.info().to_string())
+        FormatError::invalid(
+            path,
+            Location::Line(e.marker().line()),
+            e.info().to_string(),
+        )
     })?;
     let Some(doc) = docs.first() else {
-        return Err(FormatError::invalid(path, Location::File, "empty; expected camera_info YAML"));
+        return Err(FormatError::invalid(
+            path,
+            Location::File,
+            "empty; expected camera_info YAML",
+        ));
     };
     let bad = |message: String| FormatError::invalid(path, Location::File, message);
     let size = |key: &str| -> Result<u32> {
@@ -43,30 +51,32 @@ pub fn parse(path: &Path, text: &str) -> Result<CameraInfo> {
             .ok_or_else(|| bad(format!("expected a positive integer `{key}`")))
     };
     let (width, height) = (size("image_width")?, size("image_height")?);
-    let matrix = |key: &str, rows: usize, cols: usize, required: bool| -> Result<Option<Vec<f64>>> {
-        let m = &doc[key];
-        if m.is_badvalue() && !required {
-            return Ok(None);
-        }
-        let data = m["data"]
-            .as_vec()
-            .ok_or_else(|| bad(format!("expected `{key}` with a `data` list")))?;
-        let values: Option<Vec<f64>> = data.iter().map(number).collect();
-        let values =
-            values.ok_or_else(|| bad(format!("`{key}.data` holds something not a number")))?;
-        let declared = (m["rows"].as_i64(), m["cols"].as_i64());
-        let expected = rows * cols;
-        if values.len() != expected && rows > 1
-            || declared.0.is_some_and(|r| r as usize != rows) && rows > 1
-            || declared.1.is_some_and(|c| c as usize != cols) && rows > 1
-        {
-            return Err(bad(format!(
-                "`{key}` must be {rows} × {cols}, found {} values",
-                values.len()
-            )));
-        }
-        Ok(Some(values))
-    };
+    let matrix =
+        |key: &str, rows: usize, cols: usize, required: bool| -> Result<Option<Vec<f64>>> {
+            let m = &doc[key];
+            if m.is_badvalue() && !required {
+                return Ok(None);
+            }
+            let data = m["data"]
+                .as_vec()
+                .ok_or_else(|| bad(format!("expected `{key}` with a `data` list")))?;
+            let values: Option<Vec<f64>> = data.iter().map(number).collect();
+            let values =
+                values.ok_or_else(|| bad(format!("`{key}.data` holds something not a number")))?;
+            let declared = (m["rows"].as_i64(), m["cols"].as_i64());
+            let expected = rows * cols;
+            // Matrices have a fixed shape; the distortion row is as long as its model needs.
+            let wrong_shape = values.len() != expected
+                || declared.0.is_some_and(|r| r as usize != rows)
+                || declared.1.is_some_and(|c| c as usize != cols);
+            if rows > 1 && wrong_shape {
+                return Err(bad(format!(
+                    "`{key}` must be {rows} × {cols}, found {} values",
+                    values.len()
+                )));
+            }
+            Ok(Some(values))
+        };
     let k_values = matrix("camera_matrix", 3, 3, true)?.unwrap_or_default();
     let mut k = [0.0; 9];
     k.copy_from_slice(&k_values);
@@ -90,7 +100,9 @@ pub fn parse(path: &Path, text: &str) -> Result<CameraInfo> {
     if let Some(v) = matrix("rectification_matrix", 3, 3, false)? {
         r.copy_from_slice(&v);
     }
-    let mut p = [k[0], k[1], k[2], 0.0, k[3], k[4], k[5], 0.0, k[6], k[7], k[8], 0.0];
+    let mut p = [
+        k[0], k[1], k[2], 0.0, k[3], k[4], k[5], 0.0, k[6], k[7], k[8], 0.0,
+    ];
     if let Some(v) = matrix("projection_matrix", 3, 4, false)? {
         p.copy_from_slice(&v);
     }

@@ -115,13 +115,13 @@ fn stage_times(
 ) -> Value {
     let (mut cull_s, mut draw_s, mut score_s, mut points, mut n) = (0.0, 0.0, 0.0, 0usize, 0);
     let mut iterated = 0usize;
-    let runs_len = |r: &[priormap_localizer::render::Draw]| r.iter().map(|d| (d.end - d.start) as usize).sum::<usize>();
+    let runs_len = |r: &[priormap_localizer::render::Draw]| {
+        r.iter().map(|d| (d.end - d.start) as usize).sum::<usize>()
+    };
     let mut buffers = RenderBuffers::default();
     for q in queries {
         let camera: Camera = q.camera.scaled(scale);
-        let seg: Segmentation = q
-            .segmentation
-            .downsampled(camera.width, camera.height);
+        let seg: Segmentation = q.segmentation.downsampled(camera.width, camera.height);
         for k in 0..per_query {
             let a = k as f64 * 2.399;
             let offset = Vector3::new(0.3 * a.cos(), 0.3 * a.sin(), 0.0) * (k % 5) as f64;

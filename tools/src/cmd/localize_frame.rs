@@ -63,8 +63,9 @@ pub struct Args {
     /// Camera height above the ground, metres.
     #[arg(long, default_value_t = 1.6)]
     pub camera_height_m: f64,
-    /// Map tiles within this distance of the prior are loaded, metres.
-    #[arg(long, default_value_t = 60.0)]
+    /// Map tiles within this distance of the prior are loaded, metres (the renderer draws to
+    /// 40 m).
+    #[arg(long, default_value_t = 45.0)]
     pub range_m: f64,
     /// Seed of the particle sampling.
     #[arg(long, default_value_t = 1)]
@@ -125,7 +126,10 @@ pub fn run(args: Args) -> Result<()> {
         (Some(p), None) => p,
         (None, Some([lat, lon, yaw])) => {
             let Some(georef) = map.manifest().georef else {
-                bail!("--prior-wgs84 needs a georeferenced map; {} is not", args.map.display());
+                bail!(
+                    "--prior-wgs84 needs a georeferenced map; {} is not",
+                    args.map.display()
+                );
             };
             let enu = georef.to_enu(Wgs84 {
                 lat_deg: lat,
@@ -183,7 +187,9 @@ fn report(
     search_s: f64,
 ) -> Result<()> {
     let m = est.map_from_camera.to_homogeneous();
-    let rows: Vec<Vec<f64>> = (0..4).map(|r| (0..4).map(|c| m[(r, c)]).collect()).collect();
+    let rows: Vec<Vec<f64>> = (0..4)
+        .map(|r| (0..4).map(|c| m[(r, c)]).collect())
+        .collect();
     let cov: Vec<Vec<f64>> = (0..6)
         .map(|r| (0..6).map(|c| est.covariance[(r, c)]).collect())
         .collect();

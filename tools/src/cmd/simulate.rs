@@ -14,8 +14,8 @@ use priormap_mapper::import::{import_clouds, ImportOptions};
 use crate::sim::exports::write_png;
 use crate::sim::lidar::{record_walk, LidarConfig};
 use crate::sim::map_points::sample_mesh;
-use crate::sim::queries::{query_at_time, QueryConfig};
 use crate::sim::params::{SceneParams, PRESETS};
+use crate::sim::queries::{query_at_time, QueryConfig};
 use crate::sim::scene::Scene;
 use crate::sim::session::{record_session, SessionConfig};
 
@@ -149,7 +149,7 @@ pub fn run(command: Command) -> Result<()> {
 }
 
 fn sample_map(args: MapArgs) -> Result<()> {
-    if !(args.spacing_m >= 0.01) {
+    if args.spacing_m.is_nan() || args.spacing_m < 0.01 {
         bail!("expected --spacing-m of at least 0.01 m");
     }
     let scene = Scene::load(&args.scene)?;
@@ -163,8 +163,13 @@ fn sample_map(args: MapArgs) -> Result<()> {
         ignore_crs: false,
     };
     let points = cloud.len();
-    let (map, _) = import_clouds(&args.out, vec![(args.scene.join("mesh"), cloud)], &options, &mut |_, _| {})
-        .with_context(|| format!("writing {}", args.out.display()))?;
+    let (map, _) = import_clouds(
+        &args.out,
+        vec![(args.scene.join("mesh"), cloud)],
+        &options,
+        &mut |_, _| {},
+    )
+    .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
         "map: {points} labelled points in {} tiles, written to {} in {:.1} s",
         map.manifest().tiles.len(),
@@ -189,19 +194,35 @@ fn frame(args: FrameArgs) -> Result<()> {
     // network labels them; the localizer decides what to ignore.
     let seg: Vec<u8> = q.labels.clone();
     let seg_img = image::GrayImage::from_raw(w, h, seg).context("segmentation size")?;
-    write_png(&args.out.join("seg.png"), &image::DynamicImage::ImageLuma8(seg_img))?;
+    write_png(
+        &args.out.join("seg.png"),
+        &image::DynamicImage::ImageLuma8(seg_img),
+    )?;
     let depth: Vec<u16> = q
         .depth_m
         .iter()
-        .map(|&d| if d.is_finite() { (d * 1000.0).round().clamp(0.0, 65535.0) as u16 } else { 0 })
+        .map(|&d| {
+            if d.is_finite() {
+                (d * 1000.0).round().clamp(0.0, 65535.0) as u16
+            } else {
+                0
+            }
+        })
         .collect();
     let depth_img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(w, h, depth)
         .context("depth size")?;
-    write_png(&args.out.join("depth.png"), &image::DynamicImage::ImageLuma16(depth_img))?;
+    write_png(
+        &args.out.join("depth.png"),
+        &image::DynamicImage::ImageLuma16(depth_img),
+    )?;
     let yaml = priormap_formats::io::camera_info::to_yaml(&q.camera.to_camera_info(), "color");
-    atomic_write(&args.out.join("camera_info.yaml"), |f| f.write_all(yaml.as_bytes()))?;
+    atomic_write(&args.out.join("camera_info.yaml"), |f| {
+        f.write_all(yaml.as_bytes())
+    })?;
     let m = q.map_from_camera.to_homogeneous();
-    let rows: Vec<Vec<f64>> = (0..4).map(|r| (0..4).map(|c| m[(r, c)]).collect()).collect();
+    let rows: Vec<Vec<f64>> = (0..4)
+        .map(|r| (0..4).map(|c| m[(r, c)]).collect())
+        .collect();
     let (yaw, pitch, roll) = yaw_pitch_roll(&q.map_from_camera);
     let p = q.map_from_camera.translation.vector;
     let truth = serde_json::json!({
@@ -215,7 +236,9 @@ fn frame(args: FrameArgs) -> Result<()> {
         "prior": [q.prior.xy_m[0], q.prior.xy_m[1], q.prior.yaw_rad.to_degrees()],
     });
     let text = serde_json::to_string_pretty(&truth)?;
-    atomic_write(&args.out.join("truth.json"), |f| f.write_all(text.as_bytes()))?;
+    atomic_write(&args.out.join("truth.json"), |f| {
+        f.write_all(text.as_bytes())
+    })?;
     eprintln!(
         "frame at {:.1} s: seg.png, depth.png, camera_info.yaml, truth.json in {}; a prior {:.0} m and {:.0}° off: --prior {:.2},{:.2},{:.1}",
         q.t_s,

@@ -80,10 +80,22 @@ const WALK_S: f64 = 600.0;
 pub fn query_at_time(scene: &Scene, t_s: f64, cfg: &QueryConfig) -> Query {
     let walk = pedestrian_walk(scene, WALK_S);
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    query_at(scene, &walk, t_s.clamp(0.0, walk.duration_s()), cfg, &mut rng)
+    query_at(
+        scene,
+        &walk,
+        t_s.clamp(0.0, walk.duration_s()),
+        cfg,
+        &mut rng,
+    )
 }
 
-fn query_at(scene: &Scene, walk: &Walk, t_s: f64, cfg: &QueryConfig, rng: &mut ChaCha8Rng) -> Query {
+fn query_at(
+    scene: &Scene,
+    walk: &Walk,
+    t_s: f64,
+    cfg: &QueryConfig,
+    rng: &mut ChaCha8Rng,
+) -> Query {
     let session = SessionConfig {
         seg_error_rate: cfg.seg_error_rate,
         seed: cfg.seed,
@@ -121,5 +133,63 @@ fn query_at(scene: &Scene, walk: &Walk, t_s: f64, cfg: &QueryConfig, rng: &mut C
         depth_m: frame.rendering.depth_m,
         map_from_camera: truth,
         prior,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::map_points::sample_mesh;
+    use crate::sim::params::SceneParams;
+    use priormap_localizer::estimate::Status;
+    use priormap_localizer::ground::GroundGrid;
+    use priormap_localizer::particles::{localize, ParticleConfig};
+    use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
+
+    /// Particle localization on two presets from priors 5 m and 30° off, with 10% segmentation
+    /// mistakes, pedestrians and cars. The goal (98% within 30 cm and 3°) is not reached
+    /// yet; this holds what is (8 or 9 of 10 on each preset, medians of 14 and 20 cm), and that
+    /// no wrong answer here is reported `ok`.
+    #[test]
+    fn particles_localize_simulated_frames_on_two_presets() {
+        for preset in ["plain", "t-junction"] {
+            let scene = Scene::new(SceneParams::preset(preset).unwrap_or_default());
+            let cloud = sample_mesh(&scene.mesh, 0.07, 1);
+            let view = ScoringView::new(&cloud, &ViewConfig::default());
+            let ground = GroundGrid::new(&cloud, 1.0);
+            let queries = queries(&scene, 10, &QueryConfig::default());
+            let mut errors = Vec::new();
+            let mut within = 0;
+            for q in &queries {
+                let e = localize(
+                    &view,
+                    &ground,
+                    &q.camera,
+                    &q.segmentation,
+                    &q.prior,
+                    &ParticleConfig::default(),
+                );
+                let d = e.map_from_camera.inverse() * q.map_from_camera;
+                let (m, deg) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
+                println!(
+                    "{preset} t {:.0} s: {m:.2} m, {deg:.2}°, {}",
+                    q.t_s,
+                    e.status.name()
+                );
+                within += usize::from(m < 0.3 && deg < 3.0 && e.status == Status::Ok);
+                // A wrong pose is never reported as sure.
+                assert!(
+                    m < 1.0 || e.status != Status::Ok,
+                    "{preset} t {:.0} s",
+                    q.t_s
+                );
+                errors.push(m);
+            }
+            errors.sort_by(f64::total_cmp);
+            let median = errors[errors.len() / 2];
+            println!("{preset}: {within}/10 within 30 cm and 3°, median {median:.3} m");
+            assert!(within >= 7, "{preset}: only {within} of 10");
+            assert!(median < 0.25, "{preset}: median {median:.3} m");
+        }
     }
 }

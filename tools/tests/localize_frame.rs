@@ -1,0 +1,152 @@
+//! `priormap localize-frame`, end to end on simulated files: a scene, its perfect labelled map,
+//! one segmented frame (10% mistakes, pedestrians and cars in view) with its camera_info YAML,
+//! localized from a prior 5 m and 30° off, checked against the true pose.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use nalgebra::{Matrix4, Rotation3};
+
+fn priormap(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_priormap"))
+        .args(args)
+        .output()
+        .expect("run priormap");
+    assert!(
+        out.status.success(),
+        "priormap {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn matrix(v: &serde_json::Value) -> Matrix4<f64> {
+    Matrix4::from_fn(|r, c| v[r][c].as_f64().unwrap())
+}
+
+#[test]
+fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    priormap(&["simulate", "scene", "--out", &d("scene")]);
+    priormap(&[
+        "simulate",
+        "map",
+        "--scene",
+        &d("scene"),
+        "--out",
+        &d("map"),
+    ]);
+    priormap(&[
+        "simulate",
+        "frame",
+        "--scene",
+        &d("scene"),
+        "--out",
+        &d("frame"),
+        "--t-s",
+        "78",
+    ]);
+    let truth: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(&d("frame")).join("truth.json")).unwrap(),
+    )
+    .unwrap();
+    let prior: Vec<String> = truth["prior"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| format!("{:.3}", v.as_f64().unwrap()))
+        .collect();
+    let out = priormap(&[
+        "localize-frame",
+        "--map",
+        &d("map"),
+        "--seg",
+        &format!("{}/seg.png", d("frame")),
+        "--camera-info",
+        &format!("{}/camera_info.yaml", d("frame")),
+        &format!("--prior={}", prior.join(",")),
+        "--range-m",
+        "25",
+        "--png",
+        &d("side_by_side.png"),
+        "--json",
+    ]);
+    let est: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (e, t) = (
+        matrix(&est["map_from_camera"]),
+        matrix(&truth["map_from_camera"]),
+    );
+    let error_m = (e.fixed_view::<3, 1>(0, 3) - t.fixed_view::<3, 1>(0, 3)).norm();
+    let rotation = Rotation3::from_matrix_unchecked(
+        e.fixed_view::<3, 3>(0, 0).transpose() * t.fixed_view::<3, 3>(0, 0),
+    );
+    let error_deg = rotation.angle().to_degrees();
+    println!("{error_m:.3} m, {error_deg:.2}°, {}", est["status"]);
+    assert!(
+        error_m < 0.3 && error_deg < 3.0,
+        "{error_m:.3} m, {error_deg:.2}°"
+    );
+    assert_eq!(est["status"], "ok");
+    assert!(est["score"].as_f64().unwrap() > 0.3);
+    let cov = &est["covariance"];
+    assert_eq!(cov.as_array().unwrap().len(), 6);
+    assert!(cov[0][0].as_f64().unwrap() >= 0.0);
+    // The tiles near the prior only: the simulated map has 16 of 20 m, 25 m around the prior
+    // reach 12.
+    assert!(est["tiles_loaded"].as_u64().unwrap() < 16);
+    let picture = image::open(d("side_by_side.png")).unwrap();
+    assert_eq!((picture.width(), picture.height()), (3 * 848, 480));
+}
+
+#[test]
+fn a_frame_of_the_wrong_size_or_a_broken_camera_file_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    priormap(&["simulate", "scene", "--out", &d("scene")]);
+    priormap(&[
+        "simulate",
+        "map",
+        "--scene",
+        &d("scene"),
+        "--out",
+        &d("map"),
+        "--spacing-m",
+        "0.3",
+    ]);
+    image::GrayImage::new(10, 10).save(d("small.png")).unwrap();
+    std::fs::write(
+        d("cam.yaml"),
+        "image_width: 848\nimage_height: 480\ncamera_matrix: {rows: 3, cols: 3, data: [606, 0, 424, 0, 606, 240, 0, 0, 1]}\n",
+    )
+    .unwrap();
+    std::fs::write(d("broken.yaml"), "image_width: 848\n").unwrap();
+    let run = |seg: &str, cam: &str| {
+        let out = Command::new(env!("CARGO_BIN_EXE_priormap"))
+            .args([
+                "localize-frame",
+                "--map",
+                &d("map"),
+                "--seg",
+                seg,
+                "--camera-info",
+                cam,
+            ])
+            .arg("--prior=0,0,0")
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let e = run(&d("small.png"), &d("cam.yaml"));
+    assert!(
+        e.contains("small.png") && e.contains("10×10") && e.contains("848×480"),
+        "{e}"
+    );
+    let e = run(&d("small.png"), &d("broken.yaml"));
+    assert!(
+        e.contains("broken.yaml") && e.contains("image_height"),
+        "{e}"
+    );
+}
