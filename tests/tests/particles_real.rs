@@ -1,0 +1,139 @@
+//! Particle localization on real geometry and real labels (SemanticKITTI sequence 00): the
+//! map is scan 000000 with its true pose; the segmentation is scan 000001's own labelled points
+//! seen through a virtual camera (KITTI's P0 intrinsics) at scan 000001's true camera pose;
+//! the camera is localized from a prior 3 m and 20° off. Two different scans, so the map and
+//! the image share no points.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use priormap_formats::cloud::Labels;
+use priormap_formats::io::{read_cloud, ReadOptions};
+use priormap_formats::{LabelScheme, PointCloud};
+use priormap_localizer::camera::Camera;
+use priormap_localizer::estimate::{yaw_pitch_roll, Status};
+use priormap_localizer::ground::GroundGrid;
+use priormap_localizer::particles::{localize, ParticleConfig, Prior};
+use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
+use priormap_localizer::score::Segmentation;
+use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
+use priormap_tests::shared_data;
+
+/// A row-major 3 × 4 matrix of 12 numbers as an isometry.
+fn isometry(values: &[f64]) -> Isometry3<f64> {
+    let m = Matrix4::new(
+        values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7],
+        values[8], values[9], values[10], values[11], 0.0, 0.0, 0.0, 1.0,
+    );
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into();
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
+    Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rotation)
+}
+
+fn numbers(line: &str) -> Vec<f64> {
+    line.split_whitespace()
+        .filter_map(|t| t.parse().ok())
+        .collect()
+}
+
+/// The scan's labelled points in the world frame (KITTI's first camera frame at scan 0, turned
+/// so that z points up: x forward, y left).
+fn scan_in_world(path: &std::path::Path, world_from_velo: &Isometry3<f64>) -> PointCloud {
+    let scan = read_cloud(path, &ReadOptions::default()).unwrap();
+    let labels = scan.labels.clone().unwrap();
+    let mut cloud = PointCloud::from_points(
+        [0.0; 3],
+        (0..scan.len()).map(|i| {
+            let p = world_from_velo * Point3::from(scan.point(i));
+            [p.x, p.y, p.z]
+        }),
+    );
+    cloud.labels = Some(Labels {
+        scheme: LabelScheme::SemanticKitti,
+        ids: labels.ids,
+    });
+    cloud
+}
+
+#[test]
+fn a_camera_at_semantickitti_scan_1_is_found_in_the_map_of_scan_0() {
+    let Some(seq) = shared_data("semantickitti_seq00/sequences/00") else {
+        return;
+    };
+    let Some(poses) = shared_data("semantickitti_seq00/poses_kitti_gt/00.txt") else {
+        return;
+    };
+    let calib = std::fs::read_to_string(seq.join("calib.txt")).unwrap();
+    let line = |key: &str| numbers(calib.lines().find(|l| l.starts_with(key)).unwrap());
+    let p0 = line("P0:");
+    let cam_from_velo = isometry(&line("Tr:"));
+    let poses: Vec<Isometry3<f64>> = std::fs::read_to_string(poses)
+        .unwrap()
+        .lines()
+        .take(2)
+        .map(|l| isometry(&numbers(l)))
+        .collect();
+    // KITTI's camera frame is optical (z forward, y down); the map's z is up.
+    let up_from_cam = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&Matrix3::new(
+            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+        ))),
+    );
+    let world_from_velo = |k: usize| up_from_cam * poses[k] * cam_from_velo;
+    let map = scan_in_world(&seq.join("velodyne/000000.bin"), &world_from_velo(0));
+    let seen = scan_in_world(&seq.join("velodyne/000001.bin"), &world_from_velo(1));
+    let truth = up_from_cam * poses[1];
+    // LiDAR rings are sparse: points stand for 20 cm and more of surface.
+    let view_cfg = ViewConfig {
+        base_spacing_m: 0.2,
+        ..ViewConfig::default()
+    };
+    let view = ScoringView::new(&map, &view_cfg);
+    let ground = GroundGrid::new(&map, 1.0);
+    // The virtual camera: KITTI's P0 at full size, 1241 × 376.
+    let camera = Camera::pinhole(1241, 376, p0[0], p0[5], p0[2], p0[6]);
+    let mut image = RenderBuffers::default();
+    let seen_view = ScoringView::new(&seen, &view_cfg);
+    let dense = RenderConfig {
+        lod_pixels: 0.0,
+        max_splat_px: 12,
+        ..RenderConfig::default()
+    };
+    render(&seen_view, &camera, &truth, &dense, &mut image);
+    let seg = Segmentation::new(camera.width, camera.height, image.class.clone()).unwrap();
+    let (yaw, pitch, roll) = yaw_pitch_roll(&truth);
+    let p = truth.translation.vector;
+    let height = p.z - ground.height_at([p.x, p.y]).unwrap();
+    for (k, (bearing_deg, dyaw_deg)) in [(0.0, 20.0), (120.0, -20.0), (240.0, 20.0)]
+        .into_iter()
+        .enumerate()
+    {
+        let b = f64::to_radians(bearing_deg);
+        let prior = Prior {
+            xy_m: [p.x + 3.0 * b.cos(), p.y + 3.0 * b.sin()],
+            sigma_xy_m: 3.0,
+            yaw_rad: yaw + f64::to_radians(dyaw_deg),
+            sigma_yaw_rad: 20f64.to_radians(),
+            pitch_rad: pitch,
+            roll_rad: roll,
+            sigma_tilt_rad: 1f64.to_radians(),
+            camera_height_m: height,
+            sigma_height_m: 0.05,
+        };
+        let cfg = ParticleConfig {
+            seed: k as u64,
+            ..ParticleConfig::default()
+        };
+        let est = localize(&view, &ground, &camera, &seg, &prior, &cfg);
+        let d = est.map_from_camera.inverse() * truth;
+        let (m, deg) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
+        println!(
+            "prior at {bearing_deg}°, yaw {dyaw_deg:+}°: {m:.3} m, {deg:.2}°, {} (score {:.3}, runner-up {:.3})",
+            est.status.name(),
+            est.score,
+            est.runner_up_score
+        );
+        assert!(m < 0.3 && deg < 2.0, "{m:.3} m, {deg:.2}°");
+        assert_eq!(est.status, Status::Ok);
+    }
+}
