@@ -7,8 +7,10 @@
 //! - [`render`]: a particle's label image (cull, project, z-buffered splats).
 //! - [`score`]: mIoU against the segmentation, and its weighted variant.
 //! - [`particles`]: the particle search and its estimate.
+//! - [`bev`]: bird's-eye patch matching (branch and bound) and its estimate.
 //! - [`estimate`]: status values and the camera-pose convention.
 
+pub mod bev;
 pub mod camera;
 pub mod estimate;
 pub mod ground;

@@ -18,13 +18,13 @@ use serde_json::json;
 /// Arguments of `priormap bench`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// What to measure: `formats` (reading each cloud format) or `particles` (particle
-    /// scoring on a simulated intersection).
+    /// What to measure: `formats` (reading each cloud format), `particles` (particle
+    /// scoring) or `bev` (bird's-eye matching), the last two on a simulated intersection.
     pub what: String,
-    /// `particles`: the scene preset.
+    /// `particles`, `bev`: the scene preset.
     #[arg(long, default_value = "plain")]
     pub preset: String,
-    /// `particles`: simulated queries to localize.
+    /// `particles`, `bev`: simulated queries to localize.
     #[arg(long, default_value_t = 5)]
     pub queries: usize,
     /// Points in the synthetic cloud.
@@ -89,7 +89,11 @@ pub fn run(args: Args) -> Result<()> {
             let report = super::bench_particles::run(&args.preset, args.queries)?;
             print_report(&report, args.json)
         }
-        other => bail!("unknown benchmark {other:?}; expected: formats, particles"),
+        "bev" => {
+            let report = super::bench_bev::run(&args.preset, args.queries)?;
+            print_report(&report, args.json)
+        }
+        other => bail!("unknown benchmark {other:?}; expected: formats, particles, bev"),
     }
 }
 

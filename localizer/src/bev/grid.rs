@@ -1,0 +1,143 @@
+//! Bird's-eye label grids: square cells on the ground, each holding the class most of its
+//! points show (ties to the higher priority). The map's raster and the camera's patch are built
+//! by the same vote, from points no higher than `max_height_m` above the ground, so a building
+//! lands on its footprint line at street level on both sides.
+
+use priormap_formats::{ClassId, PointCloud};
+
+use crate::ground::GroundGrid;
+
+/// Classes in the order they win a tie (first wins): what a pedestrian most needs to see.
+pub const PRIORITY: [ClassId; 17] = [
+    ClassId::TACTILE_WARNING,
+    ClassId::TACTILE_GUIDING,
+    ClassId::CROSSWALK,
+    ClassId::CURB_RAMP,
+    ClassId::CURB,
+    ClassId::STAIRS,
+    ClassId::POLE,
+    ClassId::TRAFFIC_SIGNAL,
+    ClassId::TRAFFIC_SIGN,
+    ClassId::STREET_FURNITURE,
+    ClassId::BUILDING,
+    ClassId::WALL_FENCE,
+    ClassId::VEGETATION,
+    ClassId::WATER,
+    ClassId::SIDEWALK,
+    ClassId::TERRAIN,
+    ClassId::ROAD,
+];
+
+/// Empty cells (nothing seen, or no map data).
+pub const EMPTY: u8 = 0;
+
+/// A label grid: `width × height` cells of `cell_m`, row 0 at the south edge (`origin_xy_m`
+/// is the south-west corner, map frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LabelGrid {
+    /// The south-west corner, metres.
+    pub origin_xy_m: [f64; 2],
+    /// Cell side, metres.
+    pub cell_m: f64,
+    /// Cells along x.
+    pub width: usize,
+    /// Cells along y.
+    pub height: usize,
+    /// Class per cell, row-major from the south row ([`EMPTY`] where none).
+    pub class: Vec<u8>,
+}
+
+impl LabelGrid {
+    /// The grid of the static labelled points of `cloud` no higher than `max_height_m` above
+    /// the ground of `ground`, over the box `min_xy_m`..`max_xy_m`.
+    pub fn from_points(
+        cloud: &PointCloud,
+        ground: &GroundGrid,
+        min_xy_m: [f64; 2],
+        max_xy_m: [f64; 2],
+        cell_m: f64,
+        max_height_m: f64,
+    ) -> LabelGrid {
+        let classes = cloud.classes().unwrap_or_default();
+        let width = ((max_xy_m[0] - min_xy_m[0]) / cell_m).ceil().max(1.0) as usize;
+        let height = ((max_xy_m[1] - min_xy_m[1]) / cell_m).ceil().max(1.0) as usize;
+        let mut votes = Votes::new(width * height);
+        for (i, c) in classes.iter().enumerate() {
+            if !c.is_static_labelled() {
+                continue;
+            }
+            let p = cloud.point(i);
+            let (fx, fy) = ((p[0] - min_xy_m[0]) / cell_m, (p[1] - min_xy_m[1]) / cell_m);
+            if fx < 0.0 || fy < 0.0 || fx >= width as f64 || fy >= height as f64 {
+                continue;
+            }
+            let Some(g) = ground.height_at([p[0], p[1]]) else {
+                continue;
+            };
+            if p[2] - g > max_height_m {
+                continue;
+            }
+            votes.add(fy as usize * width + fx as usize, c.0);
+        }
+        LabelGrid {
+            origin_xy_m: min_xy_m,
+            cell_m,
+            width,
+            height,
+            class: votes.winners(),
+        }
+    }
+
+    /// The cell holding `xy_m`, if inside.
+    pub fn cell_of(&self, xy_m: [f64; 2]) -> Option<(usize, usize)> {
+        let fx = (xy_m[0] - self.origin_xy_m[0]) / self.cell_m;
+        let fy = (xy_m[1] - self.origin_xy_m[1]) / self.cell_m;
+        (fx >= 0.0 && fy >= 0.0 && fx < self.width as f64 && fy < self.height as f64)
+            .then_some((fx as usize, fy as usize))
+    }
+
+    /// The centre of cell (`ix`, `iy`), metres.
+    pub fn centre_of(&self, ix: i64, iy: i64) -> [f64; 2] {
+        [
+            self.origin_xy_m[0] + (ix as f64 + 0.5) * self.cell_m,
+            self.origin_xy_m[1] + (iy as f64 + 0.5) * self.cell_m,
+        ]
+    }
+}
+
+/// Per-cell class counts, decided by majority with [`PRIORITY`] breaking ties.
+pub struct Votes {
+    counts: Vec<[u16; 32]>,
+}
+
+impl Votes {
+    /// Votes over `cells` cells.
+    pub fn new(cells: usize) -> Votes {
+        Votes {
+            counts: vec![[0; 32]; cells],
+        }
+    }
+
+    /// One vote for `class` (below 32) in `cell`.
+    pub fn add(&mut self, cell: usize, class: u8) {
+        let slot = &mut self.counts[cell][class as usize % 32];
+        *slot = slot.saturating_add(1);
+    }
+
+    /// The winning class of each cell ([`EMPTY`] where no votes).
+    pub fn winners(&self) -> Vec<u8> {
+        self.counts.iter().map(winner).collect()
+    }
+}
+
+/// The class with the most votes; in priority order, so the first of equals wins.
+pub fn winner(counts: &[u16; 32]) -> u8 {
+    let mut best = (0u16, EMPTY);
+    for c in PRIORITY {
+        let n = counts[c.0 as usize];
+        if n > best.0 {
+            best = (n, c.0);
+        }
+    }
+    best.1
+}

@@ -1,0 +1,155 @@
+//! `priormap bench bev`: bird's-eye matching on a simulated intersection.
+//!
+//! The map's label grid comes from the scene's truth mesh sampled with labels; each query is a
+//! simulated frame (segmentation with 10% mistakes, true depth, pedestrians and cars) with a
+//! prior 5 m and 30° off. Timed per query: the fast search (branch and bound) over ±10 m × 360°
+//! at 10 cm / 1° with a 23 m patch; the whole estimate (the search, the plausible poses, the
+//! kernel density); and, as the baseline of the same run, the source system's exhaustive
+//! search at 50 cm / 15° over the same window. `agrees_with_exhaustive` checks the fast search
+//! against exhaustive search at the fine grid; that search is too slow for the full problem, so
+//! it runs on each patch thinned to every 10th cell over ±2 m × 360° at 2°.
+
+use std::time::Instant;
+
+use anyhow::{bail, Result};
+use priormap_localizer::bev::grid::LabelGrid;
+use priormap_localizer::bev::patch::{BevPatch, PatchConfig};
+use priormap_localizer::bev::search::{SearchWindow, Searcher};
+use priormap_localizer::bev::{localize_bev, BevConfig};
+use priormap_localizer::estimate::yaw_pitch_roll;
+use priormap_localizer::ground::GroundGrid;
+use serde_json::{json, Value};
+
+use crate::sim::map_points::sample_mesh;
+use crate::sim::params::SceneParams;
+use crate::sim::queries::{queries, QueryConfig};
+use crate::sim::scene::Scene;
+use crate::sim::session::CAMERA_HEIGHT_M;
+
+/// Runs the benchmark on `preset` with `count` queries; returns the JSON report.
+pub fn run(preset: &str, count: usize) -> Result<Value> {
+    let Some(params) = SceneParams::preset(preset) else {
+        bail!("unknown preset {preset:?}");
+    };
+    let scene = Scene::new(params);
+    let cloud = sample_mesh(&scene.mesh, 0.07, 1);
+    let ground = GroundGrid::new(&cloud, 1.0);
+    let e = scene.params.extent_m;
+    let patch_cfg = PatchConfig::default();
+    let t = Instant::now();
+    let grid = LabelGrid::from_points(
+        &cloud,
+        &ground,
+        [-e, -e],
+        [e, e],
+        patch_cfg.cell_m,
+        patch_cfg.max_height_m,
+    );
+    let searcher = Searcher::new(&grid, 8);
+    let grid_build_s = t.elapsed().as_secs_f64();
+    let bev = BevConfig::default();
+    let mut rows = Vec::new();
+    let (mut fast_ms, mut estimate_ms, mut coarse_ms, mut agree) =
+        (Vec::new(), Vec::new(), Vec::new(), true);
+    for q in queries(&scene, count.max(1), &QueryConfig::default()) {
+        let patch = BevPatch::from_frame(
+            &q.labels,
+            &q.depth_m,
+            &q.camera,
+            q.prior.pitch_rad,
+            q.prior.roll_rad,
+            CAMERA_HEIGHT_M,
+            &patch_cfg,
+        );
+        let window = SearchWindow {
+            center_xy_m: q.prior.xy_m,
+            half_extent_m: 10.0,
+            yaw_center_rad: q.prior.yaw_rad,
+            yaw_half_range_rad: std::f64::consts::PI,
+            yaw_step_rad: 1f64.to_radians(),
+        };
+        if patch.cells.len() < bev.min_cells {
+            rows.push(
+                json!({"t_s": q.t_s, "patch_cells": patch.cells.len(), "status": "no_signal"}),
+            );
+            continue;
+        }
+        let t = Instant::now();
+        let fast = searcher.fast(&patch, &window, None);
+        fast_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        let t = Instant::now();
+        let est = localize_bev(&searcher, &patch, &window, &bev);
+        estimate_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        let coarse = SearchWindow {
+            yaw_step_rad: 15f64.to_radians(),
+            ..window
+        };
+        let t = Instant::now();
+        let baseline = searcher.exhaustive(&patch, &coarse, 5);
+        coarse_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        // The agreement check on a thinned patch and a smaller window.
+        let thin = BevPatch {
+            cell_m: patch.cell_m,
+            cells: patch.cells.iter().step_by(10).copied().collect(),
+        };
+        let small = SearchWindow {
+            half_extent_m: 2.0,
+            yaw_step_rad: 2f64.to_radians(),
+            ..window
+        };
+        let (e_best, f_best) = (
+            searcher.exhaustive(&thin, &small, 1).first().copied(),
+            searcher.fast(&thin, &small, None).matches.first().copied(),
+        );
+        let same = match (e_best, f_best) {
+            (Some(a), Some(b)) => a == b || (a.score - b.score).abs() < 1e-12,
+            (None, None) => true,
+            _ => false,
+        };
+        agree &= same;
+        let truth = q.map_from_camera.translation.vector;
+        let (yaw, _, _) = yaw_pitch_roll(&q.map_from_camera);
+        let err = |xy: [f64; 2]| ((xy[0] - truth.x).powi(2) + (xy[1] - truth.y).powi(2)).sqrt();
+        let yaw_err = |y: f64| {
+            ((y - yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI)
+                .to_degrees()
+        };
+        rows.push(json!({
+            "t_s": q.t_s,
+            "patch_cells": patch.cells.len(),
+            "status": est.status.name(),
+            "error_m": err(est.xy_m),
+            "yaw_error_deg": yaw_err(est.yaw_rad),
+            "score": est.score,
+            "nodes": fast.nodes,
+            "baseline_error_m": baseline.first().map(|b| err(b.xy_m)),
+            "baseline_yaw_error_deg": baseline.first().map(|b| yaw_err(b.yaw_rad)),
+            "agrees_with_exhaustive": same,
+        }));
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+    };
+    let (f, es, c) = (
+        median(&mut fast_ms),
+        median(&mut estimate_ms),
+        median(&mut coarse_ms),
+    );
+    Ok(json!({
+        "benchmark": "bev",
+        "preset": preset,
+        "grid_cells": grid.width * grid.height,
+        "grid_build_s": grid_build_s,
+        "threads": rayon::current_num_threads(),
+        "window": "±10 m × 360° at 10 cm / 1°, 23 m patch",
+        "fast_search_ms": f,
+        "estimate_ms": es,
+        "exhaustive_coarse_ms": c,
+        "speedup_vs_exhaustive_coarse": c / f.max(1e-9),
+        "agrees_with_exhaustive": agree,
+        "peak_rss_bytes": super::bench_particles::peak_rss_bytes(),
+        "queries": rows,
+    }))
+}
