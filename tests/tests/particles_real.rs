@@ -1,14 +1,18 @@
 //! Particle localization on real geometry and real labels (SemanticKITTI sequence 00): the
 //! map is scan 000000 with its true pose; the segmentation is scan 000001's own labelled points
 //! seen through a virtual camera (KITTI's P0 intrinsics) at scan 000001's true camera pose;
-//! the camera is localized from a prior 3 m and 20° off. Two different scans, so the map and
-//! the image share no points.
+//! the camera is localized from a prior 3 m and 20° off by particles, and 5 m and 30° off by
+//! bird's-eye matching. Two different scans, so the map and the image share no points.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
 use priormap_formats::cloud::Labels;
 use priormap_formats::io::{read_cloud, ReadOptions};
 use priormap_formats::{LabelScheme, PointCloud};
+use priormap_localizer::bev::grid::LabelGrid;
+use priormap_localizer::bev::patch::{BevPatch, PatchConfig};
+use priormap_localizer::bev::search::{SearchWindow, Searcher};
+use priormap_localizer::bev::{localize_bev, BevConfig};
 use priormap_localizer::camera::Camera;
 use priormap_localizer::estimate::{yaw_pitch_roll, Status};
 use priormap_localizer::ground::GroundGrid;
@@ -136,4 +140,47 @@ fn a_camera_at_semantickitti_scan_1_is_found_in_the_map_of_scan_0() {
         assert!(m < 0.3 && deg < 2.0, "{m:.3} m, {deg:.2}°");
         assert_eq!(est.status, Status::Ok);
     }
+    // Bird's-eye matching of the same view (its depth from the same rendering): the map's
+    // label grid from scan 0, the patch from scan 1's view, a prior 5 m and 30° off.
+    let grid = LabelGrid::from_points(
+        &map,
+        &ground,
+        [p.x - 35.0, p.y - 35.0],
+        [p.x + 35.0, p.y + 35.0],
+        0.1,
+        2.0,
+    );
+    let searcher = Searcher::new(&grid, 8);
+    let patch = BevPatch::from_frame(
+        &image.class,
+        &image.depth_m,
+        &camera,
+        pitch,
+        roll,
+        height,
+        &PatchConfig::default(),
+    );
+    let window = SearchWindow {
+        center_xy_m: [p.x + 5.0 * 0.6, p.y - 5.0 * 0.8],
+        half_extent_m: 10.0,
+        yaw_center_rad: yaw + 30f64.to_radians(),
+        yaw_half_range_rad: std::f64::consts::PI,
+        yaw_step_rad: 1f64.to_radians(),
+    };
+    let est = localize_bev(&searcher, &patch, &window, &BevConfig::default());
+    let m = ((est.xy_m[0] - p.x).powi(2) + (est.xy_m[1] - p.y).powi(2)).sqrt();
+    let deg = ((est.yaw_rad - yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+        - std::f64::consts::PI)
+        .to_degrees();
+    println!(
+        "bird's-eye: {m:.3} m, {deg:.2}°, {} ({} cells, score {:.3})",
+        est.status.name(),
+        patch.cells.len(),
+        est.score
+    );
+    assert!(
+        m < 0.3 && deg.abs() < 2.0,
+        "bird's-eye: {m:.3} m, {deg:.2}°"
+    );
+    assert_eq!(est.status, Status::Ok);
 }

@@ -1,6 +1,6 @@
 //! `priormap localize-frame`, end to end on simulated files: a scene, its perfect labelled map,
 //! one segmented frame (10% mistakes, pedestrians and cars in view) with its camera_info YAML,
-//! localized from a prior 5 m and 30° off, checked against the true pose.
+//! localized from a prior 5 m and 30° off by both methods, checked against the true pose.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use std::path::Path;
@@ -98,6 +98,37 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
     assert!(est["tiles_loaded"].as_u64().unwrap() < 16);
     let picture = image::open(d("side_by_side.png")).unwrap();
     assert_eq!((picture.width(), picture.height()), (3 * 848, 480));
+    // The same frame by bird's-eye matching, with its depth image.
+    let out = priormap(&[
+        "localize-frame",
+        "--method",
+        "bev",
+        "--map",
+        &d("map"),
+        "--seg",
+        &format!("{}/seg.png", d("frame")),
+        "--depth",
+        &format!("{}/depth.png", d("frame")),
+        "--camera-info",
+        &format!("{}/camera_info.yaml", d("frame")),
+        &format!("--prior={}", prior.join(",")),
+        "--json",
+    ]);
+    let est: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let e = matrix(&est["map_from_camera"]);
+    let error_m = (e.fixed_view::<2, 1>(0, 3) - t.fixed_view::<2, 1>(0, 3)).norm();
+    let yaw_error_deg =
+        (est["yaw_deg"].as_f64().unwrap() - truth["yaw_deg"].as_f64().unwrap()).abs();
+    println!(
+        "bev: {error_m:.3} m, yaw {yaw_error_deg:.2}°, {}",
+        est["status"]
+    );
+    assert!(
+        error_m < 0.3 && yaw_error_deg < 2.0,
+        "bev: {error_m:.3} m, {yaw_error_deg:.2}°"
+    );
+    assert_eq!(est["status"], "ok");
+    assert_eq!(est["method"], "bev");
 }
 
 #[test]

@@ -1,4 +1,5 @@
-//! `priormap localize-frame`: one camera frame's global pose by particle scoring.
+//! `priormap localize-frame`: one camera frame's global pose by particle scoring, or by
+//! bird's-eye patch matching (`--method bev`, with a depth image).
 //!
 //! The map view holds only the tiles within `--range-m` of the prior; the segmentation is
 //! remapped to the map's taxonomy; the answer comes with its covariance, score and status, and
@@ -9,12 +10,17 @@ use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use image::{Rgb, RgbImage};
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Matrix6};
 use priormap_formats::georef::Wgs84;
 use priormap_formats::io::camera_info;
 use priormap_formats::map::Map;
 use priormap_formats::{ClassId, LabelScheme};
+use priormap_localizer::bev::grid::LabelGrid;
+use priormap_localizer::bev::patch::{BevPatch, PatchConfig};
+use priormap_localizer::bev::search::{SearchWindow, Searcher};
+use priormap_localizer::bev::{localize_bev, BevConfig};
 use priormap_localizer::camera::Camera;
+use priormap_localizer::estimate::Status;
 use priormap_localizer::ground::GroundGrid;
 use priormap_localizer::map_view::MapView;
 use priormap_localizer::particles::{localize, ParticleConfig, ParticleEstimate, Prior};
@@ -67,6 +73,13 @@ pub struct Args {
     /// 40 m).
     #[arg(long, default_value_t = 45.0)]
     pub range_m: f64,
+    /// The method: `particles` (frustum-projected particle scoring, 6-DoF) or `bev`
+    /// (bird's-eye patch matching over x, y and yaw; needs `--depth`).
+    #[arg(long, default_value = "particles")]
+    pub method: String,
+    /// The depth image aligned with the segmentation: 16-bit PNG in millimetres (0: none).
+    #[arg(long)]
+    pub depth: Option<PathBuf>,
     /// Seed of the particle sampling.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -140,8 +153,19 @@ pub fn run(args: Args) -> Result<()> {
         }
         _ => bail!("give exactly one of --prior X,Y,YAW_DEG and --prior-wgs84 LAT,LON,YAW_DEG"),
     };
+    let bev = match args.method.as_str() {
+        "particles" => false,
+        "bev" => true,
+        other => bail!("unknown --method {other:?}; expected particles or bev"),
+    };
+    // The bird's-eye search reaches 10 m from the prior, its patch 23 m beyond.
+    let range_m = if bev {
+        args.range_m.max(BEV_REACH_M)
+    } else {
+        args.range_m
+    };
     // 1. The map view: only the tiles within range of the prior.
-    let view = MapView::load_around(&map, [x, y], args.range_m)?;
+    let view = MapView::load_around(&map, [x, y], range_m)?;
     if view.points.is_empty() {
         bail!(
             "{} has no labelled points within {} m of ({x:.1}, {y:.1})",
@@ -149,8 +173,22 @@ pub fn run(args: Args) -> Result<()> {
             args.range_m
         );
     }
-    let scoring = ScoringView::new(&view.points, &ViewConfig::default());
     let ground = GroundGrid::new(&view.points, 1.0);
+    if bev {
+        let depth = read_depth(args.depth.as_deref(), &camera)?;
+        let answer = bird_eye(
+            &view.points,
+            &ground,
+            &camera,
+            &seg,
+            &depth,
+            &args,
+            [x, y, yaw_deg],
+        );
+        let load_s = t0.elapsed().as_secs_f64() - answer.search_s;
+        return report(&args, &map, &answer, view.tiles.len(), load_s);
+    }
+    let scoring = ScoringView::new(&view.points, &ViewConfig::default());
     let load_s = t0.elapsed().as_secs_f64();
     // 2. The search.
     let prior = Prior {
@@ -175,17 +213,150 @@ pub fn run(args: Args) -> Result<()> {
         let picture = side_by_side(&scoring, &camera, &seg, &est.map_from_camera, &cfg);
         write_png(png, &image::DynamicImage::ImageRgb8(picture))?;
     }
-    report(&args, &map, &est, view.tiles.len(), load_s, search_s)
+    let answer = Answer::from_particles(&est, search_s);
+    report(&args, &map, &answer, view.tiles.len(), load_s)
 }
 
-fn report(
-    args: &Args,
-    map: &Map,
-    est: &ParticleEstimate,
-    tiles: usize,
-    load_s: f64,
+/// How far the bird's-eye search reads the map from the prior, metres (a ±10 m window and a
+/// 23 m patch, and a margin).
+const BEV_REACH_M: f64 = 35.0;
+
+/// The estimate of either method, as reported.
+struct Answer {
+    map_from_camera: Isometry3<f64>,
+    covariance: Matrix6<f64>,
+    status: Status,
+    score: f64,
+    runner_up_score: f64,
+    method: &'static str,
+    /// Particles scored, or search nodes bounded.
+    work: usize,
     search_s: f64,
-) -> Result<()> {
+}
+
+impl Answer {
+    fn from_particles(est: &ParticleEstimate, search_s: f64) -> Answer {
+        Answer {
+            map_from_camera: est.map_from_camera,
+            covariance: est.covariance,
+            status: est.status,
+            score: est.score,
+            runner_up_score: est.runner_up_score,
+            method: "particles",
+            work: est.particles_scored,
+            search_s,
+        }
+    }
+}
+
+/// Reads a 16-bit depth PNG in millimetres as metres (infinity where 0).
+fn read_depth(path: Option<&Path>, camera: &Camera) -> Result<Vec<f32>> {
+    let Some(path) = path else {
+        bail!("--method bev needs --depth DEPTH.png (16-bit, millimetres)");
+    };
+    let img = image::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let image::DynamicImage::ImageLuma16(g) = img else {
+        bail!(
+            "{}: expected a 16-bit grey PNG of millimetres, found {:?}",
+            path.display(),
+            img.color()
+        );
+    };
+    if (g.width(), g.height()) != (camera.width, camera.height) {
+        bail!(
+            "{} is {}×{} pixels but the camera is {}×{}",
+            path.display(),
+            g.width(),
+            g.height(),
+            camera.width,
+            camera.height
+        );
+    }
+    Ok(g.pixels()
+        .map(|p| {
+            if p.0[0] == 0 {
+                f32::INFINITY
+            } else {
+                p.0[0] as f32 * 1e-3
+            }
+        })
+        .collect())
+}
+
+/// The bird's-eye estimate: the map's label grid around the prior, the camera's patch, the
+/// search over ±10 m and the prior's yaw ± 3σ.
+fn bird_eye(
+    points: &priormap_formats::PointCloud,
+    ground: &GroundGrid,
+    camera: &Camera,
+    seg: &Segmentation,
+    depth_m: &[f32],
+    args: &Args,
+    [x, y, yaw_deg]: [f64; 3],
+) -> Answer {
+    let patch_cfg = PatchConfig::default();
+    let reach = BEV_REACH_M;
+    let grid = LabelGrid::from_points(
+        points,
+        ground,
+        [x - reach, y - reach],
+        [x + reach, y + reach],
+        patch_cfg.cell_m,
+        patch_cfg.max_height_m,
+    );
+    let t = Instant::now();
+    let searcher = Searcher::new(&grid, 8);
+    let (pitch, roll) = (args.pitch_deg.to_radians(), args.roll_deg.to_radians());
+    let patch = BevPatch::from_frame(
+        &seg.class,
+        depth_m,
+        camera,
+        pitch,
+        roll,
+        args.camera_height_m,
+        &patch_cfg,
+    );
+    let window = SearchWindow {
+        center_xy_m: [x, y],
+        half_extent_m: 10f64.min(3.0 * args.sigma_m).max(1.0),
+        yaw_center_rad: yaw_deg.to_radians(),
+        yaw_half_range_rad: (3.0 * args.sigma_yaw_deg)
+            .to_radians()
+            .min(std::f64::consts::PI),
+        yaw_step_rad: 1f64.to_radians(),
+    };
+    let est = localize_bev(&searcher, &patch, &window, &BevConfig::default());
+    let z = ground.height_at(est.xy_m).unwrap_or(0.0) + args.camera_height_m;
+    let map_from_camera = priormap_localizer::estimate::map_from_camera(
+        &nalgebra::Vector3::new(est.xy_m[0], est.xy_m[1], z),
+        est.yaw_rad,
+        pitch,
+        roll,
+    );
+    // (x, y, yaw) from the search; height and tilt as given (0.1 m, 1°).
+    let mut covariance = Matrix6::zeros();
+    for (a, i) in [(0, 0), (1, 1), (3, 2)] {
+        for (b, j) in [(0, 0), (1, 1), (3, 2)] {
+            covariance[(a, b)] = est.covariance[(i, j)];
+        }
+    }
+    covariance[(2, 2)] = 0.01;
+    covariance[(4, 4)] = 1f64.to_radians().powi(2);
+    covariance[(5, 5)] = 1f64.to_radians().powi(2);
+    Answer {
+        map_from_camera,
+        covariance,
+        status: est.status,
+        score: est.score,
+        runner_up_score: est.runner_up_score,
+        method: "bev",
+        work: est.nodes,
+        search_s: t.elapsed().as_secs_f64(),
+    }
+}
+
+fn report(args: &Args, map: &Map, est: &Answer, tiles: usize, load_s: f64) -> Result<()> {
+    let search_s = est.search_s;
     let m = est.map_from_camera.to_homogeneous();
     let rows: Vec<Vec<f64>> = (0..4)
         .map(|r| (0..4).map(|c| m[(r, c)]).collect())
@@ -208,8 +379,8 @@ fn report(
             "pitch_deg": pitch.to_degrees(),
             "roll_deg": roll.to_degrees(),
             "wgs84": wgs84.map(|w| json!({"lat_deg": w.lat_deg, "lon_deg": w.lon_deg, "height_m": w.height_m})),
-            "labelled_share": est.labelled_share,
-            "particles_scored": est.particles_scored,
+            "method": est.method,
+            "work": est.work,
             "tiles_loaded": tiles,
             "load_s": load_s,
             "search_s": search_s,
@@ -227,13 +398,14 @@ fn report(
             roll.to_degrees()
         );
         println!(
-            "score {:.3} (runner-up {:.3}), σ x {:.2} m, y {:.2} m, yaw {:.2}°; {} particles in {:.2} s, {} tiles loaded in {:.2} s",
+            "score {:.3} (runner-up {:.3}), σ x {:.2} m, y {:.2} m, yaw {:.2}°; {} {} in {:.2} s, {} tiles loaded in {:.2} s",
             est.score,
             est.runner_up_score,
             est.covariance[(0, 0)].max(0.0).sqrt(),
             est.covariance[(1, 1)].max(0.0).sqrt(),
             est.covariance[(3, 3)].max(0.0).sqrt().to_degrees(),
-            est.particles_scored,
+            est.work,
+            if est.method == "bev" { "search nodes" } else { "particles" },
             search_s,
             tiles,
             load_s
