@@ -93,6 +93,41 @@ fn parse_stamp_ns(s: &str) -> Option<i64> {
     Some(secs * 1_000_000_000 + if negative { -nanos } else { nanos })
 }
 
+/// Reads a KITTI pose file: per line the 12 numbers of a row-major 3 × 4 matrix
+/// `world_from_camera`, one line per frame, as 4 × 4 matrices kept exactly as written (not
+/// re-orthonormalized). The error names the line and what was expected.
+pub fn read_kitti(path: &Path) -> Result<Vec<nalgebra::Matrix4<f64>>> {
+    let text = std::fs::read_to_string(path).map_err(|e| FormatError::io(path, e))?;
+    let mut out = Vec::new();
+    for (k, line) in text.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let bad = |m: &str| FormatError::invalid(path, Location::Line(k + 1), m.to_string());
+        let v: Vec<f64> = line
+            .split_whitespace()
+            .map(|s| {
+                s.parse::<f64>()
+                    .map_err(|_| bad(&format!("expected a number, found {s:?}")))
+            })
+            .collect::<Result<_>>()?;
+        if v.len() != 12 || v.iter().any(|x| !x.is_finite()) {
+            return Err(bad(
+                "expected 12 finite numbers: a row-major 3 × 4 pose matrix",
+            ));
+        }
+        let mut m = nalgebra::Matrix4::identity();
+        for r in 0..3 {
+            for c in 0..4 {
+                m[(r, c)] = v[r * 4 + c];
+            }
+        }
+        out.push(m);
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,10 +9,12 @@
 //! - [`particles`]: the particle search and its estimate.
 //! - [`bev`]: bird's-eye patch matching (branch and bound) and its estimate.
 //! - [`estimate`]: status values and the camera-pose convention.
+//! - [`eval`]: trajectory errors against ground truth (APE, RPE, recall, safety), as evo.
 
 pub mod bev;
 pub mod camera;
 pub mod estimate;
+pub mod eval;
 pub mod ground;
 pub mod map_view;
 pub mod particles;

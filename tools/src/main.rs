@@ -28,6 +28,8 @@ enum Command {
     Register(cmd::register::Args),
     /// Build a map from a hand-held LiDAR walk: odometry, loop closures, pose graph, tiles.
     Build(cmd::build::Args),
+    /// Trajectory errors against ground truth (ATE, RPE, recall, safety), as evo computes them.
+    Eval(cmd::eval::Args),
     /// Localize one camera frame against a map by particle scoring.
     LocalizeFrame(cmd::localize_frame::Args),
     /// Measure speeds (reading each cloud format, particle scoring).
@@ -47,6 +49,7 @@ fn main() {
         Command::Import(a) => cmd::import::run(a),
         Command::Register(a) => cmd::register::run(a),
         Command::Build(a) => cmd::build::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
         Command::LocalizeFrame(a) => cmd::localize_frame::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Simulate(c) => cmd::simulate::run(c),

@@ -3,6 +3,8 @@
 //! virtual environment by this test).
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
+mod support;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -24,48 +26,11 @@ fn priormap(args: &[&str]) {
 
 /// A Python with `mcap` and `mcap-ros2-support`, or `None` (with the reason printed).
 fn ros2_python() -> Option<PathBuf> {
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("ros2-reader-venv");
-    let python = venv.join("bin/python");
-    let ready = |p: &Path| {
-        Command::new(p)
-            .args(["-c", "import mcap_ros2.decoder"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if ready(&python) {
-        return Some(python);
-    }
-    let made = Command::new("python3")
-        .args(["-m", "venv", venv.to_str().unwrap()])
-        .output();
-    if !made.is_ok_and(|o| o.status.success()) {
-        println!("skipped: python3 -m venv is not available here");
-        return None;
-    }
-    let pip = Command::new(&python)
-        .args([
-            "-m",
-            "pip",
-            "install",
-            "--quiet",
-            "mcap==1.*",
-            "mcap-ros2-support==0.5.*",
-        ])
-        .output();
-    match pip {
-        Ok(o) if o.status.success() && ready(&python) => Some(python),
-        Ok(o) => {
-            println!(
-                "skipped: could not install mcap-ros2-support: {}",
-                String::from_utf8_lossy(&o.stderr)
-            );
-            None
-        }
-        Err(e) => {
-            println!("skipped: pip did not run: {e}");
-            None
-        }
-    }
+    support::python_with(
+        "ros2-reader-venv",
+        "import mcap_ros2.decoder",
+        &["mcap==1.*", "mcap-ros2-support==0.5.*"],
+    )
 }
 
 #[test]

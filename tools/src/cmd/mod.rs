@@ -6,6 +6,7 @@ pub mod bench_particles;
 pub mod build;
 pub mod convert;
 pub mod demo;
+pub mod eval;
 pub mod import;
 pub mod info;
 pub mod localize_frame;
