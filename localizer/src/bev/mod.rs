@@ -99,7 +99,8 @@ pub fn localize_bev(
         return no_signal;
     }
     // 1. The best pose, then 2. every pose scoring nearly as well.
-    let first = searcher.fast(patch, window, None);
+    let prepared = searcher.prepare(patch, window);
+    let first = searcher.fast_prepared(&prepared, None);
     let Some(best) = first.matches.first().copied() else {
         return no_signal;
     };
@@ -109,7 +110,7 @@ pub fn localize_bev(
             ..no_signal
         };
     }
-    let second = searcher.fast(patch, window, Some(best.score - cfg.plausible_margin));
+    let second = searcher.fast_prepared(&prepared, Some(best.score - cfg.plausible_margin));
     let mut plausible = second.matches;
     plausible.truncate(cfg.max_plausible.max(1));
     // 3. The kernel density maximum over the plausible poses, weighted by score.

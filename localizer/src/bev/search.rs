@@ -75,7 +75,7 @@ struct Turned {
 }
 
 /// From this level up, bounds are computed from blocks of cells rather than cell by cell.
-const BLOCKS_FROM: usize = 3;
+const BLOCKS_FROM: usize = 2;
 
 /// A match with its yaw index and camera cell, for a deterministic order of equal scores.
 type Ranked = (Match, usize, [i64; 2]);
@@ -415,6 +415,25 @@ impl<'a> Searcher<'a> {
         all.into_iter().map(|a| a.0).collect()
     }
 
+    /// The patch turned to every yaw of `window`, ready for [`Searcher::fast_prepared`]
+    /// (one preparation serves several searches of the same patch).
+    pub fn prepare(&self, patch: &BevPatch, window: &SearchWindow) -> Prepared {
+        let scored = self.scored_classes(patch);
+        let turned = if scored.is_empty() {
+            Vec::new()
+        } else {
+            Self::yaws(window)
+                .into_par_iter()
+                .map(|yaw| {
+                    let t = self.turn(patch, yaw, &scored);
+                    let cells = self.cells(window, t.reach);
+                    cells.map(|c| (t, c))
+                })
+                .collect()
+        };
+        Prepared { scored, turned }
+    }
+
     /// Branch and bound over every position (one cell apart) and yaw of `window`: the best
     /// pose, the same as [`Searcher::exhaustive`] at one cell finds (ties to the lower yaw,
     /// then y, then x), and every pose scoring at least `keep_from` (when given), best first.
@@ -424,7 +443,12 @@ impl<'a> Searcher<'a> {
         window: &SearchWindow,
         keep_from: Option<f64>,
     ) -> FastResult {
-        let scored = self.scored_classes(patch);
+        self.fast_prepared(&self.prepare(patch, window), keep_from)
+    }
+
+    /// [`Searcher::fast`] on a prepared patch.
+    pub fn fast_prepared(&self, prepared: &Prepared, keep_from: Option<f64>) -> FastResult {
+        let scored = &prepared.scored;
         let mut result = FastResult::default();
         if scored.is_empty() {
             return result;
@@ -436,25 +460,26 @@ impl<'a> Searcher<'a> {
         if keep_from.is_none() {
             // A first guess for every yaw (follow the best child down to one pose), so that
             // pruning is strong from the start.
-            let guess = Self::yaws(window)
-                .into_par_iter()
-                .map(|yaw| {
-                    let t = self.turn(patch, yaw, &scored);
-                    self.cells(window, t.reach)
-                        .map_or(0.0, |cells| self.descend(&t, &scored, top, &cells))
+            let guess = prepared
+                .turned
+                .par_iter()
+                .map(|tc| {
+                    tc.as_ref()
+                        .map_or(0.0, |(t, cells)| self.descend(t, scored, top, cells))
                 })
                 .reduce(|| 0.0, f64::max);
             best.store(guess.to_bits(), Ordering::Relaxed);
         }
         let floor = |keep: Option<f64>| keep.map_or(0.0, |k| k.max(0.0));
-        let found: Vec<(Vec<Ranked>, usize)> = Self::yaws(window)
-            .into_par_iter()
+        let found: Vec<(Vec<Ranked>, usize)> = prepared
+            .turned
+            .par_iter()
             .enumerate()
-            .map(|(k, yaw)| {
-                let t = self.turn(patch, yaw, &scored);
-                let Some(cells) = self.cells(window, t.reach) else {
+            .map(|(k, tc)| {
+                let Some((t, cells)) = tc.as_ref() else {
                     return (Vec::new(), 0);
                 };
+                let (t, cells, scored) = (t, *cells, scored.as_slice());
                 let threshold = || match keep_from {
                     Some(keep) => keep,
                     None => f64::from_bits(best.load(Ordering::Relaxed)),
@@ -466,7 +491,7 @@ impl<'a> Searcher<'a> {
                 for oy in (cells.min[1]..=cells.max[1]).step_by(size as usize) {
                     for ox in (cells.min[0]..=cells.max[0]).step_by(size as usize) {
                         nodes += 1;
-                        stack.push((self.bound(&t, &scored, top, [ox, oy]), top, [ox, oy]));
+                        stack.push((self.bound(t, scored, top, [ox, oy]), top, [ox, oy]));
                     }
                 }
                 stack.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -475,12 +500,12 @@ impl<'a> Searcher<'a> {
                         continue;
                     }
                     if level == 0 {
-                        let s = self.score(&t, &scored, o);
+                        let s = self.score(t, scored, o);
                         if s >= threshold() {
                             if keep_from.is_none() {
                                 best.fetch_max(s.to_bits(), Ordering::Relaxed);
                             }
-                            out.push((self.to_match(&t, o, s), k, o));
+                            out.push((self.to_match(t, o, s), k, o));
                         }
                         continue;
                     }
@@ -492,7 +517,7 @@ impl<'a> Searcher<'a> {
                             continue;
                         }
                         nodes += 1;
-                        let b = self.bound(&t, &scored, level - 1, c);
+                        let b = self.bound(t, scored, level - 1, c);
                         if b >= threshold() {
                             children.push((b, level - 1, c));
                         }
@@ -574,6 +599,12 @@ impl Tally {
 fn split(off: isize, width: isize) -> (i64, i64) {
     let dy = (off + width / 2).div_euclid(width);
     ((off - dy * width) as i64, dy as i64)
+}
+
+/// A patch turned to every yaw of a window ([`Searcher::prepare`]).
+pub struct Prepared {
+    scored: Vec<(u8, usize)>,
+    turned: Vec<Option<(Turned, Cells)>>,
 }
 
 /// What [`Searcher::fast`] found.
