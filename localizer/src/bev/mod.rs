@@ -6,10 +6,12 @@
 //! - [`grid`]: label grids (the map's raster), the shared cell vote and class priority.
 //! - [`patch`]: the camera's patch from segmentation, depth and gravity.
 //! - [`search`]: exhaustive search and branch and bound over max-pooled grids.
+//! - [`track`]: tracking across frames (gyro prediction, complementary filter, relocalization).
 
 pub mod grid;
 pub mod patch;
 pub mod search;
+pub mod track;
 
 use nalgebra::Matrix3;
 
@@ -22,6 +24,8 @@ use search::{Match, SearchWindow, Searcher};
 pub struct BevConfig {
     /// Fewer observed cells than this: `no_signal`.
     pub min_cells: usize,
+    /// Fewer observed cells than this are too little ground to be sure: at best `ambiguous`.
+    pub min_cells_ok: usize,
     /// Poses scoring within this of the best are plausible: the kernel density, the estimate
     /// and the covariance come from them.
     pub plausible_margin: f64,
@@ -38,12 +42,13 @@ pub struct BevConfig {
 }
 
 impl Default for BevConfig {
-    /// 300 cells at least; plausible within 0.03 of the best (up to 500 poses); kernels of
+    /// 300 cells at least, 1500 (15 m²) for `ok`; plausible within 0.03 of the best (up to 500 poses); kernels of
     /// 0.3 m and 3°; ambiguous when a pose 1.5 m or 15° away scores within 0.02, or the
     /// plausible poses spread wider than 30 cm or 3°.
     fn default() -> Self {
         BevConfig {
             min_cells: 300,
+            min_cells_ok: 1500,
             plausible_margin: 0.03,
             max_plausible: 500,
             bandwidth: (0.3, 3f64.to_radians()),
@@ -167,6 +172,7 @@ pub fn localize_bev(
         .sqrt();
     let status = if runner_up_score > 0.0 && runner_up_score >= best.score - cfg.ambiguity_margin
         || sigma_xy > cfg.max_ok_sigma.0
+        || patch.cells.len() < cfg.min_cells_ok
         || covariance[(2, 2)].max(0.0).sqrt() > cfg.max_ok_sigma.1
     {
         Status::Ambiguous

@@ -34,3 +34,5 @@ pub fn gauss(rng: &mut impl rand::Rng) -> f64 {
 
 #[cfg(test)]
 mod tests;
+#[cfg(test)]
+mod tracking_tests;

@@ -619,7 +619,9 @@ fn camera_info(k: &Intrinsics) -> CameraInfo {
 
 /// IMU samples in the body frame: angular velocity from the orientation's change, specific
 /// force from the position's second difference plus gravity; constant biases and white noise.
-fn imu_stream(scene: &Scene, walk: &Walk, samples: usize, rng: &mut ChaCha8Rng) -> Vec<Imu> {
+/// IMU samples at [`IMU_HZ`] from time 0 along `walk`: gyro and accelerometer in the body
+/// frame, with bias and white noise.
+pub fn imu_stream(scene: &Scene, walk: &Walk, samples: usize, rng: &mut ChaCha8Rng) -> Vec<Imu> {
     let dt = 1.0 / IMU_HZ;
     let pose = |t: f64| {
         let (gx, gy, _, _) = walk.ground_at(t);
@@ -665,7 +667,12 @@ fn imu_stream(scene: &Scene, walk: &Walk, samples: usize, rng: &mut ChaCha8Rng) 
 
 /// GPS fixes at 1 Hz: truth plus a slowly wandering bias (Gauss–Markov, 2.5 m, 60 s), white
 /// noise (0.5 m) and occasional jumps (6 m for 3 s).
-fn gps_stream(scene: &Scene, walk: &Walk, duration_s: f64, rng: &mut ChaCha8Rng) -> Vec<NavSatFix> {
+pub fn gps_stream(
+    scene: &Scene,
+    walk: &Walk,
+    duration_s: f64,
+    rng: &mut ChaCha8Rng,
+) -> Vec<NavSatFix> {
     let (sigma_bias, tau_s, sigma_white): (f64, f64, f64) = (2.5, 60.0, 0.5);
     let mut bias = Vector3::new(sigma_bias * gauss(rng), sigma_bias * gauss(rng), 0.0);
     let mut jump_left = 0;

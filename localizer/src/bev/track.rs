@@ -1,0 +1,198 @@
+//! Tracking across frames by bird's-eye matching: the gyro's yaw and the last motion predict
+//! the pose; a narrow search around the prediction matches the frame; a complementary filter
+//! blends the gyro's yaw with the matched yaw; a wide search around the GPS fix relocalizes
+//! when matches keep failing or GPS and the estimate disagree beyond their errors.
+
+use super::patch::BevPatch;
+use super::search::{SearchWindow, Searcher};
+use super::{localize_bev, BevConfig};
+use crate::estimate::Status;
+
+/// How tracking runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackConfig {
+    /// Weight of the gyro-predicted yaw in the complementary filter (the match gets the rest).
+    pub gyro_weight: f64,
+    /// Half side of the tracking window around the prediction, metres.
+    pub track_half_extent_m: f64,
+    /// Yaws searched either side of the predicted one while tracking, radians.
+    pub track_yaw_half_range_rad: f64,
+    /// Half side of the relocalization window around the GPS fix, metres.
+    pub reloc_half_extent_m: f64,
+    /// Yaws searched either side of the compass (or last) yaw when relocalizing, radians.
+    pub reloc_yaw_half_range_rad: f64,
+    /// Step between yaws, radians.
+    pub yaw_step_rad: f64,
+    /// Relocalize after this many frames without an `ok` match.
+    pub reloc_after_misses: usize,
+    /// Relocalize when the estimate is farther from the GPS fix than this many of its σ.
+    pub gps_gate_sigmas: f64,
+    /// Weight of the newest velocity in the smoothed velocity.
+    pub velocity_gain: f64,
+}
+
+impl Default for TrackConfig {
+    /// Gyro weight 0.7; tracking ±1.5 m and ±8°; relocalizing ±10 m and ±45° at 1°; after 5
+    /// misses or 4 σ of GPS disagreement.
+    fn default() -> Self {
+        TrackConfig {
+            gyro_weight: 0.7,
+            track_half_extent_m: 1.5,
+            track_yaw_half_range_rad: 8f64.to_radians(),
+            reloc_half_extent_m: 10.0,
+            reloc_yaw_half_range_rad: 45f64.to_radians(),
+            yaw_step_rad: 1f64.to_radians(),
+            reloc_after_misses: 5,
+            gps_gate_sigmas: 4.0,
+            velocity_gain: 0.3,
+        }
+    }
+}
+
+/// What the wearable reports between two frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameInput {
+    /// The frame's time, seconds.
+    pub stamp_s: f64,
+    /// The gyro's yaw change since the previous frame, radians (counter-clockwise).
+    pub gyro_yaw_delta_rad: f64,
+    /// The latest GPS fix (map frame, metres) and its σ, when one is fresh.
+    pub gps: Option<([f64; 2], f64)>,
+    /// A compass heading (radians), for the first frame and relocalization.
+    pub compass_yaw_rad: Option<f64>,
+}
+
+/// One frame's tracked pose.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackEstimate {
+    /// Camera position, map frame, metres.
+    pub xy_m: [f64; 2],
+    /// Viewing direction, radians.
+    pub yaw_rad: f64,
+    /// `ok` when this frame's match was sure; `lost` while dead-reckoning past the limit.
+    pub status: Status,
+    /// Whether this frame searched the wide window.
+    pub relocalized: bool,
+    /// The match's score (0 when there was none).
+    pub score: f64,
+}
+
+/// The tracker's state between frames.
+#[derive(Debug, Clone, Default)]
+pub struct Tracker {
+    last: Option<(f64, [f64; 2], f64)>,
+    velocity: [f64; 2],
+    misses: usize,
+}
+
+impl Tracker {
+    /// A tracker that has seen no frame yet.
+    pub fn new() -> Tracker {
+        Tracker::default()
+    }
+
+    /// Tracks one frame's `patch`.
+    pub fn update(
+        &mut self,
+        searcher: &Searcher,
+        patch: &BevPatch,
+        input: &FrameInput,
+        cfg: &TrackConfig,
+        bev: &BevConfig,
+    ) -> TrackEstimate {
+        // 1. The prediction: the last pose moved by the smoothed velocity, turned by the gyro.
+        let predicted = self.last.map(|(t, xy, yaw)| {
+            let dt = (input.stamp_s - t).max(0.0);
+            (
+                [xy[0] + self.velocity[0] * dt, xy[1] + self.velocity[1] * dt],
+                yaw + input.gyro_yaw_delta_rad,
+            )
+        });
+        // 2. Track near the prediction, or relocalize around the GPS fix.
+        let gps_disagrees = match (predicted, input.gps) {
+            (Some((xy, _)), Some((fix, sigma))) => {
+                ((xy[0] - fix[0]).powi(2) + (xy[1] - fix[1]).powi(2)).sqrt()
+                    > cfg.gps_gate_sigmas * sigma
+            }
+            _ => false,
+        };
+        let relocalize =
+            predicted.is_none() || self.misses >= cfg.reloc_after_misses || gps_disagrees;
+        let window = match predicted {
+            Some((xy, yaw)) if !relocalize => SearchWindow {
+                center_xy_m: xy,
+                half_extent_m: cfg.track_half_extent_m,
+                yaw_center_rad: yaw,
+                yaw_half_range_rad: cfg.track_yaw_half_range_rad,
+                yaw_step_rad: cfg.yaw_step_rad,
+            },
+            _ => {
+                let centre = input
+                    .gps
+                    .map(|g| g.0)
+                    .or(predicted.map(|p| p.0))
+                    .unwrap_or([0.0, 0.0]);
+                let yaw = input
+                    .compass_yaw_rad
+                    .or(predicted.map(|p| p.1))
+                    .unwrap_or(0.0);
+                SearchWindow {
+                    center_xy_m: centre,
+                    half_extent_m: cfg.reloc_half_extent_m,
+                    yaw_center_rad: yaw,
+                    yaw_half_range_rad: cfg.reloc_yaw_half_range_rad,
+                    yaw_step_rad: cfg.yaw_step_rad,
+                }
+            }
+        };
+        let est = localize_bev(searcher, patch, &window, bev);
+        // 3. Fuse: the matched position; the gyro's yaw blended with the matched one.
+        let (xy, yaw, status) = match (est.status, predicted) {
+            (Status::Ok, Some((_, p_yaw))) if !relocalize => {
+                let d = wrap(est.yaw_rad - p_yaw);
+                (est.xy_m, p_yaw + (1.0 - cfg.gyro_weight) * d, Status::Ok)
+            }
+            (Status::Ok, _) => (est.xy_m, est.yaw_rad, Status::Ok),
+            (s, Some((p_xy, p_yaw))) => {
+                let lost = self.misses + 1 >= cfg.reloc_after_misses;
+                (p_xy, p_yaw, if lost { Status::Lost } else { s })
+            }
+            (s, None) => (est.xy_m, est.yaw_rad, s),
+        };
+        if status == Status::Ok {
+            if let Some((t, last_xy, _)) = self.last {
+                let dt = input.stamp_s - t;
+                if dt > 1e-6 {
+                    let g = cfg.velocity_gain;
+                    for k in 0..2 {
+                        let v = (xy[k] - last_xy[k]) / dt;
+                        self.velocity[k] = (1.0 - g) * self.velocity[k] + g * v;
+                    }
+                }
+            }
+            self.misses = 0;
+        } else {
+            self.misses += 1;
+        }
+        if status == Status::Ok || self.last.is_some() {
+            self.last = Some((input.stamp_s, xy, yaw));
+        }
+        TrackEstimate {
+            xy_m: xy,
+            yaw_rad: wrap(yaw),
+            status,
+            relocalized: relocalize,
+            score: est.score,
+        }
+    }
+}
+
+/// An angle wrapped to (−π, π].
+fn wrap(a: f64) -> f64 {
+    let d = a.rem_euclid(std::f64::consts::TAU);
+    if d > std::f64::consts::PI {
+        d - std::f64::consts::TAU
+    } else {
+        d
+    }
+}
