@@ -55,7 +55,8 @@ pub struct ParticleConfig {
     pub spread: [f64; 4],
     /// Factor of the spread from one round to the next.
     pub shrink: f64,
-    /// Scoring resolution relative to the segmentation (0.125: an eighth per side).
+    /// Scoring resolution of the last rounds and the answer, relative to the segmentation
+    /// (0.25: a quarter per side).
     pub scoring_scale: f64,
     /// The coarser resolution of the early rounds.
     pub coarse_scale: f64,
@@ -85,11 +86,12 @@ pub struct ParticleConfig {
 }
 
 impl Default for ParticleConfig {
-    /// 2000 particles from the prior, then 7 rounds of 800 around the best 40, spreads from
-    /// 1.5 m / 8° / 1° / 5 cm halving each round; the first round and 4 resampling rounds at
-    /// a sixteenth of the segmentation's resolution, the last 3 at an eighth; classes from 0.5%
-    /// of the scored pixels; at least 5% of the image labelled; the estimate from the best 20;
-    /// ambiguous when a pose 1.5 m or 15° away scores within 0.02.
+    /// 2000 particles from the prior, then 9 rounds of 800 around the best 40, spreads from
+    /// 1.5 m / 8° / 1° / 5 cm shrinking ×0.6 each round; the first round and 5 resampling
+    /// rounds at an eighth of the segmentation's resolution, the last 4 at a quarter; classes
+    /// from 0.5% of the scored pixels; at least 5% of the image labelled; the estimate from
+    /// the best 20; plausible poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15°
+    /// away scores within 0.02, or the plausible poses spread wider than 30 cm or 3°.
     fn default() -> Self {
         ParticleConfig {
             first_round: 2000,

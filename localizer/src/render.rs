@@ -40,7 +40,8 @@ pub struct RenderConfig {
 }
 
 impl Default for RenderConfig {
-    /// 0.3 m to 40 m; splats up to 4 px each way; levels at 1.5 px spacing.
+    /// 0.3 m to 40 m; splats up to 9 px wide, 1.5 point spacings; the coarsest level whose
+    /// spacing is at most a pixel.
     fn default() -> Self {
         RenderConfig {
             near_m: 0.3,
