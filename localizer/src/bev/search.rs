@@ -75,7 +75,7 @@ struct Turned {
 }
 
 /// From this level up, bounds are computed from blocks of cells rather than cell by cell.
-const BLOCKS_FROM: usize = 2;
+const BLOCKS_FROM: usize = 3;
 
 /// A match with its yaw index and camera cell, for a deterministic order of equal scores.
 type Ranked = (Match, usize, [i64; 2]);

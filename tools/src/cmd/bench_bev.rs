@@ -8,6 +8,7 @@
 //! search at 50 cm / 15° over the same window. `agrees_with_exhaustive` checks the fast search
 //! against exhaustive search at the fine grid; that search is too slow for the full problem, so
 //! it runs on each patch thinned to every 10th cell over ±2 m × 360° at 2°.
+//! `tracking_update_ms` is the median time of one tracking update over 10 s of the walk.
 
 use std::time::Instant;
 
@@ -128,6 +129,7 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
             "agrees_with_exhaustive": same,
         }));
     }
+    let track_ms = tracking_update_ms(&scene, &searcher, &patch_cfg, &bev);
     let median = |v: &mut Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
@@ -149,7 +151,59 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
         "exhaustive_coarse_ms": c,
         "speedup_vs_exhaustive_coarse": c / f.max(1e-9),
         "agrees_with_exhaustive": agree,
+        "tracking_update_ms": track_ms,
         "peak_rss_bytes": super::bench_particles::peak_rss_bytes(),
         "queries": rows,
     }))
+}
+
+/// The median time of one tracking update (narrow search, fusion) over 10 s of the walk at
+/// 4 frames a second, the frames rendered beforehand; the first frame's relocalization not
+/// counted.
+fn tracking_update_ms(
+    scene: &Scene,
+    searcher: &Searcher,
+    patch_cfg: &PatchConfig,
+    bev: &BevConfig,
+) -> f64 {
+    use priormap_localizer::bev::track::{FrameInput, TrackConfig, Tracker};
+    use rand::SeedableRng;
+    let walk = crate::sim::session::pedestrian_walk(scene, 20.0);
+    let session = crate::sim::session::SessionConfig::default();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let camera = crate::sim::camera::D435I_848X480;
+    let mut tracker = Tracker::new();
+    let mut times = Vec::new();
+    let mut last_yaw = None;
+    for f in 0..40 {
+        let t = f as f64 / 4.0;
+        let frame =
+            crate::sim::session::segmented_frame(scene, &session, &walk, &camera, t, &mut rng);
+        let (yaw, pitch, roll) = yaw_pitch_roll(&frame.map_from_camera);
+        let patch = BevPatch::from_frame(
+            &frame.labels,
+            &frame.rendering.depth_m,
+            &camera,
+            pitch,
+            roll,
+            CAMERA_HEIGHT_M,
+            patch_cfg,
+        );
+        let p = frame.map_from_camera.translation.vector;
+        // The gyro's yaw change from the truth (its noise does not change the time).
+        let input = FrameInput {
+            stamp_s: t,
+            gyro_yaw_delta_rad: last_yaw.map_or(0.0, |l: f64| yaw - l),
+            gps: Some(([p.x + 2.0, p.y - 1.5], 2.5)),
+            compass_yaw_rad: Some(yaw + 0.3),
+        };
+        last_yaw = Some(yaw);
+        let start = Instant::now();
+        tracker.update(searcher, &patch, &input, &TrackConfig::default(), bev);
+        if f > 0 {
+            times.push(start.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
 }
