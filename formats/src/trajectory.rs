@@ -48,13 +48,7 @@ pub fn read_tum(path: &Path) -> Result<Vec<StampedPose>> {
             continue;
         }
         let bad = |m: &str| FormatError::invalid(path, Location::Line(k + 1), m.to_string());
-        let v: Vec<f64> = line
-            .split_whitespace()
-            .map(|s| {
-                s.parse::<f64>()
-                    .map_err(|_| bad(&format!("expected a number, found {s:?}")))
-            })
-            .collect::<Result<_>>()?;
+        let v = numbers(line, &bad)?;
         if v.len() != 8 || v.iter().any(|x| !x.is_finite()) {
             return Err(bad(
                 "expected 8 finite numbers: timestamp tx ty tz qx qy qz qw",
@@ -75,6 +69,16 @@ pub fn read_tum(path: &Path) -> Result<Vec<StampedPose>> {
         });
     }
     Ok(out)
+}
+
+/// The whitespace-separated numbers of a line; `bad` makes the error of a word that is not one.
+fn numbers(line: &str, bad: &dyn Fn(&str) -> FormatError) -> Result<Vec<f64>> {
+    line.split_whitespace()
+        .map(|s| {
+            s.parse::<f64>()
+                .map_err(|_| bad(&format!("expected a number, found {s:?}")))
+        })
+        .collect()
 }
 
 /// Parses seconds with up to nine decimals exactly into nanoseconds.
@@ -105,13 +109,7 @@ pub fn read_kitti(path: &Path) -> Result<Vec<nalgebra::Matrix4<f64>>> {
             continue;
         }
         let bad = |m: &str| FormatError::invalid(path, Location::Line(k + 1), m.to_string());
-        let v: Vec<f64> = line
-            .split_whitespace()
-            .map(|s| {
-                s.parse::<f64>()
-                    .map_err(|_| bad(&format!("expected a number, found {s:?}")))
-            })
-            .collect::<Result<_>>()?;
+        let v = numbers(line, &bad)?;
         if v.len() != 12 || v.iter().any(|x| !x.is_finite()) {
             return Err(bad(
                 "expected 12 finite numbers: a row-major 3 × 4 pose matrix",

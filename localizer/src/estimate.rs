@@ -67,6 +67,16 @@ pub fn yaw_pitch_roll(pose: &Isometry3<f64>) -> (f64, f64, f64) {
     (yaw, pitch, roll)
 }
 
+/// `a − b` wrapped to (−π, π], radians.
+pub fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(std::f64::consts::TAU);
+    if d > std::f64::consts::PI {
+        d - std::f64::consts::TAU
+    } else {
+        d
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,7 +10,7 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
 use crate::camera::Camera;
-use crate::estimate::{map_from_camera, Status};
+use crate::estimate::{angle_diff, map_from_camera, Status};
 use crate::ground::GroundGrid;
 use crate::render::{render, RenderBuffers, RenderConfig};
 use crate::score::{confusion, Segmentation, CLASS_SLOTS};
@@ -404,16 +404,6 @@ fn summarize(
         best,
         particles_scored,
         labelled_share,
-    }
-}
-
-/// `a − b` wrapped to (−π, π].
-fn angle_diff(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(std::f64::consts::TAU);
-    if d > std::f64::consts::PI {
-        d - std::f64::consts::TAU
-    } else {
-        d
     }
 }
 

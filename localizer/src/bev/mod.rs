@@ -15,7 +15,7 @@ pub mod track;
 
 use nalgebra::Matrix3;
 
-use crate::estimate::Status;
+use crate::estimate::{angle_diff, Status};
 use patch::BevPatch;
 use search::{Match, SearchWindow, Searcher};
 
@@ -189,15 +189,5 @@ pub fn localize_bev(
         best: Some(best),
         plausible: plausible.len(),
         nodes: first.nodes + second.nodes,
-    }
-}
-
-/// `a − b` wrapped to (−π, π].
-fn angle_diff(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(std::f64::consts::TAU);
-    if d > std::f64::consts::PI {
-        d - std::f64::consts::TAU
-    } else {
-        d
     }
 }

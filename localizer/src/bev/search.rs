@@ -80,6 +80,15 @@ const BLOCKS_FROM: usize = 3;
 /// A match with its yaw index and camera cell, for a deterministic order of equal scores.
 type Ranked = (Match, usize, [i64; 2]);
 
+/// Best score first; equal scores by yaw index, then y, then x (both searches rank alike).
+fn rank_order(a: &Ranked, b: &Ranked) -> std::cmp::Ordering {
+    b.0.score
+        .total_cmp(&a.0.score)
+        .then(a.1.cmp(&b.1))
+        .then(a.2[1].cmp(&b.2[1]))
+        .then(a.2[0].cmp(&b.2[0]))
+}
+
 /// Positions (camera cells) of a window, inclusive.
 #[derive(Debug, Clone, Copy)]
 struct Cells {
@@ -405,13 +414,7 @@ impl<'a> Searcher<'a> {
                 out
             })
             .collect();
-        all.sort_by(|a, b| {
-            b.0.score
-                .total_cmp(&a.0.score)
-                .then(a.1.cmp(&b.1))
-                .then(a.2[1].cmp(&b.2[1]))
-                .then(a.2[0].cmp(&b.2[0]))
-        });
+        all.sort_by(rank_order);
         all.into_iter().map(|a| a.0).collect()
     }
 
@@ -535,13 +538,7 @@ impl<'a> Searcher<'a> {
         }
         let best = f64::from_bits(best.load(Ordering::Relaxed));
         all.retain(|a| keep_from.is_some() || a.0.score >= best);
-        all.sort_by(|a, b| {
-            b.0.score
-                .total_cmp(&a.0.score)
-                .then(a.1.cmp(&b.1))
-                .then(a.2[1].cmp(&b.2[1]))
-                .then(a.2[0].cmp(&b.2[0]))
-        });
+        all.sort_by(rank_order);
         result.matches = all.into_iter().map(|a| a.0).collect();
         result
     }

@@ -6,7 +6,7 @@
 use super::patch::BevPatch;
 use super::search::{SearchWindow, Searcher};
 use super::{localize_bev, BevConfig};
-use crate::estimate::Status;
+use crate::estimate::{angle_diff, Status};
 
 /// How tracking runs.
 #[derive(Debug, Clone, PartialEq)]
@@ -149,7 +149,7 @@ impl Tracker {
         // 3. Fuse: the matched position; the gyro's yaw blended with the matched one.
         let (xy, yaw, status) = match (est.status, predicted) {
             (Status::Ok, Some((_, p_yaw))) if !relocalize => {
-                let d = wrap(est.yaw_rad - p_yaw);
+                let d = angle_diff(est.yaw_rad, p_yaw);
                 (est.xy_m, p_yaw + (1.0 - cfg.gyro_weight) * d, Status::Ok)
             }
             (Status::Ok, _) => (est.xy_m, est.yaw_rad, Status::Ok),
@@ -179,20 +179,10 @@ impl Tracker {
         }
         TrackEstimate {
             xy_m: xy,
-            yaw_rad: wrap(yaw),
+            yaw_rad: angle_diff(yaw, 0.0),
             status,
             relocalized: relocalize,
             score: est.score,
         }
-    }
-}
-
-/// An angle wrapped to (−π, π].
-fn wrap(a: f64) -> f64 {
-    let d = a.rem_euclid(std::f64::consts::TAU);
-    if d > std::f64::consts::PI {
-        d - std::f64::consts::TAU
-    } else {
-        d
     }
 }
