@@ -1,5 +1,6 @@
 //! Algorithms that make maps from point clouds.
 //!
+//! - [`annotation`]: the GeoJSON annotation layer read into the map frame and checked.
 //! - [`build`]: a map from a LiDAR walk: odometry, loop closures, pose graph, merge, tiles.
 //! - [`colorize`]: stereo-to-LiDAR co-registration and colourization of the map.
 //! - [`preprocess`]: voxel downsampling, outlier removal, normals, crops, dynamic classes.
@@ -7,18 +8,25 @@
 //! - [`registration`]: point-to-point ICP, point-to-plane ICP and GICP.
 //! - [`odometry`]: KISS-ICP-style scan-to-local-map odometry with motion compensation.
 //! - [`pose_graph`]: SE(3) pose-graph optimization (faer sparse Cholesky).
+//! - [`ground`]: ground segmentation (no labels needed) and the ground surface's height.
+//! - [`paint`]: point labels painted from annotation areas (priority for overlaps).
+//! - [`rasters`]: a tile's bird's-eye rasters (labels, ground height, intensity).
 //! - [`tiling`]: splitting a cloud in the map frame into the tiles of map format v1.
 //! - [`georeference`]: clouds that carry a CRS into a map's ENU frame.
 //! - [`import`]: clouds (any label scheme, any georeference) into a tiled map.
 
+pub mod annotation;
 pub mod build;
 pub mod colorize;
 mod geometry;
 pub mod georeference;
+pub mod ground;
 pub mod import;
 pub mod neighbors;
 pub mod odometry;
+pub mod paint;
 pub mod pose_graph;
 pub mod preprocess;
+pub mod rasters;
 pub mod registration;
 pub mod tiling;

@@ -8,9 +8,12 @@ use priormap_formats::georef::Georef;
 use priormap_formats::map::{Map, MapWriter, Tile, TileId};
 use priormap_formats::{FormatError, PointCloud};
 
+use crate::ground::{self, GroundConfig, GroundSegmentation};
+use crate::rasters::{square_rasters, RasterConfig};
+
 /// Writes `cloud` (map frame) as a new map generation at `dir`, replacing an existing map
-/// there atomically; `on_tile(done, total)` reports progress. Returns the map and its tile
-/// count.
+/// there atomically, each tile with its bird's-eye rasters (default settings);
+/// `on_tile(done, total)` reports progress. Returns the map and its tile count.
 pub fn write_map(
     dir: &Path,
     cloud: &PointCloud,
@@ -19,7 +22,8 @@ pub fn write_map(
     tile_size_m: f64,
     on_tile: &mut dyn FnMut(usize, usize),
 ) -> Result<(Map, usize), FormatError> {
-    let tiles = split_into_tiles(cloud, tile_size_m);
+    let seg = ground::segment(cloud, &GroundConfig::default());
+    let tiles = tiles_with_rasters(cloud, &seg, tile_size_m, &RasterConfig::default());
     let mut writer = MapWriter::create(dir, name, georef, tile_size_m)?;
     for (done, tile) in tiles.iter().enumerate() {
         writer.put_tile(tile)?;
@@ -41,6 +45,33 @@ pub fn write_map(
 /// assert_eq!((tiles[1].id.x, tiles[1].id.y), (1, -1));
 /// ```
 pub fn split_into_tiles(cloud: &PointCloud, tile_size_m: f64) -> Vec<Tile> {
+    tile_members(cloud, tile_size_m)
+        .into_iter()
+        .map(|(id, indices)| tile_of(cloud, id, &indices, tile_size_m))
+        .collect()
+}
+
+/// As [`split_into_tiles`], each tile with its bird's-eye rasters over the ground `seg` of
+/// the whole cloud.
+pub fn tiles_with_rasters(
+    cloud: &PointCloud,
+    seg: &GroundSegmentation,
+    tile_size_m: f64,
+    cfg: &RasterConfig,
+) -> Vec<Tile> {
+    tile_members(cloud, tile_size_m)
+        .into_iter()
+        .map(|(id, indices)| {
+            let mut tile = tile_of(cloud, id, &indices, tile_size_m);
+            let min_xy_m = [id.x as f64 * tile_size_m, id.y as f64 * tile_size_m];
+            tile.rasters = square_rasters(cloud, &indices, seg, min_xy_m, tile_size_m, cfg);
+            tile
+        })
+        .collect()
+}
+
+/// The indices of the points of each tile, by tile id.
+fn tile_members(cloud: &PointCloud, tile_size_m: f64) -> BTreeMap<TileId, Vec<usize>> {
     let mut members: BTreeMap<TileId, Vec<usize>> = BTreeMap::new();
     for i in 0..cloud.len() {
         let p = cloud.point(i);
@@ -50,21 +81,20 @@ pub fn split_into_tiles(cloud: &PointCloud, tile_size_m: f64) -> Vec<Tile> {
             .push(i);
     }
     members
-        .into_iter()
-        .map(|(id, indices)| {
-            let mut points = cloud.select(&indices);
-            points.set_origin([
-                id.x as f64 * tile_size_m,
-                id.y as f64 * tile_size_m,
-                cloud.origin[2].round(),
-            ]);
-            Tile {
-                id,
-                points,
-                rasters: Vec::new(),
-            }
-        })
-        .collect()
+}
+
+fn tile_of(cloud: &PointCloud, id: TileId, indices: &[usize], tile_size_m: f64) -> Tile {
+    let mut points = cloud.select(indices);
+    points.set_origin([
+        id.x as f64 * tile_size_m,
+        id.y as f64 * tile_size_m,
+        cloud.origin[2].round(),
+    ]);
+    Tile {
+        id,
+        points,
+        rasters: Vec::new(),
+    }
 }
 
 #[cfg(test)]

@@ -1,6 +1,7 @@
 //! `priormap`: build prior maps of street intersections and inspect them.
 
 mod cmd;
+mod glb;
 mod progress;
 mod sim;
 

@@ -3,33 +3,13 @@
 //! by the same vote, from points no higher than `max_height_m` above the ground, so a building
 //! lands on its footprint line at street level on both sides.
 
-use priormap_formats::{ClassId, PointCloud};
+use priormap_formats::map::raster::LabelVotes;
+use priormap_formats::PointCloud;
 
 use crate::ground::GroundGrid;
 
-/// Classes in the order they win a tie (first wins): what a pedestrian most needs to see.
-pub const PRIORITY: [ClassId; 17] = [
-    ClassId::TACTILE_WARNING,
-    ClassId::TACTILE_GUIDING,
-    ClassId::CROSSWALK,
-    ClassId::CURB_RAMP,
-    ClassId::CURB,
-    ClassId::STAIRS,
-    ClassId::POLE,
-    ClassId::TRAFFIC_SIGNAL,
-    ClassId::TRAFFIC_SIGN,
-    ClassId::STREET_FURNITURE,
-    ClassId::BUILDING,
-    ClassId::WALL_FENCE,
-    ClassId::VEGETATION,
-    ClassId::WATER,
-    ClassId::SIDEWALK,
-    ClassId::TERRAIN,
-    ClassId::ROAD,
-];
-
 /// Empty cells (nothing seen, or no map data).
-pub const EMPTY: u8 = 0;
+pub const EMPTY: u8 = priormap_formats::map::raster::EMPTY_CLASS;
 
 /// A label grid: `width × height` cells of `cell_m`, row 0 at the south edge (`origin_xy_m`
 /// is the south-west corner, map frame).
@@ -61,7 +41,7 @@ impl LabelGrid {
         let classes = cloud.classes().unwrap_or_default();
         let width = ((max_xy_m[0] - min_xy_m[0]) / cell_m).ceil().max(1.0) as usize;
         let height = ((max_xy_m[1] - min_xy_m[1]) / cell_m).ceil().max(1.0) as usize;
-        let mut votes = Votes::new(width * height);
+        let mut votes = LabelVotes::new(width * height);
         for (i, c) in classes.iter().enumerate() {
             if !c.is_static_labelled() {
                 continue;
@@ -105,39 +85,3 @@ impl LabelGrid {
     }
 }
 
-/// Per-cell class counts, decided by majority with [`PRIORITY`] breaking ties.
-pub struct Votes {
-    counts: Vec<[u16; 32]>,
-}
-
-impl Votes {
-    /// Votes over `cells` cells.
-    pub fn new(cells: usize) -> Votes {
-        Votes {
-            counts: vec![[0; 32]; cells],
-        }
-    }
-
-    /// One vote for `class` (below 32) in `cell`.
-    pub fn add(&mut self, cell: usize, class: u8) {
-        let slot = &mut self.counts[cell][class as usize % 32];
-        *slot = slot.saturating_add(1);
-    }
-
-    /// The winning class of each cell ([`EMPTY`] where no votes).
-    pub fn winners(&self) -> Vec<u8> {
-        self.counts.iter().map(winner).collect()
-    }
-}
-
-/// The class with the most votes; in priority order, so the first of equals wins.
-pub fn winner(counts: &[u16; 32]) -> u8 {
-    let mut best = (0u16, EMPTY);
-    for c in PRIORITY {
-        let n = counts[c.0 as usize];
-        if n > best.0 {
-            best = (n, c.0);
-        }
-    }
-    best.1
-}

@@ -7,7 +7,7 @@
 use nalgebra::{Point3, Vector3};
 use priormap_formats::ClassId;
 
-use super::grid::winner;
+use priormap_formats::map::raster::winner;
 use crate::camera::Camera;
 use crate::estimate::map_from_camera;
 

@@ -7,8 +7,6 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use gltf_json as gj;
-use gltf_json::validation::{Checked, USize64};
 use priormap_formats::fsutil::atomic_write;
 use priormap_formats::georef::Georef;
 use priormap_formats::map::annotation::{Feature, FeatureCollection, Geometry};
@@ -17,6 +15,8 @@ use priormap_formats::ClassId;
 use serde_json::{json, Map, Value};
 
 use super::layout::{Plan, Rect};
+use crate::glb::{write_glb, Mode, Part};
+use super::params::Layout;
 use super::mesh::TriMesh;
 
 /// Resolution of the truth bird's-eye raster, metres per cell.
@@ -49,8 +49,11 @@ pub fn write_mesh_ply(path: &Path, mesh: &TriMesh) -> Result<()> {
 }
 
 fn rect_polygon(georef: &Georef, r: &Rect, z_m: f64) -> Geometry {
-    let mut ring: Vec<Vec<f64>> = r
-        .ring()
+    ring_polygon(georef, &r.ring(), z_m)
+}
+
+fn ring_polygon(georef: &Georef, ring_m: &[[f64; 2]], z_m: f64) -> Geometry {
+    let mut ring: Vec<Vec<f64>> = ring_m
         .iter()
         .map(|p| {
             let w = georef.to_wgs84([p[0], p[1], z_m]);
@@ -59,6 +62,43 @@ fn rect_polygon(georef: &Georef, r: &Rect, z_m: f64) -> Geometry {
         .collect();
     ring.push(ring[0].clone());
     Geometry::Polygon(vec![ring])
+}
+
+fn line(georef: &Georef, points_m: &[[f64; 2]], z_m: f64) -> Geometry {
+    Geometry::LineString(
+        points_m
+            .iter()
+            .map(|p| {
+                let w = georef.to_wgs84([p[0], p[1], z_m]);
+                vec![w.lon_deg, w.lat_deg]
+            })
+            .collect(),
+    )
+}
+
+/// The carriageway as one counter-clockwise ring (a cross, or a T with its stem south).
+fn road_ring(plan: &Plan) -> Vec<[f64; 2]> {
+    let (e, h) = (plan.params.extent_m, plan.half_road_m);
+    match plan.params.layout {
+        Layout::FourWay => vec![
+            [h, -e], [h, -h], [e, -h], [e, h], [h, h], [h, e],
+            [-h, e], [-h, h], [-e, h], [-e, -h], [-h, -h], [-h, -e],
+        ],
+        Layout::TJunction => vec![
+            [h, -e], [h, -h], [e, -h], [e, h], [-e, h], [-e, -h], [-h, -h], [-h, -e],
+        ],
+    }
+}
+
+/// The kerb lines: the centre lines of the kerb-stone strips along the road edges.
+fn kerb_lines(plan: &Plan) -> Vec<Vec<[f64; 2]>> {
+    let (e, c) = (plan.params.extent_m, plan.params.curb_width_m);
+    let k = plan.half_road_m + c / 2.0;
+    let corner = |sx: f64, sy: f64| vec![[sx * k, sy * e], [sx * k, sy * k], [sx * e, sy * k]];
+    match plan.params.layout {
+        Layout::FourWay => vec![corner(1.0, 1.0), corner(-1.0, 1.0), corner(-1.0, -1.0), corner(1.0, -1.0)],
+        Layout::TJunction => vec![[[-e, k], [e, k]].to_vec(), corner(-1.0, -1.0), corner(1.0, -1.0)],
+    }
 }
 
 fn feature(id: &str, geometry: Geometry, props: Value) -> Feature {
@@ -81,6 +121,25 @@ fn feature(id: &str, geometry: Geometry, props: Value) -> Feature {
 pub fn annotations(plan: &Plan, georef: &Georef) -> FeatureCollection {
     let mut features = Vec::new();
     let z = plan.params.curb_height_m;
+    features.push(feature(
+        "road_0",
+        ring_polygon(georef, &road_ring(plan), 0.0),
+        json!({"class": "road", "area:highway": "primary"}),
+    ));
+    for (k, l) in kerb_lines(plan).iter().enumerate() {
+        features.push(feature(
+            &format!("kerb_{k}"),
+            line(georef, l, z),
+            json!({"class": "curb", "barrier": "kerb", "kerb": "raised", "width_m": plan.params.curb_width_m}),
+        ));
+    }
+    for (k, (b, _)) in plan.buildings.iter().enumerate() {
+        features.push(feature(
+            &format!("building_{k}"),
+            rect_polygon(georef, b, z),
+            json!({"class": "building", "building": "yes"}),
+        ));
+    }
     for cw in &plan.crosswalks {
         features.push(feature(
             &cw.id,
@@ -263,7 +322,8 @@ pub fn bev_picture(raster: &BevRaster, title: &str) -> image::RgbImage {
         };
         img.put_pixel(i as u32 % w, i as u32 / w, image::Rgb(rgb));
     }
-    // Scale bar: 10 m, bottom left, on a white box.
+    // Scale bar: 10 m, bottom left, on a white box (below the raster when it is short).
+    let h = img.height();
     let bar_px = (10.0 / raster.resolution_m).round() as u32;
     for y in h - 40..h - 8 {
         for x in 8..(bar_px + 60).min(w) {
@@ -302,181 +362,18 @@ pub fn bev_picture(raster: &BevRaster, title: &str) -> image::RgbImage {
 
 /// Writes the mesh as a GLB file with vertex colours by class.
 pub fn write_gltf(path: &Path, mesh: &TriMesh) -> Result<()> {
-    let n = mesh.positions.len();
-    let mut colours = vec![[0u8; 4]; n];
+    let mut colours = vec![[0u8; 4]; mesh.positions.len()];
     for (t, c) in mesh.triangles.iter().zip(&mesh.class) {
         let rgb = c.info().map_or([255, 0, 255], |k| k.rgb);
         for &v in t {
             colours[v as usize] = [rgb[0], rgb[1], rgb[2], 255];
         }
     }
-    let mut bin = Vec::with_capacity(n * 16 + mesh.len() * 12);
-    for p in &mesh.positions {
-        for v in p {
-            bin.extend_from_slice(&v.to_le_bytes());
-        }
-    }
-    let colour_offset = bin.len();
-    for c in &colours {
-        bin.extend_from_slice(c);
-    }
-    let index_offset = bin.len();
-    for t in &mesh.triangles {
-        for i in t {
-            bin.extend_from_slice(&i.to_le_bytes());
-        }
-    }
-    while bin.len() % 4 != 0 {
-        bin.push(0);
-    }
-    let mut lo = [f32::INFINITY; 3];
-    let mut hi = [f32::NEG_INFINITY; 3];
-    for p in &mesh.positions {
-        for k in 0..3 {
-            lo[k] = lo[k].min(p[k]);
-            hi[k] = hi[k].max(p[k]);
-        }
-    }
-    // glTF is y-up: the map's (x east, y north, z up) becomes (x, z, -y) via the node rotation.
-    let mut root = gj::Root {
-        asset: gj::Asset {
-            generator: Some("priormap simulate".into()),
-            ..Default::default()
-        },
-        ..Default::default()
+    let part = Part {
+        name: "truth mesh".into(),
+        positions: mesh.positions.clone(),
+        colours,
+        indices: mesh.triangles.iter().flatten().copied().collect(),
     };
-    let buffer = root.push(gj::Buffer {
-        byte_length: USize64(bin.len() as u64),
-        uri: None,
-        extensions: None,
-        extras: Default::default(),
-    });
-    let view = |root: &mut gj::Root, offset: usize, len: usize, target| {
-        root.push(gj::buffer::View {
-            buffer,
-            byte_length: USize64(len as u64),
-            byte_offset: Some(USize64(offset as u64)),
-            byte_stride: None,
-
-            target: Some(Checked::Valid(target)),
-            extensions: None,
-            extras: Default::default(),
-        })
-    };
-    let pos_view = view(&mut root, 0, colour_offset, gj::buffer::Target::ArrayBuffer);
-    let col_view = view(
-        &mut root,
-        colour_offset,
-        index_offset - colour_offset,
-        gj::buffer::Target::ArrayBuffer,
-    );
-    let idx_view = view(
-        &mut root,
-        index_offset,
-        mesh.len() * 12,
-        gj::buffer::Target::ElementArrayBuffer,
-    );
-    let accessor = |root: &mut gj::Root,
-                    view,
-                    count,
-                    ty,
-                    comp,
-                    normalized,
-                    min: Option<Value>,
-                    max: Option<Value>| {
-        root.push(gj::Accessor {
-            buffer_view: Some(view),
-            byte_offset: Some(USize64(0)),
-            count: USize64(count as u64),
-            component_type: Checked::Valid(gj::accessor::GenericComponentType(comp)),
-            type_: Checked::Valid(ty),
-            min,
-            max,
-
-            normalized,
-            sparse: None,
-            extensions: None,
-            extras: Default::default(),
-        })
-    };
-    let pos = accessor(
-        &mut root,
-        pos_view,
-        n,
-        gj::accessor::Type::Vec3,
-        gj::accessor::ComponentType::F32,
-        false,
-        Some(json!(lo)),
-        Some(json!(hi)),
-    );
-    let col = accessor(
-        &mut root,
-        col_view,
-        n,
-        gj::accessor::Type::Vec4,
-        gj::accessor::ComponentType::U8,
-        true,
-        None,
-        None,
-    );
-    let idx = accessor(
-        &mut root,
-        idx_view,
-        mesh.len() * 3,
-        gj::accessor::Type::Scalar,
-        gj::accessor::ComponentType::U32,
-        false,
-        None,
-        None,
-    );
-    let mut attributes = std::collections::BTreeMap::new();
-    attributes.insert(Checked::Valid(gj::mesh::Semantic::Positions), pos);
-    attributes.insert(Checked::Valid(gj::mesh::Semantic::Colors(0)), col);
-    let material = root.push(gj::Material {
-        double_sided: true,
-        ..Default::default()
-    });
-    let gmesh = root.push(gj::Mesh {
-        primitives: vec![gj::mesh::Primitive {
-            attributes,
-            indices: Some(idx),
-            material: Some(material),
-            mode: Checked::Valid(gj::mesh::Mode::Triangles),
-            targets: None,
-            extensions: None,
-            extras: Default::default(),
-        }],
-        weights: None,
-        extensions: None,
-        extras: Default::default(),
-    });
-    let s = std::f32::consts::FRAC_1_SQRT_2;
-    let node = root.push(gj::Node {
-        mesh: Some(gmesh),
-        rotation: Some(gj::scene::UnitQuaternion([-s, 0.0, 0.0, s])),
-        ..Default::default()
-    });
-    let scene = root.push(gj::Scene {
-        nodes: vec![node],
-        extensions: None,
-        extras: Default::default(),
-    });
-    root.scene = Some(scene);
-    let json_text = gj::serialize::to_string(&root)?;
-    let mut json_bytes = json_text.into_bytes();
-    while json_bytes.len() % 4 != 0 {
-        json_bytes.push(b' ');
-    }
-    let glb = gltf::binary::Glb {
-        header: gltf::binary::Header {
-            magic: *b"glTF",
-            version: 2,
-            length: (12 + 8 + json_bytes.len() + 8 + bin.len()) as u32,
-        },
-        json: std::borrow::Cow::Owned(json_bytes),
-        bin: Some(std::borrow::Cow::Owned(bin)),
-    };
-    let bytes = glb.to_vec()?;
-    atomic_write(path, |w| w.write_all(&bytes))?;
-    Ok(())
+    write_glb(path, "priormap simulate", &[(part, Mode::Triangles)])
 }

@@ -1,0 +1,282 @@
+//! Ground segmentation of a map: which points lie on the walkable or drivable surface, and
+//! the surface's height everywhere it was seen. It needs no labels, so it runs on a fresh walk.
+//!
+//! The surface is grown cell by cell from the lowest cells of each block: a neighbouring cell
+//! joins when its lowest point is within `max_step_m` of the cell it is reached from. A curb
+//! (15–20 cm) or a ramp is a small step and joins; a bench seat, a car roof or a canopy with
+//! no ground seen under it is a large step and does not. A point is ground when it lies within
+//! `band_m` above its cell's surface, or a neighbouring cell's (a cell that straddles a curb
+//! holds both levels).
+
+use std::collections::VecDeque;
+
+use priormap_formats::PointCloud;
+
+/// Settings of [`segment`], with units in their names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundConfig {
+    /// Side of a surface cell, metres.
+    pub cell_m: f64,
+    /// Largest height step between neighbouring ground cells, metres (above a curb's height).
+    pub max_step_m: f64,
+    /// Side of the blocks whose lowest cell seeds the growth, metres.
+    pub seed_block_m: f64,
+    /// Thickness of the ground layer above the surface, metres (sensor noise, paint, domes).
+    pub band_m: f64,
+}
+
+impl Default for GroundConfig {
+    fn default() -> Self {
+        GroundConfig {
+            cell_m: 0.25,
+            max_step_m: 0.25,
+            seed_block_m: 8.0,
+            band_m: 0.08,
+        }
+    }
+}
+
+/// The ground surface: the lowest ground height per square cell, metres (map frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundSurface {
+    /// The south-west corner of cell (0, 0), metres.
+    pub origin_xy_m: [f64; 2],
+    /// Cell side, metres.
+    pub cell_m: f64,
+    /// Cells along x.
+    pub width: usize,
+    /// Cells along y.
+    pub height: usize,
+    /// Surface height per cell, metres; NaN where no ground was seen.
+    pub height_m: Vec<f32>,
+}
+
+/// The result of [`segment`]: the surface and a ground flag per point.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroundSegmentation {
+    /// The ground surface.
+    pub surface: GroundSurface,
+    /// True for the points on the ground, in the cloud's order.
+    pub is_ground: Vec<bool>,
+}
+
+impl GroundSurface {
+    fn cell_index(&self, xy_m: [f64; 2]) -> Option<(usize, usize)> {
+        let fx = (xy_m[0] - self.origin_xy_m[0]) / self.cell_m;
+        let fy = (xy_m[1] - self.origin_xy_m[1]) / self.cell_m;
+        (fx >= 0.0 && fy >= 0.0 && fx < self.width as f64 && fy < self.height as f64)
+            .then_some((fx as usize, fy as usize))
+    }
+
+    /// The surface height at `xy_m` (map frame, metres): its cell's, else the nearest ground
+    /// cell's within `reach_m`; `None` where no ground was seen that close.
+    pub fn height_at(&self, xy_m: [f64; 2], reach_m: f64) -> Option<f64> {
+        let (cx, cy) = self.cell_index(xy_m)?;
+        let reach = (reach_m / self.cell_m).ceil() as i64;
+        let mut best: Option<(i64, f32)> = None;
+        for r in 0..=reach {
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    if dx.abs().max(dy.abs()) != r {
+                        continue;
+                    }
+                    let (x, y) = (cx as i64 + dx, cy as i64 + dy);
+                    if x < 0 || y < 0 || x >= self.width as i64 || y >= self.height as i64 {
+                        continue;
+                    }
+                    let h = self.height_m[y as usize * self.width + x as usize];
+                    let d2 = dx * dx + dy * dy;
+                    if !h.is_nan() && best.is_none_or(|(b, _)| d2 < b) {
+                        best = Some((d2, h));
+                    }
+                }
+            }
+            if best.is_some() {
+                break;
+            }
+        }
+        best.map(|(_, h)| h as f64)
+    }
+}
+
+/// Segments `cloud` into ground and the rest (see the module text).
+///
+/// ```
+/// use priormap_formats::PointCloud;
+/// use priormap_mapper::ground::{segment, GroundConfig};
+/// // A flat floor at z = 0 and a table top 0.7 m above part of it.
+/// let mut pts = Vec::new();
+/// for i in 0..40 {
+///     for j in 0..40 {
+///         pts.push([i as f64 * 0.1, j as f64 * 0.1, 0.0]);
+///         if (10..20).contains(&i) && (10..20).contains(&j) {
+///             pts.push([i as f64 * 0.1, j as f64 * 0.1, 0.7]);
+///         }
+///     }
+/// }
+/// let seg = segment(&PointCloud::from_points([0.0; 3], pts), &GroundConfig::default());
+/// assert_eq!(seg.is_ground.iter().filter(|g| **g).count(), 1600);
+/// ```
+pub fn segment(cloud: &PointCloud, cfg: &GroundConfig) -> GroundSegmentation {
+    let bounds = cloud.bounds();
+    if cloud.is_empty() {
+        return GroundSegmentation {
+            surface: GroundSurface {
+                origin_xy_m: [0.0; 2],
+                cell_m: cfg.cell_m,
+                width: 0,
+                height: 0,
+                height_m: Vec::new(),
+            },
+            is_ground: Vec::new(),
+        };
+    }
+    let origin_xy_m = [
+        (bounds.min[0] / cfg.cell_m).floor() * cfg.cell_m,
+        (bounds.min[1] / cfg.cell_m).floor() * cfg.cell_m,
+    ];
+    let width = ((bounds.max[0] - origin_xy_m[0]) / cfg.cell_m).floor() as usize + 1;
+    let height = ((bounds.max[1] - origin_xy_m[1]) / cfg.cell_m).floor() as usize + 1;
+    let cell_of = |p: [f64; 3]| {
+        let x = (((p[0] - origin_xy_m[0]) / cfg.cell_m) as usize).min(width - 1);
+        let y = (((p[1] - origin_xy_m[1]) / cfg.cell_m) as usize).min(height - 1);
+        y * width + x
+    };
+
+    // 1. The lowest point of every cell.
+    let mut lowest = vec![f32::INFINITY; width * height];
+    for i in 0..cloud.len() {
+        let p = cloud.point(i);
+        let c = cell_of(p);
+        lowest[c] = lowest[c].min(p[2] as f32);
+    }
+
+    // 2. Seeds: the lowest cell of every block.
+    let block = ((cfg.seed_block_m / cfg.cell_m).round() as usize).max(1);
+    let mut ground = vec![f32::NAN; width * height];
+    let mut queue = VecDeque::new();
+    for by in (0..height).step_by(block) {
+        for bx in (0..width).step_by(block) {
+            let mut seed: Option<usize> = None;
+            for y in by..(by + block).min(height) {
+                for x in bx..(bx + block).min(width) {
+                    let c = y * width + x;
+                    if lowest[c].is_finite() && seed.is_none_or(|s| lowest[c] < lowest[s]) {
+                        seed = Some(c);
+                    }
+                }
+            }
+            if let Some(s) = seed {
+                ground[s] = lowest[s];
+                queue.push_back(s);
+            }
+        }
+    }
+
+    // 3. Growth over small steps (8-connected, breadth first: the same input gives the same
+    //    surface).
+    let step = cfg.max_step_m as f32;
+    while let Some(c) = queue.pop_front() {
+        let (x, y) = ((c % width) as i64, (c / width) as i64);
+        for (dx, dy) in NEIGHBOURS {
+            let (nx, ny) = (x + dx, y + dy);
+            if nx < 0 || ny < 0 || nx >= width as i64 || ny >= height as i64 {
+                continue;
+            }
+            let n = ny as usize * width + nx as usize;
+            if ground[n].is_nan() && (lowest[n] - ground[c]).abs() <= step {
+                ground[n] = lowest[n];
+                queue.push_back(n);
+            }
+        }
+    }
+
+    // 4. Points within the band above their cell's surface or a neighbour's.
+    let band = cfg.band_m as f32;
+    let near = |h: f32, z: f32| !h.is_nan() && z >= h - band && z <= h + band;
+    let is_ground = (0..cloud.len())
+        .map(|i| {
+            let p = cloud.point(i);
+            let c = cell_of(p);
+            let z = p[2] as f32;
+            if near(ground[c], z) {
+                return true;
+            }
+            let (x, y) = ((c % width) as i64, (c / width) as i64);
+            NEIGHBOURS.iter().any(|(dx, dy)| {
+                let (nx, ny) = (x + dx, y + dy);
+                nx >= 0
+                    && ny >= 0
+                    && nx < width as i64
+                    && ny < height as i64
+                    && near(ground[ny as usize * width + nx as usize], z)
+            })
+        })
+        .collect();
+    GroundSegmentation {
+        surface: GroundSurface {
+            origin_xy_m,
+            cell_m: cfg.cell_m,
+            width,
+            height,
+            height_m: ground,
+        },
+        is_ground,
+    }
+}
+
+const NEIGHBOURS: [(i64, i64); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A road at z = 0 for x < 0, a 15 cm curb, a sidewalk at 0.15 m, a bench seat at 0.45 m
+    /// over the sidewalk with no ground seen under it, and a wall from the sidewalk up.
+    #[test]
+    fn curbs_join_the_ground_and_raised_things_do_not() {
+        let mut pts = Vec::new();
+        let mut truth = Vec::new();
+        for i in -60..60 {
+            for j in 0..60 {
+                let (x, y) = (i as f64 * 0.05, j as f64 * 0.05);
+                let under_bench = (1.0..1.5).contains(&x) && (1.0..2.0).contains(&y);
+                let z = if x < 0.0 { 0.0 } else { 0.15 };
+                if under_bench {
+                    pts.push([x, y, 0.45]);
+                    truth.push(false);
+                } else {
+                    pts.push([x, y, z + 0.01 * ((i * 7 + j * 3) % 3) as f64]);
+                    truth.push(true);
+                }
+            }
+            for k in 0..30 {
+                pts.push([2.95, i as f64 * 0.05 + 3.0, 0.15 + k as f64 * 0.1]);
+                truth.push(k == 0);
+            }
+        }
+        let seg = segment(
+            &PointCloud::from_points([0.0; 3], pts.iter().copied()),
+            &GroundConfig::default(),
+        );
+        let wrong = seg
+            .is_ground
+            .iter()
+            .zip(&truth)
+            .filter(|(a, b)| a != b)
+            .count();
+        assert_eq!(wrong, 0, "{wrong} points misclassified");
+        let h = seg.surface.height_at([1.2, 1.5], 1.0).unwrap();
+        assert!((h - 0.15).abs() < 0.03, "surface under the bench {h}");
+        assert!((seg.surface.height_at([-1.0, 1.0], 0.5).unwrap()).abs() < 0.02);
+    }
+}

@@ -1,0 +1,119 @@
+//! The bird's-eye rasters of a tile: what a pedestrian's camera would see of each cell from
+//! above (labels), the ground's height and the ground's LiDAR intensity. Bird's-eye
+//! localization matches against the label raster.
+//!
+//! - `bev_label`: the static labelled points no higher than `max_height_m` above the ground
+//!   vote, the majority wins and ties go by [`BEV_PRIORITY`](priormap_formats::map::raster::BEV_PRIORITY)
+//!   (a building lands on its footprint, a canopy above the sidewalk does not hide it).
+//! - `ground_height_m`: the mean height of the ground points of the cell; where the cell holds
+//!   none, the ground surface's height there; NaN off the mapped ground.
+//! - `intensity`: the mean intensity of the cell's ground points (only for clouds that carry
+//!   intensity); NaN where none.
+
+use priormap_formats::map::raster::{
+    LabelVotes, BEV_LABEL_LAYER, GROUND_HEIGHT_LAYER, INTENSITY_LAYER,
+};
+use priormap_formats::map::{Raster, RasterData};
+use priormap_formats::PointCloud;
+
+use crate::ground::GroundSegmentation;
+
+/// Settings of the rasters, metres.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RasterConfig {
+    /// Cell side, metres (it should divide the tile size).
+    pub resolution_m: f64,
+    /// Highest point above the ground that votes for a label, metres.
+    pub max_height_m: f64,
+}
+
+impl Default for RasterConfig {
+    fn default() -> Self {
+        RasterConfig {
+            resolution_m: 0.1,
+            max_height_m: 2.0,
+        }
+    }
+}
+
+/// The rasters of the square `min_xy_m` .. `min_xy_m + size_m` from the points `indices` of
+/// `cloud`, whose ground is `seg` (computed over the whole cloud).
+pub fn square_rasters(
+    cloud: &PointCloud,
+    indices: &[usize],
+    seg: &GroundSegmentation,
+    min_xy_m: [f64; 2],
+    size_m: f64,
+    cfg: &RasterConfig,
+) -> Vec<Raster> {
+    let n = (size_m / cfg.resolution_m).round().max(1.0) as usize;
+    let classes = cloud.classes();
+    let mut votes = LabelVotes::new(n * n);
+    let mut height_sum = vec![(0.0f64, 0u32); n * n];
+    let mut intensity_sum = vec![(0.0f64, 0u32); n * n];
+    for &i in indices {
+        let p = cloud.point(i);
+        let (fx, fy) = (
+            (p[0] - min_xy_m[0]) / cfg.resolution_m,
+            (p[1] - min_xy_m[1]) / cfg.resolution_m,
+        );
+        if fx < 0.0 || fy < 0.0 || fx >= n as f64 || fy >= n as f64 {
+            continue;
+        }
+        let cell = fy as usize * n + fx as usize;
+        if seg.is_ground[i] {
+            let h = &mut height_sum[cell];
+            *h = (h.0 + p[2], h.1 + 1);
+            if let Some(v) = &cloud.intensity {
+                let s = &mut intensity_sum[cell];
+                *s = (s.0 + v[i] as f64, s.1 + 1);
+            }
+        }
+        if let Some(c) = classes.as_ref().map(|c| c[i]) {
+            if c.is_static_labelled()
+                && seg
+                    .surface
+                    .height_at([p[0], p[1]], 1.0)
+                    .is_some_and(|g| p[2] - g <= cfg.max_height_m)
+            {
+                votes.add(cell, c.0);
+            }
+        }
+    }
+    let raster = |name: &str, data: RasterData| Raster {
+        name: name.to_string(),
+        width: n as u32,
+        height: n as u32,
+        resolution_m: cfg.resolution_m,
+        origin_xy_m: min_xy_m,
+        data,
+    };
+    let heights = height_sum
+        .iter()
+        .enumerate()
+        .map(|(cell, (sum, count))| {
+            if *count > 0 {
+                return (sum / *count as f64) as f32;
+            }
+            let centre = [
+                min_xy_m[0] + ((cell % n) as f64 + 0.5) * cfg.resolution_m,
+                min_xy_m[1] + ((cell / n) as f64 + 0.5) * cfg.resolution_m,
+            ];
+            seg.surface
+                .height_at(centre, 0.0)
+                .map_or(f32::NAN, |h| h as f32)
+        })
+        .collect();
+    let mut out = vec![
+        raster(BEV_LABEL_LAYER, RasterData::U8(votes.winners())),
+        raster(GROUND_HEIGHT_LAYER, RasterData::F32(heights)),
+    ];
+    if cloud.intensity.is_some() {
+        let mean = intensity_sum
+            .iter()
+            .map(|(s, c)| if *c > 0 { (s / *c as f64) as f32 } else { f32::NAN })
+            .collect();
+        out.push(raster(INTENSITY_LAYER, RasterData::F32(mean)));
+    }
+    out
+}
