@@ -71,7 +71,13 @@ pub fn annotate_map(
     let mut cloud = map.points_in(&bounds)?;
     let seg = ground::segment(&cloud, &cfg.ground);
     let report = paint(&mut cloud, &seg.surface, &annotations.areas, &cfg.paint);
-    let tiles = tiles_with_rasters(&cloud, &seg, map.manifest().tile_size_m, &cfg.rasters);
+    let tiles = tiles_with_rasters(
+        &cloud,
+        &seg,
+        &annotations.areas,
+        map.manifest().tile_size_m,
+        &cfg.rasters,
+    );
     let mut writer = MapWriter::update(map)?;
     for (done, tile) in tiles.iter().enumerate() {
         writer.put_tile(tile)?;

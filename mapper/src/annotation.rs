@@ -18,6 +18,7 @@ use std::collections::BTreeSet;
 use priormap_formats::cloud::Aabb;
 use priormap_formats::georef::{Georef, Wgs84};
 use priormap_formats::map::annotation::{Feature, Geometry, Position};
+use priormap_formats::map::raster::BEV_PRIORITY;
 use priormap_formats::map::FeatureCollection;
 use priormap_formats::taxonomy::{ClassKind, CLASSES};
 use priormap_formats::ClassId;
@@ -304,10 +305,9 @@ fn shapes_of(
         Geometry::LineString(_) | Geometry::MultiLineString(_) if class == ClassId::CURB => {
             let width_m = match props.get("width_m") {
                 None => DEFAULT_CURB_WIDTH_M,
-                Some(v) => v
-                    .as_f64()
-                    .filter(|w| *w > 0.0 && *w < 5.0)
-                    .ok_or(format!("\"width_m\" must be a width in metres (0–5), found {v}"))?,
+                Some(v) => v.as_f64().filter(|w| *w > 0.0 && *w < 5.0).ok_or(format!(
+                    "\"width_m\" must be a width in metres (0–5), found {v}"
+                ))?,
             };
             let lines: Vec<&Vec<Position>> = match geometry {
                 Geometry::LineString(l) => vec![l],
@@ -386,13 +386,24 @@ fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
         }
     };
     let on = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
-        r[0] >= p[0].min(q[0]) && r[0] <= p[0].max(q[0]) && r[1] >= p[1].min(q[1]) && r[1] <= p[1].max(q[1])
+        r[0] >= p[0].min(q[0])
+            && r[0] <= p[0].max(q[0])
+            && r[1] >= p[1].min(q[1])
+            && r[1] <= p[1].max(q[1])
     };
-    let (o1, o2, o3, o4) = (orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b));
+    let (o1, o2, o3, o4) = (
+        orient(a, b, c),
+        orient(a, b, d),
+        orient(c, d, a),
+        orient(c, d, b),
+    );
     if o1 != o2 && o3 != o4 && o1 * o2 <= 0 && o3 * o4 <= 0 && !(o1 == 0 && o2 == 0) {
         return true;
     }
-    (o1 == 0 && on(a, b, c)) || (o2 == 0 && on(a, b, d)) || (o3 == 0 && on(c, d, a)) || (o4 == 0 && on(c, d, b))
+    (o1 == 0 && on(a, b, c))
+        || (o2 == 0 && on(a, b, d))
+        || (o3 == 0 && on(c, d, a))
+        || (o4 == 0 && on(c, d, b))
 }
 
 impl Shape {
@@ -402,9 +413,19 @@ impl Shape {
             Shape::Polygon { outer_m, .. } => (outer_m, 0.0),
             Shape::Line { points_m, width_m } => (points_m, width_m / 2.0),
         };
-        let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+        let mut b = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
         for p in pts {
-            b = [b[0].min(p[0]), b[1].min(p[1]), b[2].max(p[0]), b[3].max(p[1])];
+            b = [
+                b[0].min(p[0]),
+                b[1].min(p[1]),
+                b[2].max(p[0]),
+                b[3].max(p[1]),
+            ];
         }
         [b[0] - pad, b[1] - pad, b[2] + pad, b[3] + pad]
     }
@@ -473,6 +494,91 @@ pub fn right_hand_rule(fc: &FeatureCollection) -> FeatureCollection {
         }
     }
     out
+}
+
+/// Side of the cells of the area index, metres.
+const INDEX_CELL_M: f64 = 2.0;
+
+/// Areas listed under the square cells their bounds touch, to find the class at a point.
+pub struct AreaIndex<'a> {
+    areas: &'a [Area],
+    min_xy_m: [f64; 2],
+    width: usize,
+    height: usize,
+    cells: Vec<Vec<usize>>,
+}
+
+impl<'a> AreaIndex<'a> {
+    /// Indexes `areas`.
+    pub fn new(areas: &'a [Area]) -> AreaIndex<'a> {
+        let bounds: Vec<[f64; 4]> = areas.iter().map(|a| a.shape.bounds_m()).collect();
+        let fold =
+            |k: usize, f: fn(f64, f64) -> f64, init: f64| bounds.iter().map(|b| b[k]).fold(init, f);
+        if areas.is_empty() {
+            return AreaIndex {
+                areas,
+                min_xy_m: [0.0; 2],
+                width: 0,
+                height: 0,
+                cells: Vec::new(),
+            };
+        }
+        let min_xy_m = [
+            fold(0, f64::min, f64::INFINITY),
+            fold(1, f64::min, f64::INFINITY),
+        ];
+        let max = [
+            fold(2, f64::max, f64::NEG_INFINITY),
+            fold(3, f64::max, f64::NEG_INFINITY),
+        ];
+        let width = ((max[0] - min_xy_m[0]) / INDEX_CELL_M) as usize + 1;
+        let height = ((max[1] - min_xy_m[1]) / INDEX_CELL_M) as usize + 1;
+        let mut cells = vec![Vec::new(); width * height];
+        for (a, b) in bounds.iter().enumerate() {
+            let c0 = ((b[0] - min_xy_m[0]) / INDEX_CELL_M) as usize;
+            let c1 = ((b[2] - min_xy_m[0]) / INDEX_CELL_M) as usize;
+            let r0 = ((b[1] - min_xy_m[1]) / INDEX_CELL_M) as usize;
+            let r1 = ((b[3] - min_xy_m[1]) / INDEX_CELL_M) as usize;
+            for r in r0..=r1.min(height - 1) {
+                for c in c0..=c1.min(width - 1) {
+                    cells[r * width + c].push(a);
+                }
+            }
+        }
+        AreaIndex {
+            areas,
+            min_xy_m,
+            width,
+            height,
+            cells,
+        }
+    }
+
+    /// The class of the highest-priority area containing `xy_m` (map frame, metres), in
+    /// [`BEV_PRIORITY`] order.
+    pub fn class_at(&self, xy_m: [f64; 2]) -> Option<ClassId> {
+        let rank = |c: ClassId| {
+            BEV_PRIORITY
+                .iter()
+                .position(|p| *p == c)
+                .unwrap_or(usize::MAX)
+        };
+        self.candidates(xy_m)
+            .iter()
+            .map(|&a| &self.areas[a])
+            .filter(|a| a.shape.contains(xy_m))
+            .map(|a| a.class)
+            .min_by_key(|c| rank(*c))
+    }
+
+    fn candidates(&self, xy_m: [f64; 2]) -> &[usize] {
+        let fx = (xy_m[0] - self.min_xy_m[0]) / INDEX_CELL_M;
+        let fy = (xy_m[1] - self.min_xy_m[1]) / INDEX_CELL_M;
+        if fx < 0.0 || fy < 0.0 || fx >= self.width as f64 || fy >= self.height as f64 {
+            return &[];
+        }
+        &self.cells[fy as usize * self.width + fx as usize]
+    }
 }
 
 #[cfg(test)]

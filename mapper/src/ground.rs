@@ -167,31 +167,69 @@ pub fn segment(cloud: &PointCloud, cfg: &GroundConfig) -> GroundSegmentation {
                 }
             }
             if let Some(s) = seed {
-                ground[s] = lowest[s];
                 queue.push_back(s);
             }
         }
     }
 
-    // 3. Growth over small steps (8-connected, breadth first: the same input gives the same
-    //    surface).
+    // 3. Growth over small steps (8-connected, breadth first, one component per seed: the
+    //    same input gives the same surface).
     let step = cfg.max_step_m as f32;
-    while let Some(c) = queue.pop_front() {
-        let (x, y) = ((c % width) as i64, (c / width) as i64);
-        for (dx, dy) in NEIGHBOURS {
-            let (nx, ny) = (x + dx, y + dy);
-            if nx < 0 || ny < 0 || nx >= width as i64 || ny >= height as i64 {
-                continue;
+    let mut component = vec![u32::MAX; width * height];
+    let mut seeds: Vec<usize> = queue.drain(..).collect();
+    seeds.sort_by(|a, b| lowest[*a].total_cmp(&lowest[*b]).then(a.cmp(b)));
+    let mut components = 0u32;
+    for seed in seeds {
+        if component[seed] != u32::MAX {
+            continue;
+        }
+        component[seed] = components;
+        queue.push_back(seed);
+        while let Some(c) = queue.pop_front() {
+            for n in neighbours(c, width, height) {
+                if component[n] == u32::MAX && (lowest[n] - lowest[c]).abs() <= step {
+                    component[n] = components;
+                    queue.push_back(n);
+                }
             }
-            let n = ny as usize * width + nx as usize;
-            if ground[n].is_nan() && (lowest[n] - ground[c]).abs() <= step {
-                ground[n] = lowest[n];
-                queue.push_back(n);
+        }
+        components += 1;
+    }
+
+    // 4. A component that stands above what surrounds it (a roof, a bench seat, a canopy with
+    //    nothing seen under it) is not ground: a quarter or more of its edge drops by more
+    //    than a step (roofs may meet taller roofs on other sides). The largest component is
+    //    the street and always ground.
+    let mut drops = vec![(0u32, 0u32); components as usize];
+    for c in 0..width * height {
+        let k = component[c];
+        if k == u32::MAX {
+            continue;
+        }
+        for n in neighbours(c, width, height) {
+            if component[n] != k && lowest[n].is_finite() {
+                let d = &mut drops[k as usize];
+                d.1 += 1;
+                if lowest[c] - lowest[n] > step {
+                    d.0 += 1;
+                }
             }
         }
     }
+    let mut size = vec![0usize; components as usize];
+    for &k in component.iter().filter(|k| **k != u32::MAX) {
+        size[k as usize] += 1;
+    }
+    let largest = (0..components as usize).max_by_key(|&k| (size[k], std::cmp::Reverse(k)));
+    let raised = |k: usize| Some(k) != largest && drops[k].0 * 4 >= drops[k].1.max(1);
+    for c in 0..width * height {
+        let k = component[c];
+        if k != u32::MAX && !raised(k as usize) {
+            ground[c] = lowest[c];
+        }
+    }
 
-    // 4. Points within the band above their cell's surface or a neighbour's.
+    // 5. Points within the band above their cell's surface or a neighbour's.
     let band = cfg.band_m as f32;
     let near = |h: f32, z: f32| !h.is_nan() && z >= h - band && z <= h + band;
     let is_ground = (0..cloud.len())
@@ -199,18 +237,7 @@ pub fn segment(cloud: &PointCloud, cfg: &GroundConfig) -> GroundSegmentation {
             let p = cloud.point(i);
             let c = cell_of(p);
             let z = p[2] as f32;
-            if near(ground[c], z) {
-                return true;
-            }
-            let (x, y) = ((c % width) as i64, (c / width) as i64);
-            NEIGHBOURS.iter().any(|(dx, dy)| {
-                let (nx, ny) = (x + dx, y + dy);
-                nx >= 0
-                    && ny >= 0
-                    && nx < width as i64
-                    && ny < height as i64
-                    && near(ground[ny as usize * width + nx as usize], z)
-            })
+            near(ground[c], z) || neighbours(c, width, height).any(|n| near(ground[n], z))
         })
         .collect();
     GroundSegmentation {
@@ -223,6 +250,16 @@ pub fn segment(cloud: &PointCloud, cfg: &GroundConfig) -> GroundSegmentation {
         },
         is_ground,
     }
+}
+
+/// The 8-connected neighbours of cell `c` inside the grid.
+fn neighbours(c: usize, width: usize, height: usize) -> impl Iterator<Item = usize> {
+    let (x, y) = ((c % width) as i64, (c / width) as i64);
+    NEIGHBOURS.iter().filter_map(move |(dx, dy)| {
+        let (nx, ny) = (x + dx, y + dy);
+        (nx >= 0 && ny >= 0 && nx < width as i64 && ny < height as i64)
+            .then(|| ny as usize * width + nx as usize)
+    })
 }
 
 const NEIGHBOURS: [(i64, i64); 8] = [

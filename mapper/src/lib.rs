@@ -1,5 +1,6 @@
 //! Algorithms that make maps from point clouds.
 //!
+//! - [`annotate`]: a map annotated: annotations checked, labels painted, rasters, new generation.
 //! - [`annotation`]: the GeoJSON annotation layer read into the map frame and checked.
 //! - [`build`]: a map from a LiDAR walk: odometry, loop closures, pose graph, merge, tiles.
 //! - [`colorize`]: stereo-to-LiDAR co-registration and colourization of the map.
@@ -15,6 +16,7 @@
 //! - [`georeference`]: clouds that carry a CRS into a map's ENU frame.
 //! - [`import`]: clouds (any label scheme, any georeference) into a tiled map.
 
+pub mod annotate;
 pub mod annotation;
 pub mod build;
 pub mod colorize;

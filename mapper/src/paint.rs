@@ -1,17 +1,16 @@
 //! Point labels painted from annotation areas: a point inside an area and within a height band
 //! of the local ground takes the area's class. Where areas overlap, the class first in
-//! [`BEV_PRIORITY`] wins (tactile plates over crosswalks over curb ramps over curbs over
+//! [`BEV_PRIORITY`](priormap_formats::map::raster::BEV_PRIORITY) wins (tactile plates over crosswalks over curb ramps over curbs over
 //! sidewalks over road), so a plate drawn on a crosswalk stays a plate. Painting describes
 //! surfaces: points that already carry a structure, nature or object class (a pole's foot, a
 //! wall's base) keep it; unlabelled and ground-class points are repainted.
 
 use priormap_formats::cloud::Labels;
-use priormap_formats::map::raster::BEV_PRIORITY;
 use priormap_formats::taxonomy::ClassKind;
 use priormap_formats::{ClassId, LabelScheme, PointCloud};
 use rayon::prelude::*;
 
-use crate::annotation::Area;
+use crate::annotation::{Area, AreaIndex};
 use crate::ground::GroundSurface;
 
 /// Settings of [`paint`], metres.
@@ -44,9 +43,6 @@ pub struct PaintReport {
     pub per_class: Vec<(ClassId, usize)>,
 }
 
-/// Side of the cells of the area index, metres.
-const INDEX_CELL_M: f64 = 2.0;
-
 /// Paints `cloud`'s labels from `areas` (map frame) over the ground `surface`. Deterministic
 /// for any thread count.
 pub fn paint(
@@ -55,9 +51,10 @@ pub fn paint(
     areas: &[Area],
     cfg: &PaintConfig,
 ) -> PaintReport {
-    let mut classes = cloud.classes().unwrap_or_else(|| vec![ClassId::UNLABELED; cloud.len()]);
+    let mut classes = cloud
+        .classes()
+        .unwrap_or_else(|| vec![ClassId::UNLABELED; cloud.len()]);
     let index = AreaIndex::new(areas);
-    let rank = |c: ClassId| BEV_PRIORITY.iter().position(|p| *p == c).unwrap_or(usize::MAX);
     let cloud_ref = &*cloud;
     let new: Vec<Option<ClassId>> = (0..cloud.len())
         .into_par_iter()
@@ -68,14 +65,9 @@ pub fn paint(
             }
             let p = cloud_ref.point(i);
             let xy = [p[0], p[1]];
-            let best = index
-                .candidates(xy)
-                .iter()
-                .map(|&a| &areas[a])
-                .filter(|a| a.shape.contains(xy))
-                .min_by_key(|a| rank(a.class))?;
+            let class = index.class_at(xy)?;
             let g = surface.height_at(xy, cfg.ground_reach_m)?;
-            (p[2] >= g - cfg.below_ground_m && p[2] <= g + cfg.above_ground_m).then_some(best.class)
+            (p[2] >= g - cfg.below_ground_m && p[2] <= g + cfg.above_ground_m).then_some(class)
         })
         .collect();
     let mut counts = [0usize; 256];
@@ -97,62 +89,6 @@ pub fn paint(
             .filter(|(_, n)| **n > 0)
             .map(|(c, n)| (ClassId(c as u8), *n))
             .collect(),
-    }
-}
-
-/// Areas listed under the square cells their bounds touch.
-struct AreaIndex {
-    min_xy_m: [f64; 2],
-    width: usize,
-    height: usize,
-    cells: Vec<Vec<usize>>,
-}
-
-impl AreaIndex {
-    fn new(areas: &[Area]) -> AreaIndex {
-        let bounds: Vec<[f64; 4]> = areas.iter().map(|a| a.shape.bounds_m()).collect();
-        let fold = |k: usize, f: fn(f64, f64) -> f64, init: f64| {
-            bounds.iter().map(|b| b[k]).fold(init, f)
-        };
-        if areas.is_empty() {
-            return AreaIndex {
-                min_xy_m: [0.0; 2],
-                width: 0,
-                height: 0,
-                cells: Vec::new(),
-            };
-        }
-        let min_xy_m = [fold(0, f64::min, f64::INFINITY), fold(1, f64::min, f64::INFINITY)];
-        let max = [fold(2, f64::max, f64::NEG_INFINITY), fold(3, f64::max, f64::NEG_INFINITY)];
-        let width = ((max[0] - min_xy_m[0]) / INDEX_CELL_M) as usize + 1;
-        let height = ((max[1] - min_xy_m[1]) / INDEX_CELL_M) as usize + 1;
-        let mut cells = vec![Vec::new(); width * height];
-        for (a, b) in bounds.iter().enumerate() {
-            let c0 = ((b[0] - min_xy_m[0]) / INDEX_CELL_M) as usize;
-            let c1 = ((b[2] - min_xy_m[0]) / INDEX_CELL_M) as usize;
-            let r0 = ((b[1] - min_xy_m[1]) / INDEX_CELL_M) as usize;
-            let r1 = ((b[3] - min_xy_m[1]) / INDEX_CELL_M) as usize;
-            for r in r0..=r1.min(height - 1) {
-                for c in c0..=c1.min(width - 1) {
-                    cells[r * width + c].push(a);
-                }
-            }
-        }
-        AreaIndex {
-            min_xy_m,
-            width,
-            height,
-            cells,
-        }
-    }
-
-    fn candidates(&self, xy_m: [f64; 2]) -> &[usize] {
-        let fx = (xy_m[0] - self.min_xy_m[0]) / INDEX_CELL_M;
-        let fy = (xy_m[1] - self.min_xy_m[1]) / INDEX_CELL_M;
-        if fx < 0.0 || fy < 0.0 || fx >= self.width as f64 || fy >= self.height as f64 {
-            return &[];
-        }
-        &self.cells[fy as usize * self.width + fx as usize]
     }
 }
 

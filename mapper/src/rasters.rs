@@ -4,7 +4,11 @@
 //!
 //! - `bev_label`: the static labelled points no higher than `max_height_m` above the ground
 //!   vote, the majority wins and ties go by [`BEV_PRIORITY`](priormap_formats::map::raster::BEV_PRIORITY)
-//!   (a building lands on its footprint, a canopy above the sidewalk does not hide it).
+//!   (a building lands on its footprint, a canopy above the sidewalk does not hide it); an
+//!   empty cell takes the vote of its 3 × 3 neighbourhood, so sampling gaps close. Where
+//!   annotation areas are given, a cell whose centre lies in one takes the area's class (over
+//!   mapped ground, for ground classes) unless its points voted for something that is not ground (a pole, a
+//!   wall): a drawn outline is sharper than the points' vote.
 //! - `ground_height_m`: the mean height of the ground points of the cell; where the cell holds
 //!   none, the ground surface's height there; NaN off the mapped ground.
 //! - `intensity`: the mean intensity of the cell's ground points (only for clouds that carry
@@ -14,7 +18,10 @@ use priormap_formats::map::raster::{
     LabelVotes, BEV_LABEL_LAYER, GROUND_HEIGHT_LAYER, INTENSITY_LAYER,
 };
 use priormap_formats::map::{Raster, RasterData};
-use priormap_formats::PointCloud;
+use priormap_formats::taxonomy::ClassKind;
+use priormap_formats::{ClassId, PointCloud};
+
+use crate::annotation::AreaIndex;
 
 use crate::ground::GroundSegmentation;
 
@@ -37,11 +44,13 @@ impl Default for RasterConfig {
 }
 
 /// The rasters of the square `min_xy_m` .. `min_xy_m + size_m` from the points `indices` of
-/// `cloud`, whose ground is `seg` (computed over the whole cloud).
+/// `cloud`, whose ground is `seg` (computed over the whole cloud), with the annotation
+/// `areas` (none for a map not yet annotated).
 pub fn square_rasters(
     cloud: &PointCloud,
     indices: &[usize],
     seg: &GroundSegmentation,
+    areas: &AreaIndex,
     min_xy_m: [f64; 2],
     size_m: f64,
     cfg: &RasterConfig,
@@ -80,6 +89,28 @@ pub fn square_rasters(
             }
         }
     }
+    let centre = |cell: usize| {
+        [
+            min_xy_m[0] + ((cell % n) as f64 + 0.5) * cfg.resolution_m,
+            min_xy_m[1] + ((cell / n) as f64 + 0.5) * cfg.resolution_m,
+        ]
+    };
+    let mut labels = votes.winners_filled(n);
+    for (cell, label) in labels.iter_mut().enumerate() {
+        let voted = ClassId(*label).info().map_or(ClassKind::None, |c| c.kind);
+        if !matches!(voted, ClassKind::None | ClassKind::Ground) {
+            continue;
+        }
+        let xy = centre(cell);
+        if let Some(c) = areas.class_at(xy) {
+            // Ground classes need mapped ground under them; a drawn footprint (a building)
+            // holds its class even where no point was seen inside it.
+            let is_ground = c.info().is_some_and(|i| i.kind == ClassKind::Ground);
+            if !is_ground || seg.surface.height_at(xy, cfg.resolution_m).is_some() {
+                *label = c.0;
+            }
+        }
+    }
     let raster = |name: &str, data: RasterData| Raster {
         name: name.to_string(),
         width: n as u32,
@@ -95,23 +126,25 @@ pub fn square_rasters(
             if *count > 0 {
                 return (sum / *count as f64) as f32;
             }
-            let centre = [
-                min_xy_m[0] + ((cell % n) as f64 + 0.5) * cfg.resolution_m,
-                min_xy_m[1] + ((cell / n) as f64 + 0.5) * cfg.resolution_m,
-            ];
             seg.surface
-                .height_at(centre, 0.0)
+                .height_at(centre(cell), 0.0)
                 .map_or(f32::NAN, |h| h as f32)
         })
         .collect();
     let mut out = vec![
-        raster(BEV_LABEL_LAYER, RasterData::U8(votes.winners())),
+        raster(BEV_LABEL_LAYER, RasterData::U8(labels)),
         raster(GROUND_HEIGHT_LAYER, RasterData::F32(heights)),
     ];
     if cloud.intensity.is_some() {
         let mean = intensity_sum
             .iter()
-            .map(|(s, c)| if *c > 0 { (s / *c as f64) as f32 } else { f32::NAN })
+            .map(|(s, c)| {
+                if *c > 0 {
+                    (s / *c as f64) as f32
+                } else {
+                    f32::NAN
+                }
+            })
             .collect();
         out.push(raster(INTENSITY_LAYER, RasterData::F32(mean)));
     }

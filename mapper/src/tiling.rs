@@ -8,6 +8,7 @@ use priormap_formats::georef::Georef;
 use priormap_formats::map::{Map, MapWriter, Tile, TileId};
 use priormap_formats::{FormatError, PointCloud};
 
+use crate::annotation::{Area, AreaIndex};
 use crate::ground::{self, GroundConfig, GroundSegmentation};
 use crate::rasters::{square_rasters, RasterConfig};
 
@@ -23,7 +24,7 @@ pub fn write_map(
     on_tile: &mut dyn FnMut(usize, usize),
 ) -> Result<(Map, usize), FormatError> {
     let seg = ground::segment(cloud, &GroundConfig::default());
-    let tiles = tiles_with_rasters(cloud, &seg, tile_size_m, &RasterConfig::default());
+    let tiles = tiles_with_rasters(cloud, &seg, &[], tile_size_m, &RasterConfig::default());
     let mut writer = MapWriter::create(dir, name, georef, tile_size_m)?;
     for (done, tile) in tiles.iter().enumerate() {
         writer.put_tile(tile)?;
@@ -52,19 +53,21 @@ pub fn split_into_tiles(cloud: &PointCloud, tile_size_m: f64) -> Vec<Tile> {
 }
 
 /// As [`split_into_tiles`], each tile with its bird's-eye rasters over the ground `seg` of
-/// the whole cloud.
+/// the whole cloud and the annotation `areas`.
 pub fn tiles_with_rasters(
     cloud: &PointCloud,
     seg: &GroundSegmentation,
+    areas: &[Area],
     tile_size_m: f64,
     cfg: &RasterConfig,
 ) -> Vec<Tile> {
+    let index = AreaIndex::new(areas);
     tile_members(cloud, tile_size_m)
         .into_iter()
         .map(|(id, indices)| {
             let mut tile = tile_of(cloud, id, &indices, tile_size_m);
             let min_xy_m = [id.x as f64 * tile_size_m, id.y as f64 * tile_size_m];
-            tile.rasters = square_rasters(cloud, &indices, seg, min_xy_m, tile_size_m, cfg);
+            tile.rasters = square_rasters(cloud, &indices, seg, &index, min_xy_m, tile_size_m, cfg);
             tile
         })
         .collect()

@@ -88,8 +88,16 @@ pub fn write_glb(path: &Path, generator: &str, parts: &[(Part, Mode)]) -> Result
                 extras: Default::default(),
             })
         };
-        let pos_view = view(pos_offset, col_offset - pos_offset, gj::buffer::Target::ArrayBuffer);
-        let col_view = view(col_offset, idx_offset - col_offset, gj::buffer::Target::ArrayBuffer);
+        let pos_view = view(
+            pos_offset,
+            col_offset - pos_offset,
+            gj::buffer::Target::ArrayBuffer,
+        );
+        let col_view = view(
+            col_offset,
+            idx_offset - col_offset,
+            gj::buffer::Target::ArrayBuffer,
+        );
         let idx_view = (*mode != Mode::Points).then(|| {
             view(
                 idx_offset,
@@ -114,10 +122,18 @@ pub fn write_glb(path: &Path, generator: &str, parts: &[(Part, Mode)]) -> Result
             })
         };
         use gj::accessor::{ComponentType as C, Type as T};
-        let pos = accessor(pos_view, n, T::Vec3, C::F32, false, Some(json!(lo)), Some(json!(hi)));
+        let pos = accessor(
+            pos_view,
+            n,
+            T::Vec3,
+            C::F32,
+            false,
+            Some(json!(lo)),
+            Some(json!(hi)),
+        );
         let col = accessor(col_view, n, T::Vec4, C::U8, true, None, None);
-        let indices = idx_view
-            .map(|v| accessor(v, part.indices.len(), T::Scalar, C::U32, false, None, None));
+        let indices =
+            idx_view.map(|v| accessor(v, part.indices.len(), T::Scalar, C::U32, false, None, None));
         let mut attributes = BTreeMap::new();
         attributes.insert(Checked::Valid(gj::mesh::Semantic::Positions), pos);
         attributes.insert(Checked::Valid(gj::mesh::Semantic::Colors(0)), col);

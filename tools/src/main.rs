@@ -25,6 +25,10 @@ enum Command {
     Convert(cmd::convert::Args),
     /// Import point clouds into a tiled, georeferenced map (format v1).
     Import(cmd::import::Args),
+    /// Annotate a map from GeoJSON: check it, paint point labels, remake the bird's-eye rasters.
+    Annotate(cmd::annotate::Args),
+    /// Export a map's annotations (GeoJSON), bird's-eye labels (PNG) or a 3-D model (glTF).
+    Export(cmd::export::Args),
     /// Register one cloud to another (ICP, point-to-plane or GICP).
     Register(cmd::register::Args),
     /// Build a map from a hand-held LiDAR walk: odometry, loop closures, pose graph, tiles.
@@ -48,6 +52,8 @@ fn main() {
         Command::Info(a) => cmd::info::run(a),
         Command::Convert(a) => cmd::convert::run(a),
         Command::Import(a) => cmd::import::run(a),
+        Command::Annotate(a) => cmd::annotate::run(a),
+        Command::Export(a) => cmd::export::run(a),
         Command::Register(a) => cmd::register::run(a),
         Command::Build(a) => cmd::build::run(a),
         Command::Eval(a) => cmd::eval::run(a),

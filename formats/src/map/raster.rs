@@ -99,6 +99,31 @@ impl LabelVotes {
         *slot = slot.saturating_add(1);
     }
 
+    /// As [`LabelVotes::winners`] over a grid `width` cells wide, with each empty cell given
+    /// the winner of its 3 × 3 neighbourhood's votes (sampling gaps close; wider gaps stay
+    /// empty).
+    pub fn winners_filled(&self, width: usize) -> Vec<u8> {
+        let height = self.counts.len() / width.max(1);
+        let mut out = self.winners();
+        for y in 0..height {
+            for x in 0..width {
+                if out[y * width + x] != EMPTY_CLASS {
+                    continue;
+                }
+                let mut sum = [0u16; 32];
+                for ny in y.saturating_sub(1)..(y + 2).min(height) {
+                    for nx in x.saturating_sub(1)..(x + 2).min(width) {
+                        for (s, c) in sum.iter_mut().zip(&self.counts[ny * width + nx]) {
+                            *s = s.saturating_add(*c);
+                        }
+                    }
+                }
+                out[y * width + x] = winner(&sum);
+            }
+        }
+        out
+    }
+
     /// The winning class of each cell ([`EMPTY_CLASS`] where no votes).
     pub fn winners(&self) -> Vec<u8> {
         self.counts.iter().map(winner).collect()

@@ -7,9 +7,9 @@
 use nalgebra::{Point3, Vector3};
 use priormap_formats::ClassId;
 
-use priormap_formats::map::raster::winner;
 use crate::camera::Camera;
 use crate::estimate::map_from_camera;
+use priormap_formats::map::raster::winner;
 
 /// One observed cell: its centre relative to the camera's ground point (level frame, x along
 /// the viewing direction, y to its left), metres, and its class.

@@ -1,5 +1,6 @@
 //! One module per subcommand: parse, call the libraries, print.
 
+pub mod annotate;
 pub mod bench;
 pub mod bench_bev;
 pub mod bench_particles;
@@ -7,6 +8,7 @@ pub mod build;
 pub mod convert;
 pub mod demo;
 pub mod eval;
+pub mod export;
 pub mod import;
 pub mod info;
 pub mod localize_frame;

@@ -49,6 +49,10 @@ pub struct MapArgs {
     /// Seed of the sampling.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Leave the points unlabelled (geometry and intensity only, as a fresh LiDAR walk gives),
+    /// for annotation and auto-labelling.
+    #[arg(long)]
+    pub unlabelled: bool,
 }
 
 /// Arguments of `priormap simulate frame`.
@@ -154,7 +158,10 @@ fn sample_map(args: MapArgs) -> Result<()> {
     }
     let scene = Scene::load(&args.scene)?;
     let t = Instant::now();
-    let cloud = sample_mesh(&scene.mesh, args.spacing_m, args.seed);
+    let mut cloud = sample_mesh(&scene.mesh, args.spacing_m, args.seed);
+    if args.unlabelled {
+        cloud.labels = None;
+    }
     let options = ImportOptions {
         name: "simulated".into(),
         origin: Some(scene.georef.origin),
@@ -171,7 +178,12 @@ fn sample_map(args: MapArgs) -> Result<()> {
     )
     .with_context(|| format!("writing {}", args.out.display()))?;
     eprintln!(
-        "map: {points} labelled points in {} tiles, written to {} in {:.1} s",
+        "map: {points} {} points in {} tiles, written to {} in {:.1} s",
+        if args.unlabelled {
+            "unlabelled"
+        } else {
+            "labelled"
+        },
         map.manifest().tiles.len(),
         args.out.display(),
         t.elapsed().as_secs_f64()

@@ -10,14 +10,15 @@ use anyhow::{Context, Result};
 use priormap_formats::fsutil::atomic_write;
 use priormap_formats::georef::Georef;
 use priormap_formats::map::annotation::{Feature, FeatureCollection, Geometry};
+use priormap_formats::map::{Raster, RasterData};
 use priormap_formats::taxonomy::CLASSES;
 use priormap_formats::ClassId;
 use serde_json::{json, Map, Value};
 
 use super::layout::{Plan, Rect};
-use crate::glb::{write_glb, Mode, Part};
-use super::params::Layout;
 use super::mesh::TriMesh;
+use super::params::Layout;
+use crate::glb::{write_glb, Mode, Part};
 
 /// Resolution of the truth bird's-eye raster, metres per cell.
 pub const BEV_RESOLUTION_M: f64 = 0.1;
@@ -81,11 +82,28 @@ fn road_ring(plan: &Plan) -> Vec<[f64; 2]> {
     let (e, h) = (plan.params.extent_m, plan.half_road_m);
     match plan.params.layout {
         Layout::FourWay => vec![
-            [h, -e], [h, -h], [e, -h], [e, h], [h, h], [h, e],
-            [-h, e], [-h, h], [-e, h], [-e, -h], [-h, -h], [-h, -e],
+            [h, -e],
+            [h, -h],
+            [e, -h],
+            [e, h],
+            [h, h],
+            [h, e],
+            [-h, e],
+            [-h, h],
+            [-e, h],
+            [-e, -h],
+            [-h, -h],
+            [-h, -e],
         ],
         Layout::TJunction => vec![
-            [h, -e], [h, -h], [e, -h], [e, h], [-e, h], [-e, -h], [-h, -h], [-h, -e],
+            [h, -e],
+            [h, -h],
+            [e, -h],
+            [e, h],
+            [-e, h],
+            [-e, -h],
+            [-h, -h],
+            [-h, -e],
         ],
     }
 }
@@ -96,8 +114,17 @@ fn kerb_lines(plan: &Plan) -> Vec<Vec<[f64; 2]>> {
     let k = plan.half_road_m + c / 2.0;
     let corner = |sx: f64, sy: f64| vec![[sx * k, sy * e], [sx * k, sy * k], [sx * e, sy * k]];
     match plan.params.layout {
-        Layout::FourWay => vec![corner(1.0, 1.0), corner(-1.0, 1.0), corner(-1.0, -1.0), corner(1.0, -1.0)],
-        Layout::TJunction => vec![[[-e, k], [e, k]].to_vec(), corner(-1.0, -1.0), corner(1.0, -1.0)],
+        Layout::FourWay => vec![
+            corner(1.0, 1.0),
+            corner(-1.0, 1.0),
+            corner(-1.0, -1.0),
+            corner(1.0, -1.0),
+        ],
+        Layout::TJunction => vec![
+            [[-e, k], [e, k]].to_vec(),
+            corner(-1.0, -1.0),
+            corner(1.0, -1.0),
+        ],
     }
 }
 
@@ -239,8 +266,24 @@ impl BevRaster {
         }
     }
 
+    /// The raster of a map-format label layer (rows turned north first).
+    pub fn from_raster(raster: &Raster) -> Option<BevRaster> {
+        let RasterData::U8(cells) = &raster.data else {
+            return None;
+        };
+        let w = raster.width as usize;
+        let classes = cells.chunks(w.max(1)).rev().flatten().copied().collect();
+        Some(BevRaster {
+            width: raster.width,
+            height: raster.height,
+            resolution_m: raster.resolution_m,
+            origin_xy_m: raster.origin_xy_m,
+            classes,
+        })
+    }
+
     /// The JSON sidecar that says where the raster lies.
-    pub fn sidecar(&self, georef: &Georef) -> Value {
+    pub fn sidecar(&self, georef: Option<&Georef>) -> Value {
         json!({
             "kind": "bev_labels",
             "resolution_m": self.resolution_m,
@@ -249,13 +292,13 @@ impl BevRaster {
             "origin_xy_m": self.origin_xy_m,
             "row_order": "north_first",
             "frame": "enu",
-            "origin_wgs84": {"lat_deg": georef.origin.lat_deg, "lon_deg": georef.origin.lon_deg, "height_m": georef.origin.height_m},
+            "origin_wgs84": georef.map(|g| json!({"lat_deg": g.origin.lat_deg, "lon_deg": g.origin.lon_deg, "height_m": g.origin.height_m})),
             "labels": CLASSES.iter().map(|c| json!({"id": c.id.0, "name": c.name, "rgb": c.rgb})).collect::<Vec<_>>(),
         })
     }
 
     /// Writes the class-id PNG and its sidecar `<stem>.json`.
-    pub fn write(&self, png: &Path, georef: &Georef) -> Result<()> {
+    pub fn write(&self, png: &Path, georef: Option<&Georef>) -> Result<()> {
         let img = image::GrayImage::from_raw(self.width, self.height, self.classes.clone())
             .context("raster size")?;
         write_png(png, &image::DynamicImage::ImageLuma8(img))?;

@@ -357,7 +357,8 @@ impl Plan {
         let cw = &crosswalks[0];
         let w = p.guiding_strip_width_m;
         let x_c = cw.band.center()[0];
-        let y_line = hw + s * 0.6;
+        // 2 cm off the 5 cm grid, so the strip's edges never sit on a raster cell's centre.
+        let y_line = hw + s * 0.6 + 0.02;
         let guiding = vec![
             Rect::new(
                 [x_c - w / 2.0, hw + ramp],

@@ -1,5 +1,5 @@
 //! A perfect labelled map of a scene: the truth mesh sampled evenly, each point taking its
-//! triangle's class. Localizer tests and benchmarks match against it, so their errors are the
+//! triangle's class and its material's reflectivity as intensity. Localizer tests and benchmarks match against it, so their errors are the
 //! localizer's alone, not the mapper's.
 
 use priormap_formats::cloud::Labels;
@@ -10,11 +10,13 @@ use rand_chacha::ChaCha8Rng;
 use super::mesh::TriMesh;
 
 /// Samples `mesh` with about one point per `spacing_m`² of surface (uniform within each
-/// triangle, seeded), labelled in the priormap taxonomy.
+/// triangle, seeded), labelled in the priormap taxonomy, with the surface's reflectivity
+/// (0..1) as intensity.
 pub fn sample_mesh(mesh: &TriMesh, spacing_m: f64, seed: u64) -> PointCloud {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut points: Vec<[f64; 3]> = Vec::new();
     let mut ids: Vec<u32> = Vec::new();
+    let mut intensity: Vec<f32> = Vec::new();
     let per_m2 = 1.0 / (spacing_m * spacing_m);
     for t in 0..mesh.len() {
         let [a, b, c] = mesh.corners(t).map(|v| v.map(f64::from));
@@ -36,9 +38,11 @@ pub fn sample_mesh(mesh: &TriMesh, spacing_m: f64, seed: u64) -> PointCloud {
             }
             points.push(std::array::from_fn(|k| a[k] + u * ab[k] + v * ac[k]));
             ids.push(mesh.class[t].0 as u32);
+            intensity.push(mesh.material[t].reflectivity());
         }
     }
     let mut cloud = PointCloud::from_points([0.0; 3], points);
+    cloud.intensity = Some(intensity);
     cloud.labels = Some(Labels {
         scheme: LabelScheme::Priormap,
         ids,

@@ -72,7 +72,7 @@ impl Scene {
             std::io::Write::write_all(w, fc.to_json().as_bytes())
         })?;
         let raster = BevRaster::from_plan(&self.plan);
-        raster.write(&p("truth_labels.png"), &self.georef)?;
+        raster.write(&p("truth_labels.png"), Some(&self.georef))?;
         let picture = exports::bev_picture(&raster, "simulated scene");
         exports::write_png(&p("bev.png"), &image::DynamicImage::ImageRgb8(picture))?;
         Ok([

@@ -195,3 +195,52 @@ fn the_same_seed_gives_byte_identical_files() {
         assert!(a == b, "{name} differs between two runs with the same seed");
     }
 }
+
+/// Painting the scene's unlabelled sampled points from its GeoJSON truth gives nearly every
+/// ground point its true class (the truth mesh's), and the ground segmentation finds the
+/// ground without labels.
+#[test]
+fn painted_points_take_their_true_ground_class() {
+    use priormap_formats::taxonomy::ClassKind;
+    use priormap_mapper::annotation::from_geojson;
+    use priormap_mapper::ground::{segment, GroundConfig};
+    use priormap_mapper::paint::{paint, PaintConfig};
+
+    let scene = Scene::new(SceneParams::preset("plain").unwrap());
+    let truth_cloud = super::map_points::sample_mesh(&scene.mesh, 0.1, 3);
+    let truth = truth_cloud.classes().unwrap();
+    let mut cloud = truth_cloud.clone();
+    cloud.labels = None;
+    let fc = super::exports::annotations(&scene.plan, &scene.georef);
+    let areas = from_geojson(&fc, &scene.georef, None).unwrap().areas;
+    let seg = segment(&cloud, &GroundConfig::default());
+    paint(&mut cloud, &seg.surface, &areas, &PaintConfig::default());
+    let painted = cloud.classes().unwrap();
+    let is_ground_class = |c: ClassId| c.info().is_some_and(|i| i.kind == ClassKind::Ground);
+    let (mut right, mut total, mut seg_right) = (0usize, 0usize, 0usize);
+    for (i, t) in truth.iter().enumerate() {
+        // Curb faces are vertical: whether a face point counts as ground is moot.
+        if is_ground_class(*t) && *t != ClassId::CURB {
+            total += 1;
+            right += usize::from(painted[i] == *t);
+            seg_right += usize::from(seg.is_ground[i]);
+        }
+    }
+    let share = right as f64 / total as f64;
+    let seg_share = seg_right as f64 / total as f64;
+    println!("{right} of {total} ground points painted their true class ({share:.4}); {seg_share:.4} found as ground");
+    assert!(share > 0.99, "{share}");
+    assert!(seg_share > 0.99, "{seg_share}");
+    // Points of objects and buildings above the ground band stay off the ground.
+    let (mut raised, mut raised_ground) = (0usize, 0usize);
+    for (i, t) in truth.iter().enumerate() {
+        let p = cloud.point(i);
+        let g = seg.surface.height_at([p[0], p[1]], 1.0);
+        if !is_ground_class(*t) && g.is_some_and(|g| p[2] - g > 0.3) {
+            raised += 1;
+            raised_ground += usize::from(seg.is_ground[i]);
+        }
+    }
+    println!("{raised_ground} of {raised} raised points called ground");
+    assert!((raised_ground as f64) < 0.01 * raised as f64);
+}

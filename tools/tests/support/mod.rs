@@ -45,3 +45,47 @@ pub fn python_with(venv_name: &str, import: &str, packages: &[&str]) -> Option<P
         }
     }
 }
+
+/// Runs the `priormap` binary with `args`, failing the test (with its stderr) unless it
+/// succeeds.
+pub fn priormap(args: &[&str]) -> std::process::Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_priormap"))
+        .args(args)
+        .output()
+        .expect("run priormap");
+    assert!(
+        out.status.success(),
+        "priormap {args:?}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// A Node.js package installed with npm under the test target folder; `None` (with the reason
+/// printed) where node, npm or the registry is not available. Returns the folder to run node in.
+pub fn node_with(folder: &str, package: &str) -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(folder);
+    if dir.join("node_modules").join(package).is_dir() {
+        return Some(dir);
+    }
+    std::fs::create_dir_all(&dir).ok()?;
+    let npm = Command::new("npm")
+        .args(["install", "--silent", "--no-audit", "--no-fund", "--prefix"])
+        .arg(&dir)
+        .arg(package)
+        .output();
+    match npm {
+        Ok(o) if o.status.success() && dir.join("node_modules").join(package).is_dir() => Some(dir),
+        Ok(o) => {
+            println!(
+                "skipped: npm could not install {package}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+            None
+        }
+        Err(e) => {
+            println!("skipped: npm is not available here: {e}");
+            None
+        }
+    }
+}
