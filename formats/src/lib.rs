@@ -1,5 +1,6 @@
 //! priormap's shared data types and every file format.
 //!
+//! - [`camera`]: the pinhole + plumb-bob camera model (ROS CameraInfo).
 //! - [`cloud`]: the point cloud type ([`PointCloud`]), exact at UTM scale.
 //! - [`taxonomy`]: the label table of pedestrian maps and mappings from other schemes.
 //! - [`georef`]: WGS84 ↔ local ENU.
@@ -8,6 +9,7 @@
 //! - [`map`]: map format v1 (manifest, tiles, rasters, annotations).
 //! - [`fsutil`]: atomic writes.
 
+pub mod camera;
 pub mod cloud;
 pub mod crs;
 pub mod error;

@@ -6,6 +6,7 @@ use priormap_formats::map::{FeatureCollection, Map, MapWriter};
 use priormap_formats::{ClassId, FormatError};
 
 use crate::annotation::{self, AnnotationErrors};
+use crate::autolabel::{autolabel, proposals, AutoLabelConfig, AutoLabels};
 use crate::ground::{self, GroundConfig};
 use crate::paint::{paint, PaintConfig, PaintReport};
 use crate::rasters::RasterConfig;
@@ -93,6 +94,66 @@ pub fn annotate_map(
             areas: annotations.areas.len(),
             destinations: annotations.destinations.len(),
             paint: report,
+            tiles: tiles.len(),
+        },
+    ))
+}
+
+/// What [`autolabel_map`] did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AutoLabelSummary {
+    /// The findings.
+    pub found: AutoLabels,
+    /// The proposed annotations (`source=auto`), WGS84.
+    pub proposals: FeatureCollection,
+    /// Tiles written.
+    pub tiles: usize,
+}
+
+/// Auto-labels `map` (see [`crate::autolabel`]): its unlabelled ground points take the classes
+/// found, its rasters are made again, and its annotation layer keeps what people drew and
+/// takes the new proposals in place of any older ones (`source=auto`). One new generation.
+pub fn autolabel_map(
+    map: &Map,
+    cfg: &AnnotateConfig,
+    auto: &AutoLabelConfig,
+    on_tile: &mut dyn FnMut(usize, usize),
+) -> Result<(Map, AutoLabelSummary), AnnotateError> {
+    let georef = map
+        .manifest()
+        .georef
+        .ok_or_else(|| AnnotateError::NotGeoreferenced(map.dir().display().to_string()))?;
+    let bounds = map.manifest().bounds();
+    let mut cloud = map.points_in(&bounds)?;
+    let seg = ground::segment(&cloud, &cfg.ground);
+    let found = autolabel(&mut cloud, &seg, auto);
+    let proposals = proposals(&found, &georef);
+    let mut layer = map.annotations()?;
+    layer
+        .features
+        .retain(|f| f.properties.get("source").and_then(|s| s.as_str()) != Some("auto"));
+    // Drawn outlines sharpen the rasters; the proposals are in the points' labels already.
+    let areas = annotation::from_geojson(&layer, &georef, None)?.areas;
+    layer.features.extend(proposals.features.iter().cloned());
+    let tiles = tiles_with_rasters(
+        &cloud,
+        &seg,
+        &areas,
+        map.manifest().tile_size_m,
+        &cfg.rasters,
+    );
+    let mut writer = MapWriter::update(map)?;
+    for (done, tile) in tiles.iter().enumerate() {
+        writer.put_tile(tile)?;
+        on_tile(done + 1, tiles.len());
+    }
+    writer.set_annotations(&annotation::right_hand_rule(&layer))?;
+    let new_map = writer.commit()?;
+    Ok((
+        new_map,
+        AutoLabelSummary {
+            found,
+            proposals,
             tiles: tiles.len(),
         },
     ))

@@ -457,7 +457,8 @@ fn inside_ring(ring: &[[f64; 2]], p: [f64; 2]) -> bool {
     inside
 }
 
-fn segment_distance(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> f64 {
+/// Distance from `p` to the segment `a`–`b`, metres.
+pub(crate) fn segment_distance(a: [f64; 2], b: [f64; 2], p: [f64; 2]) -> f64 {
     let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
     let len2 = dx * dx + dy * dy;
     let t = if len2 > 0.0 {

@@ -2,6 +2,7 @@
 //!
 //! - [`annotate`]: a map annotated: annotations checked, labels painted, rasters, new generation.
 //! - [`annotation`]: the GeoJSON annotation layer read into the map frame and checked.
+//! - [`autolabel`]: road, sidewalk, curbs and crosswalks found with no annotation given.
 //! - [`build`]: a map from a LiDAR walk: odometry, loop closures, pose graph, merge, tiles.
 //! - [`colorize`]: stereo-to-LiDAR co-registration and colourization of the map.
 //! - [`preprocess`]: voxel downsampling, outlier removal, normals, crops, dynamic classes.
@@ -12,12 +13,14 @@
 //! - [`ground`]: ground segmentation (no labels needed) and the ground surface's height.
 //! - [`paint`]: point labels painted from annotation areas (priority for overlaps).
 //! - [`rasters`]: a tile's bird's-eye rasters (labels, ground height, intensity).
+//! - [`transfer`]: point labels voted from segmented camera images with known poses.
 //! - [`tiling`]: splitting a cloud in the map frame into the tiles of map format v1.
 //! - [`georeference`]: clouds that carry a CRS into a map's ENU frame.
 //! - [`import`]: clouds (any label scheme, any georeference) into a tiled map.
 
 pub mod annotate;
 pub mod annotation;
+pub mod autolabel;
 pub mod build;
 pub mod colorize;
 mod geometry;
@@ -32,3 +35,4 @@ pub mod preprocess;
 pub mod rasters;
 pub mod registration;
 pub mod tiling;
+pub mod transfer;

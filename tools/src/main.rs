@@ -27,6 +27,8 @@ enum Command {
     Import(cmd::import::Args),
     /// Annotate a map from GeoJSON: check it, paint point labels, remake the bird's-eye rasters.
     Annotate(cmd::annotate::Args),
+    /// Find road, sidewalk, curbs and crosswalks with no annotation: labels and proposals.
+    Autolabel(cmd::autolabel::Args),
     /// Export a map's annotations (GeoJSON), bird's-eye labels (PNG) or a 3-D model (glTF).
     Export(cmd::export::Args),
     /// Register one cloud to another (ICP, point-to-plane or GICP).
@@ -53,6 +55,7 @@ fn main() {
         Command::Convert(a) => cmd::convert::run(a),
         Command::Import(a) => cmd::import::run(a),
         Command::Annotate(a) => cmd::annotate::run(a),
+        Command::Autolabel(a) => cmd::autolabel::run(a),
         Command::Export(a) => cmd::export::run(a),
         Command::Register(a) => cmd::register::run(a),
         Command::Build(a) => cmd::build::run(a),

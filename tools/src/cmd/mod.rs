@@ -1,6 +1,7 @@
 //! One module per subcommand: parse, call the libraries, print.
 
 pub mod annotate;
+pub mod autolabel;
 pub mod bench;
 pub mod bench_bev;
 pub mod bench_particles;

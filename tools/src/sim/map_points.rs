@@ -9,11 +9,16 @@ use rand_chacha::ChaCha8Rng;
 
 use super::mesh::TriMesh;
 
+/// Standard deviation of the simulated intensity about the surface's reflectivity.
+pub const INTENSITY_NOISE: f64 = 0.05;
+
 /// Samples `mesh` with about one point per `spacing_m`² of surface (uniform within each
 /// triangle, seeded), labelled in the priormap taxonomy, with the surface's reflectivity
-/// (0..1) as intensity.
+/// (0..1, noise of [`INTENSITY_NOISE`]) as intensity.
 pub fn sample_mesh(mesh: &TriMesh, spacing_m: f64, seed: u64) -> PointCloud {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    // A stream of its own, so the positions stay those of the seed.
+    let mut noise = ChaCha8Rng::seed_from_u64(seed ^ 0x1a7e_5175);
     let mut points: Vec<[f64; 3]> = Vec::new();
     let mut ids: Vec<u32> = Vec::new();
     let mut intensity: Vec<f32> = Vec::new();
@@ -38,7 +43,9 @@ pub fn sample_mesh(mesh: &TriMesh, spacing_m: f64, seed: u64) -> PointCloud {
             }
             points.push(std::array::from_fn(|k| a[k] + u * ab[k] + v * ac[k]));
             ids.push(mesh.class[t].0 as u32);
-            intensity.push(mesh.material[t].reflectivity());
+            let noisy =
+                mesh.material[t].reflectivity() as f64 + INTENSITY_NOISE * super::gauss(&mut noise);
+            intensity.push(noisy.clamp(0.0, 1.0) as f32);
         }
     }
     let mut cloud = PointCloud::from_points([0.0; 3], points);

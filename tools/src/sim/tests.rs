@@ -244,3 +244,43 @@ fn painted_points_take_their_true_ground_class() {
     println!("{raised_ground} of {raised} raised points called ground");
     assert!((raised_ground as f64) < 0.01 * raised as f64);
 }
+
+/// Label transfer from 100 frames along the walk with 10% segmentation mistakes (and people
+/// and cars in view): nearly every map point the camera saw takes its true class.
+#[test]
+fn labels_transferred_from_segmented_frames_are_true() {
+    use priormap_mapper::transfer::{LabelTransfer, TransferConfig};
+
+    use super::queries::{queries, QueryConfig};
+
+    let scene = Scene::new(SceneParams::preset("plain").unwrap());
+    let truth_cloud = super::map_points::sample_mesh(&scene.mesh, 0.1, 5);
+    let truth = truth_cloud.classes().unwrap();
+    let mut cloud = truth_cloud.clone();
+    cloud.labels = None;
+    let frames = queries(&scene, 100, &QueryConfig::default());
+    let cfg = TransferConfig {
+        point_spacing_m: 0.1,
+        ..Default::default()
+    };
+    let mut transfer = LabelTransfer::new(cloud.len(), cfg);
+    for f in &frames {
+        transfer.add_frame(&cloud, &f.camera, &f.map_from_camera, &f.labels);
+    }
+    let winners = transfer.winners();
+    let (mut seen, mut right) = (0usize, 0usize);
+    for (w, t) in winners.iter().zip(&truth) {
+        if let Some(w) = w {
+            seen += 1;
+            right += usize::from(w == t);
+        }
+    }
+    let share = right as f64 / seen as f64;
+    println!(
+        "{seen} of {} points seen; {right} took their true class ({share:.4})",
+        truth.len()
+    );
+    assert!(seen > truth.len() / 10, "too few points seen: {seen}");
+    assert!(share >= 0.95, "{share}");
+    assert_eq!(transfer.apply(&mut cloud), seen);
+}
