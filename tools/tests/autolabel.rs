@@ -1,6 +1,7 @@
 //! `priormap autolabel`, end to end on simulated scenes with no annotation given: every
 //! crosswalk found (IoU ≥ 0.8 against the truth) and none invented, curb lines within 10 cm
-//! (median) of the true kerb faces, road and sidewalk points told apart, on two presets.
+//! (median) of the true kerb faces, a tactile plate at every crosswalk end, road and sidewalk
+//! points told apart, on two presets.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 mod support;
@@ -172,6 +173,26 @@ fn crosswalks_curbs_road_and_sidewalk_are_found_on_two_presets() {
         }
         assert_eq!(auto_cw.len(), true_cw.len(), "{preset}");
 
+        // Tactile plates: one at each crosswalk end, each on a true plate.
+        let true_plates = shapes(&truth, &georef, "tactile_warning", false);
+        let auto_plates = shapes(&found, &georef, "tactile_warning", true);
+        for (k, a) in auto_plates.iter().enumerate() {
+            let n = (a.len() - 1) as f64;
+            let c = a[..a.len() - 1]
+                .iter()
+                .fold([0.0, 0.0], |s, p| [s[0] + p[0] / n, s[1] + p[1] / n]);
+            assert!(
+                true_plates.iter().any(|t| inside(t, c)),
+                "{preset}: plate {k} at {c:?} lies on no true plate"
+            );
+        }
+        println!(
+            "{preset}: {} plates found, {} true",
+            auto_plates.len(),
+            true_plates.len()
+        );
+        assert_eq!(auto_plates.len(), true_plates.len(), "{preset}");
+
         // Curbs: the true faces are the road outline's edges inside the scene.
         let e = 40.0f64.max(
             shapes(&truth, &georef, "road", false)[0]
@@ -210,7 +231,7 @@ fn crosswalks_curbs_road_and_sidewalk_are_found_on_two_presets() {
             .count() as f64
             / face_samples.len() as f64;
         println!(
-            "{preset}: {} curb lines, {} m; median distance to the true face {:.3} m, {:.1}% within 20 cm; {:.1}% of the faces covered",
+            "{preset}: {} curb lines, {:.1} m; median distance to the true face {:.3} m, {:.1}% within 20 cm; {:.1}% of the faces covered",
             auto_curbs.len(),
             along.len() as f64 * 0.05,
             med,
@@ -251,5 +272,7 @@ fn crosswalks_curbs_road_and_sidewalk_are_found_on_two_presets() {
             );
             assert!(share >= 0.9, "{preset}: {name} {share:.3}");
         }
+        // A person can take the proposals as they are: they pass annotate's checks.
+        priormap(&["annotate", &d("map"), "--geojson", &d("auto.geojson")]);
     }
 }

@@ -12,9 +12,12 @@
 //!    sidewalk too.
 //! 4. Crosswalks: bright road cells (Otsu) on flat ground, bar-shaped blobs, rows of parallel
 //!    bars.
+//! 5. Tactile plates: beyond each crosswalk end, off the flat road, the largest patch whose
+//!    intensity stands out from that pavement's median.
 
 pub mod crosswalks;
 pub mod curbs;
+pub mod plates;
 pub mod surface;
 
 use priormap_formats::cloud::Labels;
@@ -78,11 +81,14 @@ pub struct AutoLabels {
     pub curb_lines_m: Vec<Vec<[f64; 2]>>,
     /// Crosswalks.
     pub crosswalks: Vec<FoundCrosswalk>,
-    /// Ground points labelled, per class (road, sidewalk, curb, crosswalk).
+    /// Tactile warning plates at the crosswalks' ends.
+    pub plates: Vec<plates::FoundPlate>,
+    /// Ground points labelled, per class (road, sidewalk, curb, crosswalk, tactile_warning).
     pub labelled: Vec<(ClassId, usize)>,
 }
 
-/// Labels the unlabelled ground points of `cloud` (road, sidewalk, curb, crosswalk) and returns
+/// Labels the unlabelled ground points of `cloud` (road, sidewalk, curb, crosswalk, tactile
+/// plate) and returns
 /// what was found. Points that carry a label keep it.
 pub fn autolabel(
     cloud: &mut PointCloud,
@@ -151,29 +157,42 @@ pub fn autolabel(
         }
         _ => Vec::new(),
     };
+    // 5. Plates: the pavement beyond each crosswalk end that stands out in intensity.
+    let slope = g.slope(2);
+    let flat_road: Vec<bool> = (0..n)
+        .map(|c| road[c] && slope[c] <= cfg.max_paint_slope as f32)
+        .collect();
+    let plates = plates::plates(&g, &crosswalks, &flat_road);
 
     // Point labels from the cells, for unlabelled ground points.
+    let area = |class, ring: &Vec<[f64; 2]>| crate::annotation::Area {
+        id: String::new(),
+        class,
+        shape: crate::annotation::Shape::Polygon {
+            outer_m: ring.clone(),
+            holes_m: Vec::new(),
+        },
+    };
     let areas: Vec<crate::annotation::Area> = crosswalks
         .iter()
-        .map(|c| crate::annotation::Area {
-            id: String::new(),
-            class: ClassId::CROSSWALK,
-            shape: crate::annotation::Shape::Polygon {
-                outer_m: c.ring_m.clone(),
-                holes_m: Vec::new(),
-            },
-        })
+        .map(|c| area(ClassId::CROSSWALK, &c.ring_m))
+        .chain(
+            plates
+                .iter()
+                .map(|p| area(ClassId::TACTILE_WARNING, &p.ring_m)),
+        )
         .collect();
     let index = crate::annotation::AreaIndex::new(&areas);
     let mut classes = cloud
         .classes()
         .unwrap_or_else(|| vec![ClassId::UNLABELED; cloud.len()]);
-    let mut counts = [0usize; 4];
-    const OUT: [ClassId; 4] = [
+    let mut counts = [0usize; 5];
+    const OUT: [ClassId; 5] = [
         ClassId::ROAD,
         ClassId::SIDEWALK,
         ClassId::CURB,
         ClassId::CROSSWALK,
+        ClassId::TACTILE_WARNING,
     ];
     for (i, class) in classes.iter_mut().enumerate() {
         if !seg.is_ground[i] || *class != ClassId::UNLABELED {
@@ -183,16 +202,13 @@ pub fn autolabel(
         let Some(c) = g.cell_of([p[0], p[1]]) else {
             continue;
         };
-        let k = if road[c] && index.class_at([p[0], p[1]]).is_some() {
-            3
-        } else if curb[c] {
-            2
-        } else if road[c] {
-            0
-        } else if g.height_m[c].is_nan() {
-            continue;
-        } else {
-            1
+        let k = match index.class_at([p[0], p[1]]) {
+            Some(ClassId::TACTILE_WARNING) => 4,
+            Some(_) if road[c] => 3,
+            _ if curb[c] => 2,
+            _ if road[c] => 0,
+            _ if g.height_m[c].is_nan() => continue,
+            _ => 1,
         };
         *class = OUT[k];
         counts[k] += 1;
@@ -204,12 +220,13 @@ pub fn autolabel(
     AutoLabels {
         curb_lines_m,
         crosswalks,
+        plates,
         labelled: OUT.iter().copied().zip(counts).collect(),
     }
 }
 
 /// The findings as proposed annotations (`source=auto`) in WGS84: crosswalk polygons with
-/// their bearing and stripe count, curb face lines.
+/// their bearing and stripe count, tactile plates naming their crosswalk, curb face lines.
 pub fn proposals(found: &AutoLabels, georef: &Georef) -> FeatureCollection {
     let pos = |p: &[f64; 2]| {
         let w = georef.to_wgs84([p[0], p[1], 0.0]);
@@ -232,6 +249,14 @@ pub fn proposals(found: &AutoLabels, georef: &Georef) -> FeatureCollection {
             Geometry::Polygon(vec![c.ring_m.iter().map(pos).collect()]),
             serde_json::json!({"class": "crosswalk", "footway": "crossing",
                 "bearing_deg": (c.bearing_deg * 10.0).round() / 10.0, "stripes": c.stripes}),
+        ));
+    }
+    for (k, p) in found.plates.iter().enumerate() {
+        features.push(feature(
+            format!("auto_plate_{k}"),
+            Geometry::Polygon(vec![p.ring_m.iter().map(pos).collect()]),
+            serde_json::json!({"class": "tactile_warning", "tactile_paving": "yes",
+                "crosswalk": format!("auto_crosswalk_{}", p.crosswalk), "role": p.role}),
         ));
     }
     for (k, line) in found.curb_lines_m.iter().enumerate() {
