@@ -29,6 +29,8 @@ enum Command {
     Annotate(cmd::annotate::Args),
     /// Find road, sidewalk, curbs and crosswalks with no annotation: labels and proposals.
     Autolabel(cmd::autolabel::Args),
+    /// Label a map's points from segmented camera images with known poses (depth-tested votes).
+    TransferLabels(cmd::transfer_labels::Args),
     /// Export a map's annotations (GeoJSON), bird's-eye labels (PNG) or a 3-D model (glTF).
     Export(cmd::export::Args),
     /// Register one cloud to another (ICP, point-to-plane or GICP).
@@ -56,6 +58,7 @@ fn main() {
         Command::Import(a) => cmd::import::run(a),
         Command::Annotate(a) => cmd::annotate::run(a),
         Command::Autolabel(a) => cmd::autolabel::run(a),
+        Command::TransferLabels(a) => cmd::transfer_labels::run(a),
         Command::Export(a) => cmd::export::run(a),
         Command::Register(a) => cmd::register::run(a),
         Command::Build(a) => cmd::build::run(a),

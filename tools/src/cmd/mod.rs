@@ -15,6 +15,7 @@ pub mod info;
 pub mod localize_frame;
 pub mod register;
 pub mod simulate;
+pub mod transfer_labels;
 
 use priormap_formats::LabelScheme;
 

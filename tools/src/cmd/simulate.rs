@@ -8,6 +8,7 @@ use anyhow::{bail, Context, Result};
 use std::io::Write;
 
 use priormap_formats::fsutil::atomic_write;
+use priormap_formats::trajectory::{write_tum, StampedPose};
 use priormap_localizer::estimate::yaw_pitch_roll;
 use priormap_mapper::import::{import_clouds, ImportOptions};
 
@@ -15,7 +16,7 @@ use crate::sim::exports::write_png;
 use crate::sim::lidar::{record_walk, LidarConfig};
 use crate::sim::map_points::sample_mesh;
 use crate::sim::params::{SceneParams, PRESETS};
-use crate::sim::queries::{query_at_time, QueryConfig};
+use crate::sim::queries::{queries, query_at_time, QueryConfig};
 use crate::sim::scene::Scene;
 use crate::sim::session::{record_session, SessionConfig};
 
@@ -32,6 +33,28 @@ pub enum Command {
     Map(MapArgs),
     /// Write one wearable frame: segmentation and depth PNGs, camera_info YAML, truth JSON.
     Frame(FrameArgs),
+    /// Write frames along the walk: segmentation PNGs, their true poses (TUM), camera_info.
+    Frames(FramesArgs),
+}
+
+/// Arguments of `priormap simulate frames`.
+#[derive(clap::Args)]
+pub struct FramesArgs {
+    /// A scene folder written by `priormap simulate scene`.
+    #[arg(long)]
+    pub scene: PathBuf,
+    /// The folder to write (`seg/000000.png`…, `poses.tum`, `camera_info.yaml`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// How many frames, evenly spread along the walk.
+    #[arg(long, default_value_t = 100)]
+    pub count: usize,
+    /// Share of pixels the simulated segmentation network gets wrong.
+    #[arg(long, default_value_t = 0.1)]
+    pub seg_error_rate: f64,
+    /// Seed of every random choice.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 /// Arguments of `priormap simulate map`.
@@ -149,6 +172,7 @@ pub fn run(command: Command) -> Result<()> {
         Command::Session(a) => session(a),
         Command::Map(a) => sample_map(a),
         Command::Frame(a) => frame(a),
+        Command::Frames(a) => frames(a),
     }
 }
 
@@ -187,6 +211,44 @@ fn sample_map(args: MapArgs) -> Result<()> {
         map.manifest().tiles.len(),
         args.out.display(),
         t.elapsed().as_secs_f64()
+    );
+    Ok(())
+}
+
+fn frames(args: FramesArgs) -> Result<()> {
+    let scene = Scene::load(&args.scene)?;
+    let cfg = QueryConfig {
+        seg_error_rate: args.seg_error_rate,
+        seed: args.seed,
+        ..QueryConfig::default()
+    };
+    let seg_dir = args.out.join("seg");
+    std::fs::create_dir_all(&seg_dir).with_context(|| format!("creating {}", seg_dir.display()))?;
+    let frames = queries(&scene, args.count, &cfg);
+    let mut poses = Vec::with_capacity(frames.len());
+    for (k, q) in frames.iter().enumerate() {
+        let img = image::GrayImage::from_raw(q.camera.width, q.camera.height, q.labels.clone())
+            .context("segmentation size")?;
+        write_png(
+            &seg_dir.join(format!("{k:06}.png")),
+            &image::DynamicImage::ImageLuma8(img),
+        )?;
+        poses.push(StampedPose {
+            stamp_ns: (q.t_s * 1e9).round() as i64,
+            map_from_body: q.map_from_camera,
+        });
+    }
+    write_tum(&args.out.join("poses.tum"), &poses)?;
+    if let Some(q) = frames.first() {
+        let yaml = priormap_formats::io::camera_info::to_yaml(&q.camera.to_camera_info(), "color");
+        atomic_write(&args.out.join("camera_info.yaml"), |f| {
+            f.write_all(yaml.as_bytes())
+        })?;
+    }
+    eprintln!(
+        "{} frames written to {} (seg/*.png, poses.tum: map_from_camera, optical frame)",
+        frames.len(),
+        args.out.display()
     );
     Ok(())
 }
