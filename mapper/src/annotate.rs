@@ -2,7 +2,7 @@
 //! its areas, every tile's bird's-eye rasters made again, all as one new map generation (the
 //! old map stays valid until the new manifest is in place).
 
-use priormap_formats::map::{FeatureCollection, Map, MapWriter};
+use priormap_formats::map::{FeatureCollection, Map, MapWriter, Tile};
 use priormap_formats::{ClassId, FormatError};
 
 use crate::annotation::{self, AnnotationErrors};
@@ -79,13 +79,7 @@ pub fn annotate_map(
         map.manifest().tile_size_m,
         &cfg.rasters,
     );
-    let mut writer = MapWriter::update(map)?;
-    for (done, tile) in tiles.iter().enumerate() {
-        writer.put_tile(tile)?;
-        on_tile(done + 1, tiles.len());
-    }
-    writer.set_annotations(&annotation::right_hand_rule(fc))?;
-    let new_map = writer.commit()?;
+    let new_map = write_generation(map, &tiles, fc, on_tile)?;
     Ok((
         new_map,
         AnnotateSummary {
@@ -142,13 +136,7 @@ pub fn autolabel_map(
         map.manifest().tile_size_m,
         &cfg.rasters,
     );
-    let mut writer = MapWriter::update(map)?;
-    for (done, tile) in tiles.iter().enumerate() {
-        writer.put_tile(tile)?;
-        on_tile(done + 1, tiles.len());
-    }
-    writer.set_annotations(&annotation::right_hand_rule(&layer))?;
-    let new_map = writer.commit()?;
+    let new_map = write_generation(map, &tiles, &layer, on_tile)?;
     Ok((
         new_map,
         AutoLabelSummary {
@@ -157,6 +145,22 @@ pub fn autolabel_map(
             tiles: tiles.len(),
         },
     ))
+}
+
+/// Writes `tiles` and `layer` (outer rings counter-clockwise) as the next generation of `map`.
+fn write_generation(
+    map: &Map,
+    tiles: &[Tile],
+    layer: &FeatureCollection,
+    on_tile: &mut dyn FnMut(usize, usize),
+) -> Result<Map, FormatError> {
+    let mut writer = MapWriter::update(map)?;
+    for (done, tile) in tiles.iter().enumerate() {
+        writer.put_tile(tile)?;
+        on_tile(done + 1, tiles.len());
+    }
+    writer.set_annotations(&annotation::right_hand_rule(layer))?;
+    writer.commit()
 }
 
 /// The painted point counts as `name: count` pairs, for reports.

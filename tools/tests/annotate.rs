@@ -9,7 +9,7 @@ mod support;
 use std::path::Path;
 use std::process::Command;
 
-use support::{node_with, priormap};
+use support::{node_with, priormap, simulate};
 
 /// Class ids of the taxonomy the test checks (see `priormap_formats::taxonomy`).
 const CHECKED: [(u8, &str); 5] = [
@@ -29,23 +29,7 @@ fn painted_maps_match_the_truth_raster_on_two_presets() {
     for preset in ["plain", "t-junction"] {
         let dir = tempfile::tempdir().unwrap();
         let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-        priormap(&[
-            "simulate",
-            "scene",
-            "--preset",
-            preset,
-            "--out",
-            &d("scene"),
-        ]);
-        priormap(&[
-            "simulate",
-            "map",
-            "--scene",
-            &d("scene"),
-            "--out",
-            &d("map"),
-            "--unlabelled",
-        ]);
+        simulate(dir.path(), preset, &[("map", &["--unlabelled"])]);
         let geojson = Path::new(&d("scene")).join("annotations.geojson");
         priormap(&[
             "annotate",
@@ -148,18 +132,11 @@ fn check_rfc7946(fc: &serde_json::Value) {
 fn geojson_round_trips_gltf_validates_and_a_failed_annotation_changes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    priormap(&["simulate", "scene", "--out", &d("scene")]);
-    priormap(&[
-        "simulate",
-        "map",
-        "--scene",
-        &d("scene"),
-        "--out",
-        &d("map"),
-        "--unlabelled",
-        "--spacing-m",
-        "0.15",
-    ]);
+    simulate(
+        dir.path(),
+        "plain",
+        &[("map", &["--unlabelled", "--spacing-m", "0.15"])],
+    );
     // Draw the truth with clockwise outer rings, as some editors do: priormap reads either
     // winding and writes counter-clockwise.
     let text = std::fs::read_to_string(Path::new(&d("scene")).join("annotations.geojson")).unwrap();

@@ -12,7 +12,7 @@ use priormap_formats::georef::{Georef, Wgs84};
 use priormap_formats::map::annotation::Geometry;
 use priormap_formats::map::{FeatureCollection, Map};
 use priormap_formats::ClassId;
-use support::priormap;
+use support::{priormap, simulate};
 
 fn collection(path: &Path) -> FeatureCollection {
     FeatureCollection::from_json(&std::fs::read_to_string(path).unwrap()).unwrap()
@@ -114,32 +114,11 @@ fn crosswalks_curbs_road_and_sidewalk_are_found_on_two_presets() {
     for preset in ["plain", "t-junction"] {
         let dir = tempfile::tempdir().unwrap();
         let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-        priormap(&[
-            "simulate",
-            "scene",
-            "--preset",
+        simulate(
+            dir.path(),
             preset,
-            "--out",
-            &d("scene"),
-        ]);
-        let scene = d("scene");
-        priormap(&[
-            "simulate",
-            "map",
-            "--scene",
-            &scene,
-            "--out",
-            &d("map"),
-            "--unlabelled",
-        ]);
-        priormap(&[
-            "simulate",
-            "map",
-            "--scene",
-            &scene,
-            "--out",
-            &d("truth_map"),
-        ]);
+            &[("map", &["--unlabelled"]), ("truth_map", &[])],
+        );
         priormap(&["autolabel", &d("map"), "--proposals", &d("auto.geojson")]);
         let map = Map::open(Path::new(&d("map"))).unwrap();
         let georef = map.manifest().georef.unwrap();

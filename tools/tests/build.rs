@@ -2,8 +2,9 @@
 //! against the true poses (ATE after SE(3) alignment) and the map against the true mesh.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
+mod support;
+
 use std::collections::HashMap;
-use std::process::Command;
 
 use nalgebra::{Point3, Vector3};
 use priormap_formats::Aabb;
@@ -13,16 +14,7 @@ use priormap_formats::trajectory::read_tum;
 use priormap_mapper::registration::kabsch;
 
 fn priormap(args: &[&str]) -> String {
-    let out = Command::new(env!("CARGO_BIN_EXE_priormap"))
-        .args(args)
-        .output()
-        .expect("run priormap");
-    assert!(
-        out.status.success(),
-        "priormap {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    String::from_utf8_lossy(&out.stdout).into_owned()
+    String::from_utf8_lossy(&support::priormap(args).stdout).into_owned()
 }
 
 #[test]

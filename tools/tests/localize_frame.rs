@@ -3,23 +3,13 @@
 //! localized from a prior 5 m and 30° off by both methods, checked against the true pose.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
+mod support;
+
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
 use nalgebra::{Matrix4, Rotation3};
-
-fn priormap(args: &[&str]) -> Output {
-    let out = Command::new(env!("CARGO_BIN_EXE_priormap"))
-        .args(args)
-        .output()
-        .expect("run priormap");
-    assert!(
-        out.status.success(),
-        "priormap {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+use support::priormap;
 
 fn matrix(v: &serde_json::Value) -> Matrix4<f64> {
     Matrix4::from_fn(|r, c| v[r][c].as_f64().unwrap())

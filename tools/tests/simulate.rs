@@ -13,15 +13,7 @@ use priormap_formats::map::FeatureCollection;
 use priormap_formats::trajectory::read_tum;
 
 fn priormap(args: &[&str]) {
-    let out = Command::new(env!("CARGO_BIN_EXE_priormap"))
-        .args(args)
-        .output()
-        .expect("run priormap");
-    assert!(
-        out.status.success(),
-        "priormap {args:?}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    support::priormap(args);
 }
 
 /// A Python with `mcap` and `mcap-ros2-support`, or `None` (with the reason printed).

@@ -9,31 +9,20 @@ use std::path::Path;
 
 use priormap_formats::map::Map;
 use priormap_formats::ClassId;
-use support::priormap;
+use support::{priormap, simulate};
 
 #[test]
 fn labels_transferred_from_frames_match_the_truth() {
     let dir = tempfile::tempdir().unwrap();
     let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
-    let scene = d("scene");
-    priormap(&["simulate", "scene", "--out", &scene]);
-    for (out, unlabelled) in [("map", true), ("truth", false)] {
-        let out = d(out);
-        let mut args = vec![
-            "simulate",
-            "map",
-            "--scene",
-            &scene,
-            "--out",
-            &out,
-            "--spacing-m",
-            "0.1",
-        ];
-        if unlabelled {
-            args.push("--unlabelled");
-        }
-        priormap(&args);
-    }
+    let scene = simulate(
+        dir.path(),
+        "plain",
+        &[
+            ("map", &["--spacing-m", "0.1", "--unlabelled"]),
+            ("truth", &["--spacing-m", "0.1"]),
+        ],
+    );
     priormap(&[
         "simulate",
         "frames",

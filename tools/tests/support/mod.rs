@@ -89,3 +89,17 @@ pub fn node_with(folder: &str, package: &str) -> Option<PathBuf> {
         }
     }
 }
+
+/// `priormap simulate scene --preset PRESET` into `dir/scene`, then `simulate map` of it into
+/// `dir/NAME` (with `map_args` added) for each `(NAME, map_args)`; returns the scene folder.
+pub fn simulate(dir: &Path, preset: &str, maps: &[(&str, &[&str])]) -> String {
+    let scene = dir.join("scene").to_string_lossy().into_owned();
+    priormap(&["simulate", "scene", "--preset", preset, "--out", &scene]);
+    for (name, extra) in maps {
+        let out = dir.join(name).to_string_lossy().into_owned();
+        let mut args = vec!["simulate", "map", "--scene", &scene, "--out", &out];
+        args.extend_from_slice(extra);
+        priormap(&args);
+    }
+    scene
+}
