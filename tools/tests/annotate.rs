@@ -44,6 +44,10 @@ fn painted_maps_match_the_truth_raster_on_two_presets() {
             &d("labels.png"),
             "--bev-png",
             &d("bev.png"),
+            "--height-png",
+            &d("height.png"),
+            "--intensity-png",
+            &d("intensity.png"),
         ]);
         let truth = gray(&Path::new(&d("scene")).join("truth_labels.png"));
         let est = gray(Path::new(&d("labels.png")));
@@ -75,11 +79,13 @@ fn painted_maps_match_the_truth_raster_on_two_presets() {
             assert!(union > 0, "{preset}: no {name} anywhere");
             assert!(iou >= 0.95, "{preset}: {name} IoU {iou:.4} < 0.95");
         }
-        let picture = image::open(d("bev.png")).unwrap();
-        assert!(
-            picture.width() > truth.width(),
-            "the picture has a legend beside the raster"
-        );
+        for name in ["bev.png", "height.png", "intensity.png"] {
+            let picture = image::open(d(name)).unwrap();
+            assert!(
+                picture.width() > truth.width(),
+                "{name} has a legend beside the raster"
+            );
+        }
     }
 }
 

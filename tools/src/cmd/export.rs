@@ -6,7 +6,9 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use priormap_formats::fsutil::atomic_write;
-use priormap_formats::map::raster::{mosaic, BEV_LABEL_LAYER};
+use priormap_formats::map::raster::{
+    mosaic, BEV_LABEL_LAYER, GROUND_HEIGHT_LAYER, INTENSITY_LAYER,
+};
 use priormap_formats::map::{Map, Raster, Tile};
 use priormap_mapper::annotation::{from_geojson, right_hand_rule, Area, Shape};
 use priormap_mapper::ground::{self, GroundConfig, GroundSegmentation};
@@ -15,7 +17,7 @@ use priormap_mapper::tiling::tiles_with_rasters;
 use spade::{DelaunayTriangulation, HasPosition, Point2, Triangulation};
 
 use crate::glb::{write_glb, Mode, Part};
-use crate::sim::exports::{bev_picture, write_png, BevRaster};
+use crate::sim::exports::{bev_picture, value_picture, write_png, BevRaster};
 
 /// Arguments of `priormap export`.
 #[derive(clap::Args)]
@@ -32,6 +34,12 @@ pub struct Args {
     /// (`<stem>.json`: resolution, origin, georeference, label table).
     #[arg(long)]
     pub bev_labels: Option<PathBuf>,
+    /// Write the ground-height raster as a PNG (colour ramp, legend in metres, scale bar).
+    #[arg(long)]
+    pub height_png: Option<PathBuf>,
+    /// Write the ground-intensity raster as a PNG (colour ramp, legend, scale bar).
+    #[arg(long)]
+    pub intensity_png: Option<PathBuf>,
     /// Write a binary glTF: the ground as a Delaunay surface coloured by class, the other
     /// points, and the annotation outlines.
     #[arg(long)]
@@ -43,12 +51,15 @@ pub struct Args {
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
-    if args.geojson.is_none()
-        && args.bev_png.is_none()
-        && args.bev_labels.is_none()
-        && args.gltf.is_none()
-    {
-        bail!("nothing to export: give --geojson, --bev-png, --bev-labels and/or --gltf");
+    let layered = [
+        &args.bev_png,
+        &args.bev_labels,
+        &args.gltf,
+        &args.height_png,
+        &args.intensity_png,
+    ];
+    if args.geojson.is_none() && layered.iter().all(|o| o.is_none()) {
+        bail!("nothing to export: give --geojson, --bev-png, --bev-labels, --height-png, --intensity-png and/or --gltf");
     }
     let map = Map::open(&args.map)?;
     let georef = map.manifest().georef;
@@ -58,12 +69,14 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("writing {}", out.display()))?;
         eprintln!("wrote {} ({} features)", out.display(), fc.features.len());
     }
-    if args.bev_png.is_none() && args.bev_labels.is_none() && args.gltf.is_none() {
+    if layered.iter().all(|o| o.is_none()) {
         return Ok(());
     }
     let layers = MapLayers::load(&map)?;
     if args.bev_png.is_some() || args.bev_labels.is_some() {
-        let label = layers.label_mosaic()?;
+        let label = layers
+            .mosaic(BEV_LABEL_LAYER)
+            .context("the tiles' label rasters do not share one grid")?;
         let bev = BevRaster::from_raster(&label).context("the label raster is not u8")?;
         if let Some(out) = &args.bev_png {
             let title = format!("{} (bird's-eye labels)", map.manifest().name);
@@ -87,6 +100,19 @@ pub fn run(args: Args) -> Result<()> {
                 out.with_extension("json").display()
             );
         }
+    }
+    for (out, layer, what, unit) in [
+        (&args.height_png, GROUND_HEIGHT_LAYER, "ground height", "m"),
+        (&args.intensity_png, INTENSITY_LAYER, "ground intensity", ""),
+    ] {
+        let Some(out) = out else { continue };
+        let raster = layers.mosaic(layer).with_context(|| {
+            format!("the map has no {what} raster (its clouds carry no {what}?)")
+        })?;
+        let title = format!("{} ({what})", map.manifest().name);
+        let img = value_picture(&raster, &title, unit).context("not a value raster")?;
+        write_png(out, &image::DynamicImage::ImageRgb8(img))?;
+        eprintln!("wrote {}", out.display());
     }
     if let Some(out) = &args.gltf {
         let parts = layers.gltf_parts(args.max_edge_m)?;
@@ -150,13 +176,14 @@ impl MapLayers {
         })
     }
 
-    fn label_mosaic(&self) -> Result<Raster> {
+    /// The layer `name` of every tile as one raster (`None` where no tile has it).
+    fn mosaic(&self, name: &str) -> Option<Raster> {
         let layers: Vec<&Raster> = self
             .tiles
             .iter()
-            .flat_map(|t| t.rasters.iter().filter(|r| r.name == BEV_LABEL_LAYER))
+            .flat_map(|t| t.rasters.iter().filter(|r| r.name == name))
             .collect();
-        mosaic(&layers).context("the tiles' label rasters do not share one grid")
+        mosaic(&layers)
     }
 
     fn gltf_parts(&self, max_edge_m: f64) -> Result<Vec<(Part, Mode)>> {

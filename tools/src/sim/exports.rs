@@ -347,9 +347,99 @@ pub fn draw_text(img: &mut image::RgbImage, x: u32, y: u32, text: &str, scale: u
     }
 }
 
+/// A 10 m scale bar at the bottom left of `img` (raster `w` pixels wide, `resolution_m` per
+/// pixel), on a white box.
+fn draw_scale_bar(img: &mut image::RgbImage, w: u32, resolution_m: f64) {
+    let h = img.height();
+    let bar_px = (10.0 / resolution_m).round() as u32;
+    for y in h - 40..h - 8 {
+        for x in 8..(bar_px + 60).min(w) {
+            img.put_pixel(x, y, image::Rgb([255, 255, 255]));
+        }
+    }
+    for y in h - 20..h - 14 {
+        for x in 16..(16 + bar_px).min(w) {
+            img.put_pixel(x, y, image::Rgb([0, 0, 0]));
+        }
+    }
+    draw_text(img, 20 + bar_px, h - 24, "10 m", 1, [0, 0, 0]);
+}
+
+/// A colour ramp from dark blue through green to yellow, `t` in 0..1.
+fn ramp(t: f64) -> [u8; 3] {
+    let t = t.clamp(0.0, 1.0);
+    let stops = [
+        [68.0, 1.0, 84.0],
+        [59.0, 82.0, 139.0],
+        [33.0, 145.0, 140.0],
+        [94.0, 201.0, 98.0],
+        [253.0, 231.0, 37.0],
+    ];
+    let f = t * (stops.len() - 1) as f64;
+    let (k, u) = (
+        (f.floor() as usize).min(stops.len() - 2),
+        f - f.floor().min((stops.len() - 2) as f64),
+    );
+    std::array::from_fn(|c| (stops[k][c] + (stops[k + 1][c] - stops[k][c]) * u).round() as u8)
+}
+
+/// A picture of a value raster (ground height, intensity), north up: a colour ramp between
+/// the 2nd and 98th percentiles with its legend (`unit` after the numbers), white where
+/// empty, and a 10 m scale bar. `None` for a raster of class ids.
+pub fn value_picture(raster: &Raster, title: &str, unit: &str) -> Option<image::RgbImage> {
+    let RasterData::F32(values) = &raster.data else {
+        return None;
+    };
+    let (w, h) = (raster.width, raster.height);
+    let mut finite: Vec<f32> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    finite.sort_by(f32::total_cmp);
+    let at = |q: f64| {
+        finite
+            .get(((finite.len().max(1) - 1) as f64 * q) as usize)
+            .copied()
+            .unwrap_or(0.0) as f64
+    };
+    let (lo, hi) = (at(0.02), at(0.98));
+    let span = (hi - lo).max(1e-6);
+    let legend_w = 340.max(title.chars().count() as u32 * 16 + 24);
+    let mut img =
+        image::RgbImage::from_pixel(w + legend_w, h.max(560), image::Rgb([255, 255, 255]));
+    for (i, v) in values.iter().enumerate() {
+        if v.is_finite() {
+            let (x, row) = (i as u32 % w, i as u32 / w);
+            img.put_pixel(x, h - 1 - row, image::Rgb(ramp((*v as f64 - lo) / span)));
+        }
+    }
+    draw_scale_bar(&mut img, w, raster.resolution_m);
+    draw_text(&mut img, w + 12, 12, title, 2, [0, 0, 0]);
+    for k in 0..256u32 {
+        let rgb = ramp(1.0 - k as f64 / 255.0);
+        for x in w + 12..w + 40 {
+            img.put_pixel(x, 48 + k, image::Rgb(rgb));
+        }
+    }
+    draw_text(
+        &mut img,
+        w + 48,
+        48,
+        &format!("{hi:.2} {unit}"),
+        2,
+        [0, 0, 0],
+    );
+    draw_text(
+        &mut img,
+        w + 48,
+        48 + 240,
+        &format!("{lo:.2} {unit}"),
+        2,
+        [0, 0, 0],
+    );
+    Some(img)
+}
+
 /// A coloured bird's-eye image of class ids (north up) with a legend and a 10 m scale bar.
 pub fn bev_picture(raster: &BevRaster, title: &str) -> image::RgbImage {
-    let legend_w = 340;
+    let legend_w = 340.max(title.chars().count() as u32 * 16 + 24);
     let (w, h) = (raster.width, raster.height);
     let mut img =
         image::RgbImage::from_pixel(w + legend_w, h.max(560), image::Rgb([255, 255, 255]));
@@ -365,20 +455,7 @@ pub fn bev_picture(raster: &BevRaster, title: &str) -> image::RgbImage {
         };
         img.put_pixel(i as u32 % w, i as u32 / w, image::Rgb(rgb));
     }
-    // Scale bar: 10 m, bottom left, on a white box (below the raster when it is short).
-    let h = img.height();
-    let bar_px = (10.0 / raster.resolution_m).round() as u32;
-    for y in h - 40..h - 8 {
-        for x in 8..(bar_px + 60).min(w) {
-            img.put_pixel(x, y, image::Rgb([255, 255, 255]));
-        }
-    }
-    for y in h - 20..h - 14 {
-        for x in 16..16 + bar_px {
-            img.put_pixel(x, y, image::Rgb([0, 0, 0]));
-        }
-    }
-    draw_text(&mut img, 20 + bar_px, h - 24, "10 m", 1, [0, 0, 0]);
+    draw_scale_bar(&mut img, w, raster.resolution_m);
     draw_text(&mut img, w + 12, 12, title, 2, [0, 0, 0]);
     for (row, c) in CLASSES
         .iter()
