@@ -8,6 +8,8 @@
 //! - [`io`]: PCD, PLY, LAS/LAZ, KITTI readers and writers.
 //! - [`map`]: map format v1 (manifest, tiles, rasters, annotations).
 //! - [`fsutil`]: atomic writes.
+//! - [`ros2`]: the ROS 2 messages priormap reads and writes (CDR).
+//! - [`session`]: wearable sessions (rosbag2 MCAP) read as a stream of sensor events.
 
 pub mod camera;
 pub mod cloud;
@@ -18,6 +20,7 @@ pub mod georef;
 pub mod io;
 pub mod map;
 pub mod ros2;
+pub mod session;
 pub mod taxonomy;
 pub mod trajectory;
 pub mod transform;

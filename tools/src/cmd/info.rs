@@ -6,13 +6,14 @@ use std::path::{Path, PathBuf};
 use anyhow::Result;
 use priormap_formats::io::{read_cloud, CloudFormat, ReadOptions};
 use priormap_formats::map::Map;
+use priormap_formats::session::{Payload, SessionConfig, SessionReader};
 use priormap_formats::{Aabb, LabelScheme, PointCloud};
 use serde_json::{json, Value};
 
 /// Arguments of `priormap info`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// A cloud file (.pcd .ply .las .laz .bin) or a map folder.
+    /// A cloud file (.pcd .ply .las .laz .bin), a map folder or a session (.mcap).
     pub path: PathBuf,
     /// The scheme the cloud's label field is written in (priormap, semantickitti, cityscapes, las).
     #[arg(long, value_parser = super::parse_scheme)]
@@ -27,8 +28,14 @@ pub struct Args {
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
+    let is_session = args
+        .path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     let value = if args.path.is_dir() {
         map_info(&Map::open(&args.path)?)
+    } else if is_session {
+        session_info(&args.path)?
     } else {
         let mut cloud = read_cloud(
             &args.path,
@@ -110,7 +117,58 @@ pub fn map_info(map: &Map) -> Value {
     })
 }
 
+/// The JSON description of a session: duration and, per topic, what was read.
+fn session_info(path: &Path) -> Result<Value> {
+    let mut reader = SessionReader::open(path, &SessionConfig::default())?;
+    let (mut first, mut last) = (u64::MAX, 0u64);
+    let mut camera = Value::Null;
+    let mut error = Value::Null;
+    for event in reader.by_ref() {
+        match event {
+            Ok(e) => {
+                (first, last) = (first.min(e.log_time_ns), last.max(e.log_time_ns));
+                if let Payload::CameraInfo(c) = &e.payload {
+                    camera = json!({"width": c.width, "height": c.height, "k": c.k});
+                }
+            }
+            Err(e) => error = json!(e.to_string()),
+        }
+    }
+    let topics: serde_json::Map<String, Value> = reader
+        .stats()
+        .iter()
+        .map(|(t, s)| {
+            let v = json!({"messages": s.messages, "decoded": s.decoded, "undecodable": s.undecodable,
+                           "out_of_order": s.out_of_order, "last_problem": s.last_problem});
+            (t.clone(), v)
+        })
+        .collect();
+    Ok(json!({
+        "kind": "session", "path": path, "topics": topics, "camera": camera, "error": error,
+        "duration_s": if last >= first { (last - first) as f64 * 1e-9 } else { 0.0 },
+    }))
+}
+
 fn print_text(v: &Value) {
+    if v["kind"] == "session" {
+        println!("session {}", v["path"].as_str().unwrap_or(""));
+        println!(
+            "  duration    {:.1} s",
+            v["duration_s"].as_f64().unwrap_or(0.0)
+        );
+        if let Some(t) = v["topics"].as_object() {
+            for (name, s) in t {
+                println!(
+                    "  {name}: {} messages, {} decoded, {} undecodable, {} out of order",
+                    s["messages"], s["decoded"], s["undecodable"], s["out_of_order"]
+                );
+            }
+        }
+        if let Some(e) = v["error"].as_str() {
+            println!("  stopped at  {e}");
+        }
+        return;
+    }
     let fmt3 = |v: &Value| match v.as_array() {
         Some(a) => a
             .iter()

@@ -1,7 +1,12 @@
 //! ROS 2 messages priormap exchanges, encoded as rosbag2 stores them in MCAP: CDR
 //! (little-endian, XCDR1 encapsulation) with `ros2msg` schema text.
 //!
-//! Only the handful of types priormap needs are here, as plain structs with an `encode`.
+//! Only the handful of types priormap needs are here, as plain structs with an `encode` and
+//! (in [`decode`]) a `decode`.
+
+pub mod decode;
+
+pub use decode::{decode_tf_message, CdrError, CdrReader};
 
 /// Schema encoding name MCAP uses for ROS 2 message definitions.
 pub const SCHEMA_ENCODING: &str = "ros2msg";
@@ -148,6 +153,29 @@ impl Image {
         w.string(&self.encoding);
         w.u8(0);
         w.u32(self.step);
+        w.bytes(&self.data);
+        w.finish()
+    }
+}
+
+/// `sensor_msgs/CompressedImage`: `png` or `jpeg` bytes (rosbag2 writes the format as, for
+/// example, `png` or `16UC1; compressedDepth png`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CompressedImage {
+    /// Header.
+    pub header: Header,
+    /// The compression and, for depth, the pixel type.
+    pub format: String,
+    /// The compressed image.
+    pub data: Vec<u8>,
+}
+
+impl CompressedImage {
+    /// CDR bytes.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        w.header(&self.header);
+        w.string(&self.format);
         w.bytes(&self.data);
         w.finish()
     }
@@ -337,6 +365,10 @@ pub fn schema_text(type_name: &str) -> Option<String> {
             "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data",
             &[HEADER_DEF, TIME_DEF],
         ),
+        "sensor_msgs/msg/CompressedImage" => deps(
+            "std_msgs/Header header\nstring format\nuint8[] data",
+            &[HEADER_DEF, TIME_DEF],
+        ),
         "sensor_msgs/msg/CameraInfo" => deps(
             "std_msgs/Header header\nuint32 height\nuint32 width\nstring distortion_model\nfloat64[] d\nfloat64[9] k\nfloat64[9] r\nfloat64[12] p\nuint32 binning_x\nuint32 binning_y\nRegionOfInterest roi",
             &[HEADER_DEF, TIME_DEF, "MSG: sensor_msgs/RegionOfInterest\nuint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify"],
@@ -398,6 +430,7 @@ mod tests {
         assert_eq!(&b[b.len() - 2..], &[7, 9]);
         for t in [
             "sensor_msgs/msg/Image",
+            "sensor_msgs/msg/CompressedImage",
             "sensor_msgs/msg/CameraInfo",
             "sensor_msgs/msg/Imu",
             "sensor_msgs/msg/NavSatFix",
