@@ -1,7 +1,9 @@
 //! The part of a map a query needs: the static labelled points of the tiles within range of
-//! a prior position. Tiles outside the range are never read.
+//! a prior position, and their stored bird's-eye label raster. Tiles outside the range are
+//! never read.
 
-use priormap_formats::map::{Map, TileId};
+use priormap_formats::map::raster::{mosaic, BEV_LABEL_LAYER};
+use priormap_formats::map::{Map, Raster, TileId};
 use priormap_formats::{Aabb, FormatError, PointCloud};
 
 /// Labelled static points around a prior, in the map frame.
@@ -11,6 +13,8 @@ pub struct MapView {
     pub points: PointCloud,
     /// The tiles that were read.
     pub tiles: Vec<TileId>,
+    /// Their bird's-eye label rasters as one (`None` unless every tile read carries one).
+    pub label_raster: Option<Raster>,
 }
 
 impl MapView {
@@ -34,8 +38,15 @@ impl MapView {
         };
         let mut points = PointCloud::default();
         let mut tiles = Vec::new();
+        let mut rasters = Vec::new();
         for tile in map.load_region(&region)? {
             tiles.push(tile.id);
+            rasters.extend(
+                tile.rasters
+                    .iter()
+                    .find(|r| r.name == BEV_LABEL_LAYER)
+                    .cloned(),
+            );
             let Some(classes) = tile.points.classes() else {
                 continue;
             };
@@ -44,6 +55,13 @@ impl MapView {
                 .collect();
             points.append(&tile.points.select(&keep));
         }
-        Ok(MapView { points, tiles })
+        let label_raster = (rasters.len() == tiles.len())
+            .then(|| mosaic(&rasters.iter().collect::<Vec<_>>()))
+            .flatten();
+        Ok(MapView {
+            points,
+            tiles,
+            label_raster,
+        })
     }
 }

@@ -177,7 +177,7 @@ pub fn run(args: Args) -> Result<()> {
     if bev {
         let depth = read_depth(args.depth.as_deref(), &camera)?;
         let answer = bird_eye(
-            &view.points,
+            &view,
             &ground,
             &camera,
             &seg,
@@ -286,7 +286,7 @@ fn read_depth(path: Option<&Path>, camera: &Camera) -> Result<Vec<f32>> {
 /// The bird's-eye estimate: the map's label grid around the prior, the camera's patch, the
 /// search over ±10 m and the prior's yaw ± 3σ.
 fn bird_eye(
-    points: &priormap_formats::PointCloud,
+    view: &MapView,
     ground: &GroundGrid,
     camera: &Camera,
     seg: &Segmentation,
@@ -296,14 +296,23 @@ fn bird_eye(
 ) -> Answer {
     let patch_cfg = PatchConfig::default();
     let reach = BEV_REACH_M;
-    let grid = LabelGrid::from_points(
-        points,
-        ground,
-        [x - reach, y - reach],
-        [x + reach, y + reach],
-        patch_cfg.cell_m,
-        patch_cfg.max_height_m,
-    );
+    // The map's stored label raster where it has one (what the mapper made, outlines
+    // included), else the same vote over its points.
+    let (min, max) = ([x - reach, y - reach], [x + reach, y + reach]);
+    let grid = view
+        .label_raster
+        .as_ref()
+        .and_then(|r| LabelGrid::from_raster(r, min, max, patch_cfg.cell_m))
+        .unwrap_or_else(|| {
+            LabelGrid::from_points(
+                &view.points,
+                ground,
+                min,
+                max,
+                patch_cfg.cell_m,
+                patch_cfg.max_height_m,
+            )
+        });
     let t = Instant::now();
     let searcher = Searcher::new(&grid, 8);
     let (pitch, roll) = (args.pitch_deg.to_radians(), args.roll_deg.to_radians());
