@@ -9,6 +9,7 @@
 //! - [`particles`]: the particle search and its estimate.
 //! - [`bev`]: bird's-eye patch matching (branch and bound) and its estimate.
 //! - [`estimate`]: status values and the camera-pose convention.
+//! - [`session`]: the [`session::Localizer`]: a session's events in, one pose per frame out.
 //! - [`eval`]: trajectory errors against ground truth (APE, RPE, recall, safety), as evo.
 
 pub mod bev;
@@ -21,3 +22,4 @@ pub mod particles;
 pub mod render;
 pub mod score;
 pub mod scoring_view;
+pub mod session;

@@ -39,6 +39,8 @@ enum Command {
     Build(cmd::build::Args),
     /// Trajectory errors against ground truth (ATE, RPE, recall, safety), as evo computes them.
     Eval(cmd::eval::Args),
+    /// Localize every frame of a session (MCAP file or stream): bird's-eye tracking, IMU, GPS.
+    Localize(cmd::localize::Args),
     /// Localize one camera frame against a map by particle scoring.
     LocalizeFrame(cmd::localize_frame::Args),
     /// Measure speeds (reading each cloud format, particle scoring).
@@ -63,6 +65,7 @@ fn main() {
         Command::Register(a) => cmd::register::run(a),
         Command::Build(a) => cmd::build::run(a),
         Command::Eval(a) => cmd::eval::run(a),
+        Command::Localize(a) => cmd::localize::run(a),
         Command::LocalizeFrame(a) => cmd::localize_frame::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Simulate(c) => cmd::simulate::run(c),

@@ -12,6 +12,7 @@ pub mod eval;
 pub mod export;
 pub mod import;
 pub mod info;
+pub mod localize;
 pub mod localize_frame;
 pub mod register;
 pub mod simulate;

@@ -1,0 +1,294 @@
+//! One pose per frame from a session's sensor events, as they come: the [`Localizer`].
+//!
+//! Per event: the camera's intrinsics and its extrinsics to the IMU are kept; IMU samples
+//! drive an attitude filter (the gyro turns the estimate of "up", the accelerometer pulls it
+//! back, time constant `attitude_tau_s`) and integrate the yaw turned about "up"; GPS fixes
+//! are kept in the map frame; a segmentation image is paired with the depth image of the
+//! nearest stamp. Each pair becomes a bird's-eye patch levelled by the filter's pitch and roll
+//! and is tracked ([`Tracker`]): the first frame and every relocalization search around the
+//! GPS fix over all headings (no compass is assumed).
+
+use std::collections::VecDeque;
+use std::time::Instant;
+
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use priormap_formats::camera::Camera;
+use priormap_formats::georef::{Georef, Wgs84};
+use priormap_formats::session::{DepthImage, Event, LabelImage, Payload};
+
+use crate::bev::patch::{BevPatch, PatchConfig};
+use crate::bev::search::Searcher;
+use crate::bev::track::{FrameInput, TrackConfig, Tracker};
+use crate::bev::BevConfig;
+use crate::estimate::{map_from_camera, Status};
+use crate::ground::GroundGrid;
+
+/// How the localizer runs, with units in the names.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalizerConfig {
+    /// The camera's height above the ground, metres.
+    pub camera_height_m: f64,
+    /// Depth beyond this is not used, metres.
+    pub max_depth_m: f32,
+    /// Largest stamp difference between a segmentation and its depth image, seconds.
+    pub max_depth_lag_s: f64,
+    /// A GPS fix older than this is not used, seconds.
+    pub max_gps_age_s: f64,
+    /// Time constant of the attitude filter's pull toward the accelerometer, seconds.
+    pub attitude_tau_s: f64,
+    /// Tracking.
+    pub track: TrackConfig,
+    /// Bird's-eye estimates.
+    pub bev: BevConfig,
+    /// Bird's-eye patches.
+    pub patch: PatchConfig,
+}
+
+impl Default for LocalizerConfig {
+    fn default() -> Self {
+        LocalizerConfig {
+            camera_height_m: 1.6,
+            max_depth_m: 20.0,
+            max_depth_lag_s: 0.05,
+            max_gps_age_s: 1.5,
+            attitude_tau_s: 1.0,
+            track: TrackConfig {
+                reloc_yaw_half_range_rad: std::f64::consts::PI,
+                ..TrackConfig::default()
+            },
+            bev: BevConfig::default(),
+            patch: PatchConfig::default(),
+        }
+    }
+}
+
+/// One frame's estimate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseEstimate {
+    /// The segmentation image's stamp, nanoseconds.
+    pub stamp_ns: i64,
+    /// The camera pose (optical frame) in the map frame.
+    pub map_from_camera: Isometry3<f64>,
+    /// The camera's position in WGS84 (when the map is georeferenced).
+    pub wgs84: Option<Wgs84>,
+    /// Heading, radians counter-clockwise from the map's +x.
+    pub yaw_rad: f64,
+    /// Which method made it (`bev`).
+    pub method: &'static str,
+    /// `ok`, `ambiguous`, `no_signal` or `lost`.
+    pub status: Status,
+    /// Whether this frame searched the wide window around GPS.
+    pub relocalized: bool,
+    /// The match's score.
+    pub score: f64,
+    /// Time from the frame's arrival to its estimate, milliseconds.
+    pub latency_ms: f64,
+}
+
+/// Frames as they come, one estimate each (see the module text).
+pub struct Localizer<'a> {
+    searcher: &'a Searcher<'a>,
+    ground: &'a GroundGrid,
+    georef: Option<Georef>,
+    cfg: LocalizerConfig,
+    camera: Option<Camera>,
+    imu_from_camera: UnitQuaternion<f64>,
+    up_in_imu: Option<Vector3<f64>>,
+    last_imu_ns: Option<i64>,
+    yaw_since_frame_rad: f64,
+    gps: Option<(i64, [f64; 2], f64)>,
+    depths: VecDeque<DepthImage>,
+    pending: Option<LabelImage>,
+    tracker: Tracker,
+}
+
+impl<'a> Localizer<'a> {
+    /// A localizer over the map's bird's-eye `searcher` and `ground`.
+    pub fn new(
+        searcher: &'a Searcher<'a>,
+        ground: &'a GroundGrid,
+        georef: Option<Georef>,
+        cfg: LocalizerConfig,
+    ) -> Localizer<'a> {
+        Localizer {
+            searcher,
+            ground,
+            georef,
+            cfg,
+            camera: None,
+            imu_from_camera: UnitQuaternion::identity(),
+            up_in_imu: None,
+            last_imu_ns: None,
+            yaw_since_frame_rad: 0.0,
+            gps: None,
+            depths: VecDeque::new(),
+            pending: None,
+            tracker: Tracker::new(),
+        }
+    }
+
+    /// Takes one event; returns an estimate when it completes a frame.
+    pub fn push(&mut self, event: &Event) -> Option<PoseEstimate> {
+        match &event.payload {
+            Payload::CameraInfo(c) => self.camera = Some(Camera::from_camera_info(c)),
+            Payload::StaticTransforms(t) => {
+                if let Some(t) = t.iter().find(|t| t.child_frame_id.contains("optical")) {
+                    let [x, y, z, w] = t.rotation_xyzw;
+                    self.imu_from_camera =
+                        UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w, x, y, z));
+                }
+            }
+            Payload::Imu(m) => self.imu(m),
+            Payload::Gps(fix) => {
+                if let (Some(g), 0..) = (self.georef, fix.status) {
+                    let enu = g.to_enu(Wgs84 {
+                        lat_deg: fix.latitude_deg,
+                        lon_deg: fix.longitude_deg,
+                        height_m: fix.altitude_m,
+                    });
+                    let sigma = fix.position_covariance[0].max(0.01).sqrt();
+                    self.gps = Some((fix.header.stamp_ns, [enu[0], enu[1]], sigma));
+                }
+            }
+            Payload::Depth(d) => {
+                self.depths.push_back(d.clone());
+                while self.depths.len() > 8 {
+                    self.depths.pop_front();
+                }
+                if let Some(seg) = self.pending.take() {
+                    return self.frame(seg);
+                }
+            }
+            Payload::Segmentation(s) => return self.frame(s.clone()),
+            Payload::GroundTruth(_) => {}
+        }
+        None
+    }
+
+    /// The attitude filter and the yaw integral.
+    fn imu(&mut self, m: &priormap_formats::ros2::Imu) {
+        let accel = Vector3::from(m.linear_acceleration);
+        let omega = Vector3::from(m.angular_velocity);
+        let dt = self.last_imu_ns.map_or(0.0, |t| {
+            ((m.header.stamp_ns - t) as f64 * 1e-9).clamp(0.0, 0.1)
+        });
+        self.last_imu_ns = Some(m.header.stamp_ns);
+        let measured = accel.try_normalize(1e-6);
+        let up = match (self.up_in_imu, measured) {
+            (None, Some(a)) => a,
+            (None, None) => return,
+            (Some(up), a) => {
+                // The body turned by ω dt: "up", fixed in the world, turns back by it.
+                let turned = UnitQuaternion::from_scaled_axis(-omega * dt) * up;
+                let alpha = (dt / self.cfg.attitude_tau_s).min(1.0);
+                a.map_or(turned, |a| (turned * (1.0 - alpha) + a * alpha).normalize())
+            }
+        };
+        self.up_in_imu = Some(up);
+        self.yaw_since_frame_rad += omega.dot(&up) * dt;
+    }
+
+    /// One segmentation image with its depth: a patch, tracked.
+    fn frame(&mut self, seg: LabelImage) -> Option<PoseEstimate> {
+        let arrived = Instant::now();
+        let lag_ns = (self.cfg.max_depth_lag_s * 1e9) as i64;
+        let Some(depth) = self
+            .depths
+            .iter()
+            .filter(|d| (d.stamp_ns - seg.stamp_ns).abs() <= lag_ns)
+            .min_by_key(|d| (d.stamp_ns - seg.stamp_ns).abs())
+        else {
+            // Its depth may still come.
+            self.pending = Some(seg);
+            return None;
+        };
+        let (camera, up_imu) = (self.camera?, self.up_in_imu?);
+        if (camera.width, camera.height) != (seg.width, seg.height)
+            || depth.depth_m.len() != seg.class.len()
+        {
+            return None;
+        }
+        // Pitch and roll from "up" seen in the camera frame.
+        let up = self.imu_from_camera.inverse() * up_imu;
+        let pitch = (-up.z).clamp(-1.0, 1.0).asin();
+        let roll = (-up.x).atan2(-up.y);
+        let depth_m: Vec<f32> = depth
+            .depth_m
+            .iter()
+            .map(|&d| {
+                if d.is_finite() && d <= self.cfg.max_depth_m {
+                    d
+                } else {
+                    f32::INFINITY
+                }
+            })
+            .collect();
+        let cfg = &self.cfg;
+        let patch = BevPatch::from_frame(
+            &seg.class,
+            &depth_m,
+            &camera,
+            pitch,
+            roll,
+            cfg.camera_height_m,
+            &cfg.patch,
+        );
+        let gps = self
+            .gps
+            .filter(|(t, _, _)| ((seg.stamp_ns - t) as f64 * 1e-9).abs() <= cfg.max_gps_age_s)
+            .map(|(_, xy, sigma)| (xy, sigma));
+        let input = FrameInput {
+            stamp_s: seg.stamp_ns as f64 * 1e-9,
+            gyro_yaw_delta_rad: std::mem::take(&mut self.yaw_since_frame_rad),
+            gps,
+            compass_yaw_rad: None,
+        };
+        let est = self
+            .tracker
+            .update(self.searcher, &patch, &input, &cfg.track, &cfg.bev);
+        let z = self.ground.height_at(est.xy_m).unwrap_or(0.0) + cfg.camera_height_m;
+        let position = Vector3::new(est.xy_m[0], est.xy_m[1], z);
+        let pose = map_from_camera(&position, est.yaw_rad, pitch, roll);
+        Some(PoseEstimate {
+            stamp_ns: seg.stamp_ns,
+            map_from_camera: pose,
+            wgs84: self
+                .georef
+                .map(|g| g.to_wgs84([position.x, position.y, position.z])),
+            yaw_rad: est.yaw_rad,
+            method: "bev",
+            status: est.status,
+            relocalized: est.relocalized,
+            score: est.score,
+            latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimate::yaw_pitch_roll;
+
+    /// The pitch and roll the frame step reads from "up" in the camera frame are those of the
+    /// pose that made it.
+    #[test]
+    fn pitch_and_roll_follow_from_up() {
+        for (pitch_deg, roll_deg) in [(10.0, 0.0), (15.0, 5.0), (-5.0, -8.0), (30.0, 12.0)] {
+            let (p, r) = (f64::to_radians(pitch_deg), f64::to_radians(roll_deg));
+            let pose = map_from_camera(&Vector3::zeros(), 0.7, p, r);
+            let up = pose.rotation.inverse() * Vector3::z();
+            let pitch = (-up.z).clamp(-1.0, 1.0).asin();
+            let roll = (-up.x).atan2(-up.y);
+            let (_, p2, r2) = yaw_pitch_roll(&pose);
+            assert!(
+                (pitch - p).abs() < 1e-9 && (p2 - p).abs() < 1e-9,
+                "{pitch_deg}"
+            );
+            assert!(
+                (roll - r).abs() < 1e-9 && (r2 - r).abs() < 1e-9,
+                "{roll_deg}: {roll} vs {r}"
+            );
+        }
+    }
+}

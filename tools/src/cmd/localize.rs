@@ -1,0 +1,241 @@
+//! `priormap localize SESSION.mcap --map MAP [--out POSES.tum] [--live]`: one pose per frame
+//! of a recorded (or streaming, `-` for standard input) session, by bird's-eye tracking with
+//! the IMU between frames and relocalization around GPS.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{anyhow, Context, Result};
+use priormap_formats::map::Map;
+use priormap_formats::session::{Payload, SessionConfig, SessionReader};
+use priormap_formats::trajectory::{write_tum, StampedPose};
+use priormap_localizer::bev::grid::LabelGrid;
+use priormap_localizer::bev::search::Searcher;
+use priormap_localizer::estimate::Status;
+use priormap_localizer::ground::GroundGrid;
+use priormap_localizer::map_view::MapView;
+use priormap_localizer::session::{Localizer, LocalizerConfig, PoseEstimate};
+
+/// Arguments of `priormap localize`.
+#[derive(clap::Args)]
+pub struct Args {
+    /// The session: a rosbag2 MCAP file, or `-` to read a stream from standard input.
+    pub session: PathBuf,
+    /// The map folder.
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Write the estimates as a TUM trajectory (`map_from_camera`, optical frame).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// A session config (TOML: topics, segmentation_labels); defaults otherwise.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The camera's height above the ground, metres.
+    #[arg(long, default_value_t = 1.6)]
+    pub camera_height_m: f64,
+    /// Print each estimate as a JSON line the moment it is made.
+    #[arg(long)]
+    pub live: bool,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    let started = Instant::now();
+    let cfg = match &args.config {
+        Some(p) => SessionConfig::from_toml(
+            &std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+        )
+        .map_err(|e| anyhow!("{}: {e}", p.display()))?,
+        None => SessionConfig::default(),
+    };
+    // 1. The map: its label raster and ground over the whole map.
+    let map = Map::open(&args.map)?;
+    let bounds = map.manifest().bounds();
+    let centre = [
+        (bounds.min[0] + bounds.max[0]) / 2.0,
+        (bounds.min[1] + bounds.max[1]) / 2.0,
+    ];
+    let half = ((bounds.max[0] - bounds.min[0]).max(bounds.max[1] - bounds.min[1])) / 2.0 + 1.0;
+    let view = MapView::load_around(&map, centre, half)?;
+    let ground = GroundGrid::new(&view.points, 1.0);
+    let lo = [bounds.min[0], bounds.min[1]];
+    let hi = [bounds.max[0], bounds.max[1]];
+    let loc_cfg = LocalizerConfig {
+        camera_height_m: args.camera_height_m,
+        ..LocalizerConfig::default()
+    };
+    let cell = loc_cfg.patch.cell_m;
+    let grid = view
+        .label_raster
+        .as_ref()
+        .and_then(|r| LabelGrid::from_raster(r, lo, hi, cell))
+        .unwrap_or_else(|| {
+            LabelGrid::from_points(
+                &view.points,
+                &ground,
+                lo,
+                hi,
+                cell,
+                loc_cfg.patch.max_height_m,
+            )
+        });
+    let searcher = Searcher::new(&grid, 8);
+    let mut localizer = Localizer::new(&searcher, &ground, map.manifest().georef, loc_cfg);
+    let map_s = started.elapsed().as_secs_f64();
+
+    // 2. The session, event by event.
+    let stdin = std::io::stdin();
+    let reader: Box<dyn Iterator<Item = _>> = if args.session == Path::new("-") {
+        Box::new(SessionReader::new(
+            stdin.lock(),
+            Path::new("<stdin>"),
+            &cfg,
+        )?)
+    } else {
+        Box::new(SessionReader::open(&args.session, &cfg)?)
+    };
+    let bar = crate::progress::bar(0, "frames");
+    let mut estimates: Vec<PoseEstimate> = Vec::new();
+    let mut truth: Vec<(i64, [f64; 3])> = Vec::new();
+    let (mut first_ns, mut last_ns) = (i64::MAX, i64::MIN);
+    let mut stream_error = None;
+    let out = std::io::stdout();
+    for event in reader {
+        let event = match event {
+            Ok(e) => e,
+            Err(e) => {
+                stream_error = Some(e.to_string());
+                break;
+            }
+        };
+        if let Payload::GroundTruth(p) = &event.payload {
+            truth.push((p.header.stamp_ns, p.position));
+        }
+        let Some(est) = localizer.push(&event) else {
+            continue;
+        };
+        (first_ns, last_ns) = (first_ns.min(est.stamp_ns), last_ns.max(est.stamp_ns));
+        if args.live {
+            let mut o = out.lock();
+            writeln!(o, "{}", estimate_json(&est))?;
+            o.flush()?;
+        }
+        bar.inc(1);
+        estimates.push(est);
+    }
+    bar.finish_and_clear();
+    if let Some(path) = &args.out {
+        let poses: Vec<StampedPose> = estimates
+            .iter()
+            .map(|e| StampedPose {
+                stamp_ns: e.stamp_ns,
+                map_from_body: e.map_from_camera,
+            })
+            .collect();
+        write_tum(path, &poses)?;
+    }
+    let summary = summarize(
+        &estimates,
+        &truth,
+        first_ns,
+        last_ns,
+        started,
+        map_s,
+        stream_error,
+    );
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else if !args.live {
+        eprintln!(
+            "{} frames in {:.1} s ({:.1}× real time; map ready in {:.1} s); status: {}; latency median {:.0} ms{}",
+            estimates.len(),
+            summary["seconds"].as_f64().unwrap_or(0.0),
+            summary["real_time_factor"].as_f64().unwrap_or(0.0),
+            map_s,
+            summary["status"],
+            summary["latency_ms_median"].as_f64().unwrap_or(0.0),
+            match summary["truth"]["share_under_65_cm"].as_f64() {
+                Some(s) => format!(
+                    "; against the truth: {:.1}% under 65 cm, median {:.3} m",
+                    100.0 * s,
+                    summary["truth"]["median_m"].as_f64().unwrap_or(f64::NAN)
+                ),
+                None => String::new(),
+            }
+        );
+    }
+    Ok(())
+}
+
+fn estimate_json(e: &PoseEstimate) -> serde_json::Value {
+    let p = e.map_from_camera.translation.vector;
+    serde_json::json!({
+        "stamp_ns": e.stamp_ns, "position_m": [p.x, p.y, p.z], "yaw_deg": e.yaw_rad.to_degrees(),
+        "wgs84": e.wgs84.map(|w| [w.lat_deg, w.lon_deg, w.height_m]),
+        "method": e.method, "status": e.status.name(), "relocalized": e.relocalized,
+        "score": e.score, "latency_ms": e.latency_ms,
+    })
+}
+
+fn summarize(
+    estimates: &[PoseEstimate],
+    truth: &[(i64, [f64; 3])],
+    first_ns: i64,
+    last_ns: i64,
+    started: Instant,
+    map_s: f64,
+    stream_error: Option<String>,
+) -> serde_json::Value {
+    let seconds = started.elapsed().as_secs_f64();
+    let span_s = if last_ns > first_ns {
+        (last_ns - first_ns) as f64 * 1e-9
+    } else {
+        0.0
+    };
+    let mut latency: Vec<f64> = estimates.iter().map(|e| e.latency_ms).collect();
+    latency.sort_by(f64::total_cmp);
+    let pct = |v: &[f64], q: f64| v.get(((v.len().max(1) - 1) as f64 * q) as usize).copied();
+    let mut status = serde_json::Map::new();
+    for s in [
+        Status::Ok,
+        Status::Ambiguous,
+        Status::NoSignal,
+        Status::Lost,
+    ] {
+        let n = estimates.iter().filter(|e| e.status == s).count();
+        status.insert(s.name().into(), n.into());
+    }
+    // Errors against the true pose of the same stamp, when the session carries one.
+    let mut errors: Vec<f64> = Vec::new();
+    let mut ok_over_1m = 0;
+    for e in estimates {
+        if let Some((_, p)) = truth.iter().find(|(t, _)| *t == e.stamp_ns) {
+            let q = e.map_from_camera.translation.vector;
+            let err = ((q.x - p[0]).powi(2) + (q.y - p[1]).powi(2)).sqrt();
+            ok_over_1m += usize::from(err > 1.0 && e.status == Status::Ok);
+            errors.push(err);
+        }
+    }
+    errors.sort_by(f64::total_cmp);
+    let truth_json = if errors.is_empty() {
+        serde_json::Value::Null
+    } else {
+        serde_json::json!({
+            "frames": errors.len(),
+            "share_under_65_cm": errors.iter().filter(|e| **e < 0.65).count() as f64 / errors.len() as f64,
+            "median_m": pct(&errors, 0.5), "p95_m": pct(&errors, 0.95), "max_m": errors.last(),
+            "ok_over_1_m": ok_over_1m,
+        })
+    };
+    serde_json::json!({
+        "frames": estimates.len(), "seconds": seconds, "map_seconds": map_s,
+        "session_seconds": span_s,
+        "real_time_factor": if seconds > 0.0 { span_s / seconds } else { 0.0 },
+        "latency_ms_median": pct(&latency, 0.5), "latency_ms_p95": pct(&latency, 0.95),
+        "status": status, "truth": truth_json, "stream_error": stream_error,
+    })
+}

@@ -1,0 +1,134 @@
+//! `priormap localize`, end to end: simulated sessions (4 frames a second, 10% segmentation
+//! mistakes, people and cars, the IMU and a wandering GPS) localized against the scene's map
+//! on two presets; the same session streamed through standard input with `--live`; and the
+//! session re-written by the independent ROS 2 writer `rosbags`, localized alike.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
+
+mod support;
+
+use std::io::Write;
+use std::path::Path;
+use std::process::{Command, Stdio};
+
+use support::{priormap, python_with, simulate};
+
+fn summary(args: &[&str]) -> serde_json::Value {
+    serde_json::from_slice(&priormap(args).stdout).unwrap()
+}
+
+fn check(name: &str, s: &serde_json::Value) {
+    let t = &s["truth"];
+    println!(
+        "{name}: {} frames, {:.1}% under 65 cm, median {:.3} m, 95th {:.3} m, max {:.3} m; status {}; {:.2}× real time, latency median {:.0} ms",
+        s["frames"],
+        100.0 * t["share_under_65_cm"].as_f64().unwrap(),
+        t["median_m"].as_f64().unwrap(),
+        t["p95_m"].as_f64().unwrap(),
+        t["max_m"].as_f64().unwrap(),
+        s["status"],
+        s["real_time_factor"].as_f64().unwrap(),
+        s["latency_ms_median"].as_f64().unwrap()
+    );
+    assert!(s["frames"].as_u64().unwrap() >= 70, "{name}");
+    assert!(t["share_under_65_cm"].as_f64().unwrap() >= 0.95, "{name}");
+    assert_eq!(t["ok_over_1_m"], 0, "{name}: an ok estimate over 1 m off");
+}
+
+#[test]
+fn sessions_are_localized_within_a_canes_reach_on_two_presets() {
+    for preset in ["plain", "t-junction"] {
+        let dir = tempfile::tempdir().unwrap();
+        let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+        let scene = simulate(dir.path(), preset, &[("map", &[])]);
+        priormap(&[
+            "simulate",
+            "session",
+            "--scene",
+            &scene,
+            "--out",
+            &d("s.mcap"),
+            "--duration-s",
+            "20",
+            "--fps",
+            "4",
+        ]);
+        let s = summary(&[
+            "localize",
+            &d("s.mcap"),
+            "--map",
+            &d("map"),
+            "--out",
+            &d("est.tum"),
+            "--json",
+        ]);
+        check(preset, &s);
+        let tum = std::fs::read_to_string(d("est.tum")).unwrap();
+        assert_eq!(
+            tum.lines().filter(|l| !l.starts_with('#')).count() as u64,
+            s["frames"].as_u64().unwrap()
+        );
+
+        if preset == "plain" {
+            // Live: the session streamed through standard input, one JSON line per estimate.
+            let mut child = Command::new(env!("CARGO_BIN_EXE_priormap"))
+                .args(["localize", "-", "--map", &d("map"), "--live"])
+                .stdin(Stdio::piped())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            let bytes = std::fs::read(d("s.mcap")).unwrap();
+            let mut stdin = child.stdin.take().unwrap();
+            let feeder = std::thread::spawn(move || {
+                for chunk in bytes.chunks(64 * 1024) {
+                    stdin.write_all(chunk).unwrap();
+                }
+            });
+            let out = child.wait_with_output().unwrap();
+            feeder.join().unwrap();
+            assert!(
+                out.status.success(),
+                "{}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+                .lines()
+                .map(|l| serde_json::from_str(l).unwrap())
+                .collect();
+            assert_eq!(lines.len() as u64, s["frames"].as_u64().unwrap());
+            assert!(lines
+                .iter()
+                .all(|l| l["latency_ms"].as_f64().unwrap() > 0.0 && l["wgs84"].is_array()));
+
+            // The same session as rosbags writes it.
+            let Some(python) =
+                python_with("rosbags-mcap", "import rosbags, mcap", &["rosbags", "mcap"])
+            else {
+                continue;
+            };
+            let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/rewrite_session.py");
+            let bag = dir.path().join("bag");
+            let w = Command::new(&python)
+                .arg(&script)
+                .arg(d("s.mcap"))
+                .arg(&bag)
+                .output()
+                .unwrap();
+            assert!(w.status.success(), "{}", String::from_utf8_lossy(&w.stderr));
+            let mcap = std::fs::read_dir(&bag)
+                .unwrap()
+                .map(|e| e.unwrap().path())
+                .find(|p| p.extension().is_some_and(|e| e == "mcap"))
+                .unwrap();
+            let r = summary(&[
+                "localize",
+                mcap.to_str().unwrap(),
+                "--map",
+                &d("map"),
+                "--json",
+            ]);
+            check("plain, written by rosbags", &r);
+            assert_eq!(r["frames"], s["frames"]);
+        }
+    }
+}
