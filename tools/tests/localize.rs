@@ -59,9 +59,13 @@ fn sessions_are_localized_within_a_canes_reach_on_two_presets() {
             &d("map"),
             "--out",
             &d("est.tum"),
+            "--png",
+            &d("trajectory.png"),
             "--json",
         ]);
         check(preset, &s);
+        let picture = image::open(d("trajectory.png")).unwrap();
+        assert!(picture.width() > 800, "the raster and its legend");
         let tum = std::fs::read_to_string(d("est.tum")).unwrap();
         assert_eq!(
             tum.lines().filter(|l| !l.starts_with('#')).count() as u64,

@@ -17,6 +17,8 @@ use priormap_localizer::ground::GroundGrid;
 use priormap_localizer::map_view::MapView;
 use priormap_localizer::session::{Localizer, LocalizerConfig, PoseEstimate};
 
+use crate::sim::exports::{bev_picture, draw_text, write_png, BevRaster};
+
 /// Arguments of `priormap localize`.
 #[derive(clap::Args)]
 pub struct Args {
@@ -28,6 +30,10 @@ pub struct Args {
     /// Write the estimates as a TUM trajectory (`map_from_camera`, optical frame).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Draw the trajectory over the map's bird's-eye raster: truth, GPS and estimate, with a
+    /// legend and a scale bar.
+    #[arg(long)]
+    pub png: Option<PathBuf>,
     /// A session config (TOML: topics, segmentation_labels); defaults otherwise.
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -101,6 +107,7 @@ pub fn run(args: Args) -> Result<()> {
     let bar = crate::progress::bar(0, "frames");
     let mut estimates: Vec<PoseEstimate> = Vec::new();
     let mut truth: Vec<(i64, [f64; 3])> = Vec::new();
+    let mut gps: Vec<[f64; 2]> = Vec::new();
     let (mut first_ns, mut last_ns) = (i64::MAX, i64::MIN);
     let mut stream_error = None;
     let out = std::io::stdout();
@@ -112,8 +119,19 @@ pub fn run(args: Args) -> Result<()> {
                 break;
             }
         };
-        if let Payload::GroundTruth(p) = &event.payload {
-            truth.push((p.header.stamp_ns, p.position));
+        match &event.payload {
+            Payload::GroundTruth(p) => truth.push((p.header.stamp_ns, p.position)),
+            Payload::Gps(f) => {
+                if let Some(g) = map.manifest().georef {
+                    let e = g.to_enu(priormap_formats::georef::Wgs84 {
+                        lat_deg: f.latitude_deg,
+                        lon_deg: f.longitude_deg,
+                        height_m: f.altitude_m,
+                    });
+                    gps.push([e[0], e[1]]);
+                }
+            }
+            _ => {}
         }
         let Some(est) = localizer.push(&event) else {
             continue;
@@ -137,6 +155,24 @@ pub fn run(args: Args) -> Result<()> {
             })
             .collect();
         write_tum(path, &poses)?;
+    }
+    if let Some(path) = &args.png {
+        let label = view
+            .label_raster
+            .as_ref()
+            .context("the map has no bird's-eye raster to draw on")?;
+        let est_xy: Vec<[f64; 2]> = estimates
+            .iter()
+            .map(|e| {
+                [
+                    e.map_from_camera.translation.x,
+                    e.map_from_camera.translation.y,
+                ]
+            })
+            .collect();
+        let truth_xy: Vec<[f64; 2]> = truth.iter().map(|(_, p)| [p[0], p[1]]).collect();
+        let img = trajectory_picture(label, &map.manifest().name, &truth_xy, &gps, &est_xy)?;
+        write_png(path, &image::DynamicImage::ImageRgb8(img))?;
     }
     let summary = summarize(
         &estimates,
@@ -169,6 +205,70 @@ pub fn run(args: Args) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// The trajectory over the label raster (north up): truth green, GPS fixes red, estimate blue.
+fn trajectory_picture(
+    label: &priormap_formats::map::Raster,
+    name: &str,
+    truth: &[[f64; 2]],
+    gps: &[[f64; 2]],
+    estimate: &[[f64; 2]],
+) -> Result<image::RgbImage> {
+    let bev = BevRaster::from_raster(label).context("the label raster is not u8")?;
+    let mut img = bev_picture(&bev, &format!("{name}: trajectory"));
+    let px = |p: [f64; 2]| {
+        (
+            ((p[0] - bev.origin_xy_m[0]) / bev.resolution_m) as i64,
+            bev.height as i64 - 1 - ((p[1] - bev.origin_xy_m[1]) / bev.resolution_m) as i64,
+        )
+    };
+    let dot = |img: &mut image::RgbImage, (x, y): (i64, i64), r: i64, rgb: [u8; 3]| {
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let (u, v) = (x + dx, y + dy);
+                if u >= 0 && v >= 0 && u < bev.width as i64 && v < bev.height as i64 {
+                    img.put_pixel(u as u32, v as u32, image::Rgb(rgb));
+                }
+            }
+        }
+    };
+    let line = |img: &mut image::RgbImage, pts: &[[f64; 2]], rgb: [u8; 3]| {
+        for w in pts.windows(2) {
+            let (a, b) = (px(w[0]), px(w[1]));
+            let n = (b.0 - a.0).abs().max((b.1 - a.1).abs()).max(1);
+            for k in 0..=n {
+                let t = k as f64 / n as f64;
+                let p = (
+                    a.0 + ((b.0 - a.0) as f64 * t).round() as i64,
+                    a.1 + ((b.1 - a.1) as f64 * t).round() as i64,
+                );
+                dot(img, p, 1, rgb);
+            }
+        }
+    };
+    const TRUTH: [u8; 3] = [0, 170, 0];
+    const GPS: [u8; 3] = [220, 0, 0];
+    const ESTIMATE: [u8; 3] = [0, 60, 255];
+    line(&mut img, truth, TRUTH);
+    for g in gps {
+        dot(&mut img, px(*g), 3, GPS);
+    }
+    line(&mut img, estimate, ESTIMATE);
+    let (x0, y0) = (bev.width + 12, img.height() - 110);
+    for (k, (what, rgb)) in [("truth", TRUTH), ("GPS fixes", GPS), ("estimate", ESTIMATE)]
+        .iter()
+        .enumerate()
+    {
+        let y = y0 + k as u32 * 26;
+        for yy in y + 4..y + 12 {
+            for xx in x0..x0 + 28 {
+                img.put_pixel(xx, yy, image::Rgb(*rgb));
+            }
+        }
+        draw_text(&mut img, x0 + 36, y, what, 2, [0, 0, 0]);
+    }
+    Ok(img)
 }
 
 fn estimate_json(e: &PoseEstimate) -> serde_json::Value {
