@@ -73,6 +73,8 @@ pub struct PoseEstimate {
     pub wgs84: Option<Wgs84>,
     /// Heading, radians counter-clockwise from the map's +x.
     pub yaw_rad: f64,
+    /// Covariance of x (m), y (m) and yaw (rad).
+    pub covariance: nalgebra::Matrix3<f64>,
     /// Which method made it (`bev`).
     pub method: &'static str,
     /// `ok`, `ambiguous`, `no_signal` or `lost`.
@@ -256,6 +258,7 @@ impl<'a> Localizer<'a> {
                 .georef
                 .map(|g| g.to_wgs84([position.x, position.y, position.z])),
             yaw_rad: est.yaw_rad,
+            covariance: est.covariance,
             method: "bev",
             status: est.status,
             relocalized: est.relocalized,

@@ -61,9 +61,33 @@ fn sessions_are_localized_within_a_canes_reach_on_two_presets() {
             &d("est.tum"),
             "--png",
             &d("trajectory.png"),
+            "--mcap-out",
+            &d("est.mcap"),
             "--json",
         ]);
         check(preset, &s);
+        // The MCAP for Foxglove: one of each message per frame, readable back.
+        let bytes = std::fs::read(d("est.mcap")).unwrap();
+        let mut counts = std::collections::BTreeMap::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            *counts.entry(m.channel.topic.clone()).or_insert(0u64) += 1;
+            match m.channel.topic.as_str() {
+                "/priormap/pose" => {
+                    let p = priormap_formats::ros2::PoseStamped::decode(&m.data).unwrap();
+                    assert_eq!(p.header.frame_id, "map");
+                }
+                "/priormap/location" => {
+                    let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+                    assert!(v["latitude"].as_f64().unwrap().abs() <= 90.0);
+                }
+                _ => {}
+            }
+        }
+        let frames = s["frames"].as_u64().unwrap();
+        assert_eq!(counts.get("/priormap/pose"), Some(&frames));
+        assert_eq!(counts.get("/priormap/pose_with_covariance"), Some(&frames));
+        assert_eq!(counts.get("/priormap/location"), Some(&frames));
         let picture = image::open(d("trajectory.png")).unwrap();
         assert!(picture.width() > 800, "the raster and its legend");
         let tum = std::fs::read_to_string(d("est.tum")).unwrap();

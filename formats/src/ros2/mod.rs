@@ -341,6 +341,31 @@ impl PoseStamped {
     }
 }
 
+/// `geometry_msgs/PoseWithCovarianceStamped`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PoseWithCovarianceStamped {
+    /// Header.
+    pub header: Header,
+    /// Position, metres.
+    pub position: [f64; 3],
+    /// Orientation quaternion x, y, z, w.
+    pub orientation_xyzw: [f64; 4],
+    /// Row-major 6 × 6 covariance of x, y, z (m²) and rotations about x, y, z (rad²).
+    pub covariance: [f64; 36],
+}
+
+impl PoseWithCovarianceStamped {
+    /// CDR bytes.
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        w.header(&self.header);
+        w.f64_array(&self.position);
+        w.f64_array(&self.orientation_xyzw);
+        w.f64_array(&self.covariance);
+        w.finish()
+    }
+}
+
 const SEP: &str =
     "\n================================================================================\n";
 const HEADER_DEF: &str = "MSG: std_msgs/Header\n# Standard metadata for higher-level stamped data types.\nbuiltin_interfaces/Time stamp\nstring frame_id";
@@ -392,6 +417,10 @@ pub fn schema_text(type_name: &str) -> Option<String> {
                 quaternion,
             ],
         ),
+        "geometry_msgs/msg/PoseWithCovarianceStamped" => deps(
+            "std_msgs/Header header\nPoseWithCovariance pose",
+            &[HEADER_DEF, TIME_DEF, "MSG: geometry_msgs/PoseWithCovariance\nPose pose\nfloat64[36] covariance", "MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation", point, quaternion],
+        ),
         "geometry_msgs/msg/PoseStamped" => deps(
             "std_msgs/Header header\nPose pose",
             &[HEADER_DEF, TIME_DEF, "MSG: geometry_msgs/Pose\nPoint position\nQuaternion orientation", point, quaternion],
@@ -436,6 +465,7 @@ mod tests {
             "sensor_msgs/msg/NavSatFix",
             "tf2_msgs/msg/TFMessage",
             "geometry_msgs/msg/PoseStamped",
+            "geometry_msgs/msg/PoseWithCovarianceStamped",
         ] {
             assert!(schema_text(t).is_some(), "{t}");
         }

@@ -3,6 +3,8 @@
 //! blends the gyro's yaw with the matched yaw; a wide search around the GPS fix relocalizes
 //! when matches keep failing or GPS and the estimate disagree beyond their errors.
 
+use nalgebra::Matrix3;
+
 use super::patch::BevPatch;
 use super::search::{SearchWindow, Searcher};
 use super::{localize_bev, BevConfig};
@@ -75,12 +77,26 @@ pub struct TrackEstimate {
     pub relocalized: bool,
     /// The match's score (0 when there was none).
     pub score: f64,
+    /// Covariance of x (m), y (m) and yaw (rad): the match's when it was used, else the last
+    /// good one grown by `miss_growth` for each frame dead-reckoned since.
+    pub covariance: Matrix3<f64>,
+}
+
+/// How much the covariance grows for each frame dead-reckoned: (30 cm)² in x and y, (3°)²
+/// in yaw.
+fn miss_growth() -> Matrix3<f64> {
+    Matrix3::from_diagonal(&nalgebra::Vector3::new(
+        0.09,
+        0.09,
+        3f64.to_radians().powi(2),
+    ))
 }
 
 /// The tracker's state between frames.
 #[derive(Debug, Clone, Default)]
 pub struct Tracker {
     last: Option<(f64, [f64; 2], f64)>,
+    last_covariance: Matrix3<f64>,
     velocity: [f64; 2],
     misses: usize,
 }
@@ -177,12 +193,24 @@ impl Tracker {
         if status == Status::Ok || self.last.is_some() {
             self.last = Some((input.stamp_s, xy, yaw));
         }
+        let covariance = if status == Status::Ok {
+            est.covariance
+        } else if self.last_covariance == Matrix3::zeros() {
+            // Never matched yet: the failed match's own spread.
+            est.covariance + miss_growth() * self.misses as f64
+        } else {
+            self.last_covariance + miss_growth() * self.misses as f64
+        };
+        if status == Status::Ok {
+            self.last_covariance = est.covariance;
+        }
         TrackEstimate {
             xy_m: xy,
             yaw_rad: angle_diff(yaw, 0.0),
             status,
             relocalized: relocalize,
             score: est.score,
+            covariance,
         }
     }
 }

@@ -30,6 +30,10 @@ pub struct Args {
     /// Write the estimates as a TUM trajectory (`map_from_camera`, optical frame).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write the estimates as MCAP for Foxglove: PoseStamped, PoseWithCovarianceStamped and
+    /// foxglove.LocationFix (WGS84).
+    #[arg(long)]
+    pub mcap_out: Option<PathBuf>,
     /// Draw the trajectory over the map's bird's-eye raster: truth, GPS and estimate, with a
     /// legend and a scale bar.
     #[arg(long)]
@@ -155,6 +159,9 @@ pub fn run(args: Args) -> Result<()> {
             })
             .collect();
         write_tum(path, &poses)?;
+    }
+    if let Some(path) = &args.mcap_out {
+        super::localize_mcap::write(path, &estimates)?;
     }
     if let Some(path) = &args.png {
         let label = view

@@ -14,6 +14,7 @@ pub mod import;
 pub mod info;
 pub mod localize;
 pub mod localize_frame;
+pub mod localize_mcap;
 pub mod register;
 pub mod simulate;
 pub mod transfer_labels;
