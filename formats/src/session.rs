@@ -441,6 +441,12 @@ fn image_pixels(schema: &str, data: &[u8]) -> Result<Pixmap, String> {
         }
     };
     let row = m.width as usize * bpp;
+    if n == 0 {
+        return Err(format!(
+            "expected an image, found {} × {} pixels",
+            m.width, m.height
+        ));
+    }
     if (m.step as usize) < row || m.data.len() < m.step as usize * m.height as usize {
         return Err(format!(
             "{} × {} {} pixels need {} bytes a row over {} rows, found step {} and {} bytes",
@@ -485,4 +491,35 @@ fn image_pixels(schema: &str, data: &[u8]) -> Result<Pixmap, String> {
         height: m.height,
         pixels,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ros2::Header;
+
+    fn image(width: u32, height: u32, encoding: &str, step: u32, data: Vec<u8>) -> Vec<u8> {
+        Image {
+            header: Header::default(),
+            height,
+            width,
+            encoding: encoding.into(),
+            step,
+            data,
+        }
+        .encode()
+    }
+
+    #[test]
+    fn odd_images_are_refused_not_panicked_on() {
+        let schema = "sensor_msgs/msg/Image";
+        assert!(image_pixels(schema, &image(0, 5, "mono8", 0, Vec::new())).is_err());
+        assert!(image_pixels(schema, &image(4, 2, "mono8", 2, vec![0; 8])).is_err());
+        assert!(image_pixels(schema, &image(4, 2, "mono8", 4, vec![0; 7])).is_err());
+        assert!(image_pixels(schema, &image(2, 1, "rgb8", 6, vec![0; 6])).is_err());
+        assert!(image_pixels("std_msgs/msg/String", &[0, 1, 0, 0]).is_err());
+        // Rows padded beyond their pixels keep only the pixels.
+        let img = image_pixels(schema, &image(2, 2, "mono8", 3, vec![1, 2, 9, 3, 4, 9])).unwrap();
+        assert!(matches!(img.pixels, Pixels::U8(v) if v == [1, 2, 3, 4]));
+    }
 }

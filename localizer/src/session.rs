@@ -142,7 +142,8 @@ impl<'a> Localizer<'a> {
             }
             Payload::Imu(m) => self.imu(m),
             Payload::Gps(fix) => {
-                if let (Some(g), 0..) = (self.georef, fix.status) {
+                // A negative status is no fix.
+                if let Some(g) = self.georef.filter(|_| fix.status >= 0) {
                     let enu = g.to_enu(Wgs84 {
                         lat_deg: fix.latitude_deg,
                         lon_deg: fix.longitude_deg,

@@ -497,13 +497,17 @@ pub fn right_hand_rule(fc: &FeatureCollection) -> FeatureCollection {
     out
 }
 
-/// Side of the cells of the area index, metres.
+/// Smallest side of the cells of the area index, metres.
 const INDEX_CELL_M: f64 = 2.0;
+/// Most cells along each side of the area index (a huge drawn area widens the cells instead of
+/// allocating without bound).
+const INDEX_MAX_CELLS: f64 = 2048.0;
 
 /// Areas listed under the square cells their bounds touch, to find the class at a point.
 pub struct AreaIndex<'a> {
     areas: &'a [Area],
     min_xy_m: [f64; 2],
+    cell_m: f64,
     width: usize,
     height: usize,
     cells: Vec<Vec<usize>>,
@@ -519,6 +523,7 @@ impl<'a> AreaIndex<'a> {
             return AreaIndex {
                 areas,
                 min_xy_m: [0.0; 2],
+                cell_m: INDEX_CELL_M,
                 width: 0,
                 height: 0,
                 cells: Vec::new(),
@@ -532,14 +537,16 @@ impl<'a> AreaIndex<'a> {
             fold(2, f64::max, f64::NEG_INFINITY),
             fold(3, f64::max, f64::NEG_INFINITY),
         ];
-        let width = ((max[0] - min_xy_m[0]) / INDEX_CELL_M) as usize + 1;
-        let height = ((max[1] - min_xy_m[1]) / INDEX_CELL_M) as usize + 1;
+        let span = (max[0] - min_xy_m[0]).max(max[1] - min_xy_m[1]);
+        let cell_m = INDEX_CELL_M.max(span / INDEX_MAX_CELLS);
+        let width = ((max[0] - min_xy_m[0]) / cell_m) as usize + 1;
+        let height = ((max[1] - min_xy_m[1]) / cell_m) as usize + 1;
         let mut cells = vec![Vec::new(); width * height];
         for (a, b) in bounds.iter().enumerate() {
-            let c0 = ((b[0] - min_xy_m[0]) / INDEX_CELL_M) as usize;
-            let c1 = ((b[2] - min_xy_m[0]) / INDEX_CELL_M) as usize;
-            let r0 = ((b[1] - min_xy_m[1]) / INDEX_CELL_M) as usize;
-            let r1 = ((b[3] - min_xy_m[1]) / INDEX_CELL_M) as usize;
+            let c0 = ((b[0] - min_xy_m[0]) / cell_m) as usize;
+            let c1 = ((b[2] - min_xy_m[0]) / cell_m) as usize;
+            let r0 = ((b[1] - min_xy_m[1]) / cell_m) as usize;
+            let r1 = ((b[3] - min_xy_m[1]) / cell_m) as usize;
             for r in r0..=r1.min(height - 1) {
                 for c in c0..=c1.min(width - 1) {
                     cells[r * width + c].push(a);
@@ -549,6 +556,7 @@ impl<'a> AreaIndex<'a> {
         AreaIndex {
             areas,
             min_xy_m,
+            cell_m,
             width,
             height,
             cells,
@@ -573,8 +581,8 @@ impl<'a> AreaIndex<'a> {
     }
 
     fn candidates(&self, xy_m: [f64; 2]) -> &[usize] {
-        let fx = (xy_m[0] - self.min_xy_m[0]) / INDEX_CELL_M;
-        let fy = (xy_m[1] - self.min_xy_m[1]) / INDEX_CELL_M;
+        let fx = (xy_m[0] - self.min_xy_m[0]) / self.cell_m;
+        let fy = (xy_m[1] - self.min_xy_m[1]) / self.cell_m;
         if fx < 0.0 || fy < 0.0 || fx >= self.width as f64 || fy >= self.height as f64 {
             return &[];
         }
@@ -657,6 +665,32 @@ mod tests {
         };
         let pts: Vec<[f64; 2]> = r[0].iter().map(|p| [p[0], p[1]]).collect();
         assert!(signed_area(&pts) > 0.0);
+    }
+
+    #[test]
+    fn a_continent_sized_area_indexes_in_bounded_memory() {
+        let square = |half: f64, class| Area {
+            id: String::new(),
+            class,
+            shape: Shape::Polygon {
+                outer_m: vec![
+                    [-half, -half],
+                    [half, -half],
+                    [half, half],
+                    [-half, half],
+                    [-half, -half],
+                ],
+                holes_m: Vec::new(),
+            },
+        };
+        let areas = [
+            square(2.0e6, ClassId::ROAD),
+            square(1.0, ClassId::CROSSWALK),
+        ];
+        let index = AreaIndex::new(&areas);
+        assert!(index.width <= 2049 && index.height <= 2049);
+        assert_eq!(index.class_at([0.5, 0.5]), Some(ClassId::CROSSWALK));
+        assert_eq!(index.class_at([1.0e6, 0.0]), Some(ClassId::ROAD));
     }
 
     #[test]

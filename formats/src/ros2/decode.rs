@@ -156,9 +156,20 @@ impl Image {
         let height = r.u32("height")?;
         let width = r.u32("width")?;
         let encoding = r.string("encoding")?;
-        let _big_endian = r.u8("is_bigendian")?;
+        let big_endian = r.u8("is_bigendian")? != 0;
         let step = r.u32("step")?;
-        let data = r.bytes("data")?.to_vec();
+        let mut data = r.bytes("data")?.to_vec();
+        // Multi-byte pixels of a big-endian camera are turned little-endian, as priormap
+        // reads them.
+        let bytes_per_pixel = match encoding.as_str() {
+            "mono16" | "16UC1" => 2,
+            "32FC1" => 4,
+            _ => 1,
+        };
+        if big_endian && bytes_per_pixel > 1 {
+            data.chunks_exact_mut(bytes_per_pixel)
+                .for_each(<[u8]>::reverse);
+        }
         Ok(Image {
             header,
             height,
@@ -337,6 +348,23 @@ mod tests {
             orientation_xyzw: [0.0, 0.0, 0.38268343, 0.92387953],
         };
         assert_eq!(PoseStamped::decode(&pose.encode()).unwrap(), pose);
+    }
+
+    #[test]
+    fn big_endian_pixels_read_little_endian() {
+        let mut w = CdrWriter::new();
+        w.header(&header());
+        w.u32(1);
+        w.u32(2);
+        w.string("16UC1");
+        w.u8(1); // is_bigendian
+        w.u32(4);
+        w.bytes(&[0x01, 0x02, 0x03, 0x04]);
+        let bytes = w.finish();
+        assert_eq!(
+            Image::decode(&bytes).unwrap().data,
+            [0x02, 0x01, 0x04, 0x03]
+        );
     }
 
     #[test]

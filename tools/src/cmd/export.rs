@@ -2,6 +2,7 @@
 //! annotation layer, the bird's-eye label raster (as a picture, or as class ids with a JSON
 //! sidecar) and a 3-D model of the map.
 
+use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
@@ -125,8 +126,6 @@ pub fn run(args: Args) -> Result<()> {
     }
     Ok(())
 }
-
-use std::io::Write;
 
 /// The map's points, ground and tiles (with rasters, made now for maps written without them).
 struct MapLayers {
