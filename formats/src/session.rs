@@ -216,9 +216,13 @@ impl<R: Read> SessionReader<R> {
         .filter(|(name, _)| !name.is_empty())
         .map(|(name, kind)| (name.clone(), kind))
         .collect();
+        let mut messages = mcap::io::MessageReader::new(source);
+        messages
+            .add_decompressor(crate::lz4_chunks::Lz4Decoder::new())
+            .map_err(|e| FormatError::invalid(name, Location::File, e.to_string()))?;
         Ok(SessionReader {
             source: name.to_path_buf(),
-            messages: mcap::io::MessageReader::new(source),
+            messages,
             topics,
             scheme,
             stats: SessionStats::new(),

@@ -71,9 +71,163 @@ pub fn guess_from_gps(georef: &Georef, fix: &Wgs84, heading_deg: f64) -> nalgebr
     )
 }
 
+/// How a trajectory was anchored to GPS fixes ([`anchor_to_fixes`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct GpsAnchor {
+    /// The map (ENU) frame from the trajectory's own frame.
+    pub map_from_odometry: nalgebra::Isometry3<f64>,
+    /// Fixes within the trajectory's time span, used for the fit.
+    pub fixes_used: usize,
+    /// RMS distance between the anchored trajectory and the fixes, metres.
+    pub rmse_m: f64,
+    /// The largest such distance, metres.
+    pub max_residual_m: f64,
+}
+
+/// Anchors a trajectory (`map_from_body` in its own frame, sorted by stamp) to GPS fixes of
+/// the body's origin: each fix inside the trajectory's time span is paired with the position
+/// interpolated at its stamp, and the rigid transform that best takes the positions onto the
+/// fixes' ENU positions in `georef` is fitted (Kabsch, least squares).
+///
+/// The fit needs at least three fixes not on one line (at least 2 m from it, one sigma of the
+/// spread): a straight walk leaves the roll about it undetermined. Survey-grade (RTK) fixes
+/// give centimetres; metre-level fixes give a map tilted by about their error over the
+/// walk's extent, which the residuals show.
+pub fn anchor_to_fixes(
+    trajectory: &[priormap_formats::trajectory::StampedPose],
+    fixes: &[priormap_formats::gps::GpsFix],
+    georef: &Georef,
+) -> Result<GpsAnchor, String> {
+    use nalgebra::Vector3;
+    let position_at = |stamp_ns: i64| -> Option<Vector3<f64>> {
+        let k = trajectory.partition_point(|p| p.stamp_ns < stamp_ns);
+        let b = trajectory.get(k)?;
+        if b.stamp_ns == stamp_ns {
+            return Some(b.map_from_body.translation.vector);
+        }
+        let a = trajectory.get(k.checked_sub(1)?)?;
+        let f = (stamp_ns - a.stamp_ns) as f64 / (b.stamp_ns - a.stamp_ns) as f64;
+        let (pa, pb) = (
+            a.map_from_body.translation.vector,
+            b.map_from_body.translation.vector,
+        );
+        Some(pa + (pb - pa) * f)
+    };
+    let pairs: Vec<(Vector3<f64>, Vector3<f64>)> = fixes
+        .iter()
+        .filter_map(|f| {
+            Some((
+                position_at(f.stamp_ns)?,
+                Vector3::from(georef.to_enu(f.position)),
+            ))
+        })
+        .collect();
+    if pairs.len() < 3 {
+        return Err(format!(
+            "{} of {} GPS fixes fall within the scans' time span; at least 3 are needed",
+            pairs.len(),
+            fixes.len()
+        ));
+    }
+    // The spread across the walk's main direction: too little leaves the roll free.
+    let n = pairs.len() as f64;
+    let mean = pairs.iter().map(|p| p.1).sum::<Vector3<f64>>() / n;
+    let cov: nalgebra::Matrix3<f64> = pairs
+        .iter()
+        .map(|p| (p.1 - mean) * (p.1 - mean).transpose())
+        .sum::<nalgebra::Matrix3<f64>>()
+        / n;
+    let mut spread = cov.symmetric_eigenvalues().map(|v| v.max(0.0).sqrt());
+    spread.as_mut_slice().sort_by(|a, b| b.total_cmp(a));
+    if spread[1] < 2.0 {
+        return Err(format!(
+            "the GPS fixes lie along a line ({:.2} m across it; at least 2 m is needed to fix the map's roll)",
+            spread[1]
+        ));
+    }
+    let map_from_odometry = crate::registration::kabsch(pairs.iter().copied())
+        .ok_or("the fit of the trajectory to the GPS fixes failed")?;
+    let residuals: Vec<f64> = pairs
+        .iter()
+        .map(|(o, m)| {
+            (map_from_odometry * nalgebra::Point3::from(*o))
+                .coords
+                .metric_distance(m)
+        })
+        .collect();
+    Ok(GpsAnchor {
+        map_from_odometry,
+        fixes_used: pairs.len(),
+        rmse_m: (residuals.iter().map(|r| r * r).sum::<f64>() / n).sqrt(),
+        max_residual_m: residuals.iter().copied().fold(0.0, f64::max),
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_trajectory_is_anchored_where_its_fixes_say() {
+        use nalgebra::{Isometry3, Vector3};
+        use priormap_formats::gps::GpsFix;
+        use priormap_formats::trajectory::StampedPose;
+        let georef = Georef {
+            origin: Wgs84 {
+                lat_deg: 40.4433,
+                lon_deg: -79.9436,
+                height_m: 270.0,
+            },
+        };
+        // An L-shaped walk in the odometry frame; the map frame is it turned and moved.
+        let truth = Isometry3::new(
+            Vector3::new(12.0, -4.0, 1.5),
+            Vector3::new(0.01, -0.02, 0.7),
+        );
+        let at = |t: f64| {
+            if t < 20.0 {
+                Vector3::new(t, 0.0, 0.0)
+            } else {
+                Vector3::new(20.0, t - 20.0, 0.0)
+            }
+        };
+        let trajectory: Vec<StampedPose> = (0..=400)
+            .map(|k| StampedPose {
+                stamp_ns: k * 100_000_000,
+                map_from_body: Isometry3::translation(
+                    at(k as f64 * 0.1).x,
+                    at(k as f64 * 0.1).y,
+                    0.0,
+                ),
+            })
+            .collect();
+        // Fixes at 1 Hz between the scans' stamps, and two outside the span (not used).
+        let fixes: Vec<GpsFix> = (-1..=41)
+            .map(|k| {
+                let t = k as f64 + 0.55;
+                let p = truth * nalgebra::Point3::from(at(t.clamp(0.0, 40.0)));
+                GpsFix {
+                    stamp_ns: (t * 1e9) as i64,
+                    position: georef.to_wgs84([p.x, p.y, p.z]),
+                    sigma_horizontal_m: 0.02,
+                    sigma_vertical_m: 0.03,
+                }
+            })
+            .collect();
+        let anchor = anchor_to_fixes(&trajectory, &fixes, &georef).unwrap();
+        assert_eq!(anchor.fixes_used, 40);
+        let d = truth.inverse() * anchor.map_from_odometry;
+        assert!(
+            d.translation.vector.norm() < 1e-3 && d.rotation.angle() < 1e-5,
+            "{d:?}"
+        );
+        assert!(anchor.rmse_m < 1e-3, "{}", anchor.rmse_m);
+        // A straight walk cannot fix the roll about it.
+        let straight: Vec<GpsFix> = fixes.iter().take(15).copied().collect();
+        let e = anchor_to_fixes(&trajectory, &straight, &georef).unwrap_err();
+        assert!(e.contains("along a line"), "{e}");
+        assert!(anchor_to_fixes(&trajectory, &fixes[..2], &georef).is_err());
+    }
 
     #[test]
     fn utm_points_land_at_their_enu_offsets() {

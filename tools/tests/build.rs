@@ -45,6 +45,10 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh() {
         &d("est.tum"),
         "--refine-rounds",
         "2",
+        "--gps",
+        &d("walk/gps.csv"),
+        "--origin",
+        "40.4446,-79.9427,270",
         "--json",
     ]);
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
@@ -58,6 +62,26 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh() {
             "one pose per scan, at its first stamp"
         );
     }
+    // Georeferenced by the walk's RTK fixes (2 cm noise) into the scene's ENU frame: the
+    // trajectory lies on the truth without any alignment.
+    assert!(
+        summary["gps"]["rmse_m"].as_f64().unwrap() < 0.1,
+        "{summary}"
+    );
+    let unaligned: Vec<f64> = est
+        .iter()
+        .zip(&truth)
+        .map(|(e, t)| {
+            (e.map_from_body.translation.vector - t.map_from_body.translation.vector).norm()
+        })
+        .collect();
+    let unaligned_rmse =
+        (unaligned.iter().map(|e| e * e).sum::<f64>() / unaligned.len() as f64).sqrt();
+    println!("georeferenced ATE rmse {unaligned_rmse:.4} m (no alignment)");
+    assert!(
+        unaligned_rmse <= 0.06,
+        "georeferenced ATE {unaligned_rmse:.4} m"
+    );
     // ATE: positions after the best rigid alignment of the estimate onto the truth.
     let align = kabsch(est.iter().zip(&truth).map(|(e, t)| {
         (
@@ -82,13 +106,13 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh() {
         "ATE rmse {rmse:.4} m, max {max:.4} m"
     );
 
-    // The map reads back with the walk's points, and lies on the true surfaces once placed
-    // in the scene as the trajectory is (placing it is georeferencing's job, not building's).
+    // The map reads back with the walk's points, georeferenced, and lies on the true
+    // surfaces where it was placed.
     let map = Map::open(&dir.path().join("map")).unwrap();
+    assert!(map.manifest().georef.is_some());
     let points: u64 = map.manifest().tiles.iter().map(|t| t.points).sum();
     assert_eq!(points, summary["points"].as_u64().unwrap());
     assert!(points > 100_000);
-    let world_from_map = align;
     let cloud = map
         .points_in(&Aabb {
             min: [f64::MIN; 3],
@@ -97,20 +121,31 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh() {
         .unwrap();
     let mesh = Mesh::read(&dir.path().join("scene/mesh.ply"));
     let stride = (cloud.len() / 20_000).max(1);
-    let mut distances: Vec<f64> = (0..cloud.len())
-        .step_by(stride)
-        .map(|i| {
-            let p = Vector3::from(cloud.point(i));
-            mesh.distance_m(&(world_from_map * Point3::from(p)).coords)
-        })
-        .collect();
-    distances.sort_by(f64::total_cmp);
-    let median = distances[distances.len() / 2];
-    let p90 = distances[distances.len() * 9 / 10];
-    println!("map to mesh: median {median:.4} m, 90th percentile {p90:.4} m");
+    let median_distance = |world_from_map: &nalgebra::Isometry3<f64>, what: &str| {
+        let mut distances: Vec<f64> = (0..cloud.len())
+            .step_by(stride)
+            .map(|i| {
+                let p = Vector3::from(cloud.point(i));
+                mesh.distance_m(&(world_from_map * Point3::from(p)).coords)
+            })
+            .collect();
+        distances.sort_by(f64::total_cmp);
+        let median = distances[distances.len() / 2];
+        let p90 = distances[distances.len() * 9 / 10];
+        println!("map to mesh, {what}: median {median:.4} m, 90th percentile {p90:.4} m");
+        median
+    };
+    // The map's own accuracy: placed as the trajectory's best alignment places it.
+    let median = median_distance(&align, "aligned");
     assert!(
         median <= 0.03,
         "median distance to the true mesh {median:.4} m"
+    );
+    // Where the GPS fixes put it: the anchoring's few centimetres come on top.
+    let median = median_distance(&nalgebra::Isometry3::identity(), "georeferenced");
+    assert!(
+        median <= 0.06,
+        "median distance to the true mesh, georeferenced {median:.4} m"
     );
 }
 

@@ -128,6 +128,45 @@ fn sessions_are_localized_within_a_canes_reach_on_two_presets() {
                 .iter()
                 .all(|l| l["latency_ms"].as_f64().unwrap() > 0.0 && l["wgs84"].is_array()));
 
+            // Live from a file a recorder is still writing (its first 3 MB, slowly; then it
+            // stops without finishing the file): estimates come out while it grows, and the
+            // localizer ends once it has not grown for a second.
+            let growing = dir.path().join("growing.mcap");
+            let mut file = std::fs::File::create(&growing).unwrap();
+            let mut bytes = std::fs::read(d("s.mcap")).unwrap();
+            bytes.truncate(3 << 20);
+            let written = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let done = written.clone();
+            let writer = std::thread::spawn(move || {
+                for chunk in bytes.chunks(64 * 1024) {
+                    file.write_all(chunk).unwrap();
+                    file.flush().unwrap();
+                    std::thread::sleep(std::time::Duration::from_millis(200));
+                }
+                done.store(true, std::sync::atomic::Ordering::SeqCst);
+            });
+            let mut child = Command::new(env!("CARGO_BIN_EXE_priormap"))
+                .args(["localize", growing.to_str().unwrap(), "--map", &d("map")])
+                .args(["--live", "--idle-timeout-s", "1"])
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped())
+                .spawn()
+                .unwrap();
+            let mut lines =
+                std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
+            let first = lines.next().unwrap().unwrap();
+            let before_the_end = !written.load(std::sync::atomic::Ordering::SeqCst);
+            let rest = lines.count();
+            writer.join().unwrap();
+            let status = child.wait().unwrap();
+            assert!(status.success());
+            assert!(serde_json::from_str::<serde_json::Value>(&first).is_ok());
+            assert!(
+                before_the_end,
+                "the first estimate came while the file still grew"
+            );
+            assert!(rest >= 2, "{} estimates from the first 3 MB", rest + 1);
+
             // The same session as rosbags writes it.
             let Some(python) =
                 python_with("rosbags-mcap", "import rosbags, mcap", &["rosbags", "mcap"])

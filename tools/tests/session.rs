@@ -153,3 +153,48 @@ fn the_simulated_session_reads_with_every_message_decoded() {
     let err = results.last().unwrap().as_ref().unwrap_err().to_string();
     assert!(err.contains("cut.mcap"), "{err}");
 }
+
+#[test]
+fn lz4_chunks_from_an_independent_writer_read_as_the_original() {
+    let Some(python) = python_with("mcap-lz4", "import mcap, lz4", &["mcap", "lz4"]) else {
+        return;
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    priormap(&["simulate", "scene", "--out", &d("scene")]);
+    priormap(&[
+        "simulate",
+        "session",
+        "--scene",
+        &d("scene"),
+        "--out",
+        &d("zstd.mcap"),
+        "--duration-s",
+        "2",
+    ]);
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/rechunk_session.py");
+    let out = Command::new(&python)
+        .arg(&script)
+        .args([&d("zstd.mcap"), &d("lz4.mcap"), "lz4"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let bytes = std::fs::read(d("lz4.mcap")).unwrap();
+    assert!(
+        bytes.windows(3).filter(|w| w == b"lz4").count() > 5,
+        "the chunks say lz4"
+    );
+    let read = |path: &str| -> Vec<_> {
+        SessionReader::open(Path::new(path), &SessionConfig::default())
+            .unwrap()
+            .map(|e| e.unwrap())
+            .collect()
+    };
+    let (original, lz4) = (read(&d("zstd.mcap")), read(&d("lz4.mcap")));
+    assert!(original.len() > 100, "{} events", original.len());
+    assert!(original == lz4, "the same events, decoded alike");
+}

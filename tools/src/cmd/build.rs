@@ -4,10 +4,12 @@ use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
 use priormap_formats::georef::{Georef, Wgs84};
+use priormap_formats::gps::read_fixes;
 use priormap_formats::io::{read_cloud, ReadOptions};
 use priormap_formats::trajectory::write_tum;
 use priormap_mapper::build::{build_map, BuildConfig};
 use priormap_mapper::colorize::{colorize, coregister};
+use priormap_mapper::georeference::anchor_to_fixes;
 use priormap_mapper::registration::{Method, RegistrationConfig};
 use priormap_mapper::tiling::write_map;
 use serde_json::json;
@@ -34,10 +36,17 @@ pub struct Args {
     /// Write the recovered `map_from_stereo` (row-major 4×4) here.
     #[arg(long, requires = "stereo")]
     pub stereo_transform_out: Option<PathBuf>,
-    /// WGS84 position of the first scan's frame origin as LAT,LON,H: the map frame is ENU
-    /// about it (without it the map is not georeferenced).
+    /// WGS84 position of the map frame's origin as LAT,LON,H: the map frame is ENU about it.
+    /// Without `--gps` the first scan's frame is taken as that ENU frame (without either,
+    /// the map is not georeferenced).
     #[arg(long, value_parser = Wgs84::parse, allow_hyphen_values = true)]
     pub origin: Option<Wgs84>,
+    /// GPS fixes of the LiDAR's origin (CSV: stamp_ns,lat_deg,lon_deg,height_m,
+    /// sigma_horizontal_m,sigma_vertical_m, on the scans' clock): the built trajectory is
+    /// fitted onto them, which places the map in the ENU frame of `--origin` (default: the
+    /// first fix). Survey-grade (RTK) fixes give a centimetre-accurate georeference.
+    #[arg(long)]
+    pub gps: Option<PathBuf>,
     /// Voxel size of the merged map, metres.
     #[arg(long, default_value_t = 0.05)]
     pub voxel_size_m: f64,
@@ -101,6 +110,25 @@ pub fn run(args: Args) -> Result<()> {
         progress_bar.set_position(done as u64);
     })?;
     progress_bar.finish_and_clear();
+    let mut summary = summary;
+    let mut origin = args.origin;
+    let mut anchor_report = None;
+    if let Some(path) = &args.gps {
+        let fixes = read_fixes(path)?;
+        let Some(first) = fixes.first() else {
+            bail!("{}: no GPS fixes", path.display());
+        };
+        let georef = Georef {
+            origin: *origin.get_or_insert(first.position),
+        };
+        let anchor = anchor_to_fixes(&summary.poses, &fixes, &georef)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        cloud.transform(&anchor.map_from_odometry);
+        for p in summary.poses.iter_mut() {
+            p.map_from_body = anchor.map_from_odometry * p.map_from_body;
+        }
+        anchor_report = Some(anchor);
+    }
     let mut stereo_report = None;
     if let Some(path) = &args.stereo {
         let stereo = read_cloud(path, &ReadOptions::default())?;
@@ -130,7 +158,7 @@ pub fn run(args: Args) -> Result<()> {
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_else(|| "map".into())
     });
-    let georef = args.origin.map(|origin| Georef { origin });
+    let georef = origin.map(|origin| Georef { origin });
     let tile_bar = bar(0, "tiles");
     let (_, tiles) = write_map(
         &args.out,
@@ -161,6 +189,14 @@ pub fn run(args: Args) -> Result<()> {
             "merge_s": merge_s,
             "scans_per_s": paths.len() as f64 / odometry_s.max(1e-9),
         });
+        if let Some(a) = &anchor_report {
+            v["gps"] = json!({
+                "fixes_used": a.fixes_used,
+                "rmse_m": a.rmse_m,
+                "max_residual_m": a.max_residual_m,
+                "map_from_odometry": priormap_formats::transform::to_rows(&a.map_from_odometry),
+            });
+        }
         if let Some((r, coloured)) = &stereo_report {
             v["map_from_stereo"] =
                 json!(priormap_formats::transform::to_rows(&r.target_from_source));
@@ -183,6 +219,12 @@ pub fn run(args: Args) -> Result<()> {
             optimize_s,
             merge_s
         );
+        if let Some(a) = &anchor_report {
+            eprintln!(
+                "anchored to {} GPS fixes: residual rmse {:.3} m, max {:.3} m",
+                a.fixes_used, a.rmse_m, a.max_residual_m
+            );
+        }
         if let Some((r, coloured)) = &stereo_report {
             let t = r.target_from_source.translation.vector;
             eprintln!(

@@ -50,6 +50,18 @@ fn degrees(s: &Stats) -> Value {
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
+    let (main, report) = evaluate_files(&args)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+        return Ok(());
+    }
+    print_text(&main);
+    Ok(())
+}
+
+/// Evaluates the trajectories `args` names (and writes the plot it asks for): the
+/// evaluation, and the report `--json` prints.
+pub fn evaluate_files(args: &Args) -> Result<(Evaluation, Value)> {
     let (gt, est): (Vec<Matrix4<f64>>, Vec<Matrix4<f64>>) = match args.format.as_str() {
         "tum" => {
             let (g, e) = (read_tum(&args.gt)?, read_tum(&args.est)?);
@@ -127,34 +139,33 @@ pub fn run(args: Args) -> Result<()> {
         "recall_deg": main.recall_deg.iter().map(|(t, s)| json!({"within_deg": t, "share": s})).collect::<Vec<_>>(),
         "safety": {"safe_under_0_65_m": main.safety.safe, "minor_risk_0_65_to_1_m": main.safety.minor_risk, "major_risk_over_1_m": main.safety.major_risk},
     });
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        let s = &main.ape;
-        println!(
-            "{} poses{}: ATE rmse {:.4} m, mean {:.4}, median {:.4}, max {:.4}; RPE rmse {:.4} m",
-            main.poses,
-            if main.aligned { " (SE(3) aligned)" } else { "" },
-            s.rmse,
-            s.mean,
-            s.median,
-            s.max,
-            main.rpe.rmse
-        );
-        let recall: Vec<String> = main
-            .recall_m
-            .iter()
-            .map(|(t, r)| format!("{:.0}% ≤ {t} m", r * 100.0))
-            .collect();
-        println!("recall: {}", recall.join(", "));
-        println!(
-            "safe (< 0.65 m) {:.1}%, minor risk (0.65–1 m) {:.1}%, major risk (> 1 m) {:.1}%",
-            main.safety.safe * 100.0,
-            main.safety.minor_risk * 100.0,
-            main.safety.major_risk * 100.0
-        );
-    }
-    Ok(())
+    Ok((main, report))
+}
+
+fn print_text(main: &Evaluation) {
+    let s = &main.ape;
+    println!(
+        "{} poses{}: ATE rmse {:.4} m, mean {:.4}, median {:.4}, max {:.4}; RPE rmse {:.4} m",
+        main.poses,
+        if main.aligned { " (SE(3) aligned)" } else { "" },
+        s.rmse,
+        s.mean,
+        s.median,
+        s.max,
+        main.rpe.rmse
+    );
+    let recall: Vec<String> = main
+        .recall_m
+        .iter()
+        .map(|(t, r)| format!("{:.0}% ≤ {t} m", r * 100.0))
+        .collect();
+    println!("recall: {}", recall.join(", "));
+    println!(
+        "safe (< 0.65 m) {:.1}%, minor risk (0.65–1 m) {:.1}%, major risk (> 1 m) {:.1}%",
+        main.safety.safe * 100.0,
+        main.safety.minor_risk * 100.0,
+        main.safety.major_risk * 100.0
+    );
 }
 
 /// The position error per pose as a line over the safety bands (green under 0.65 m, amber to

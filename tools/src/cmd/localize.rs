@@ -6,7 +6,7 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use priormap_formats::map::Map;
 use priormap_formats::session::{Payload, SessionConfig, SessionReader};
 use priormap_formats::trajectory::{write_tum, StampedPose};
@@ -30,6 +30,10 @@ pub struct Args {
     /// Write the estimates as a TUM trajectory (`map_from_camera`, optical frame).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write the session's ground-truth poses (when it carries them) as a TUM trajectory,
+    /// for `priormap eval`.
+    #[arg(long)]
+    pub truth_out: Option<PathBuf>,
     /// Write the estimates as MCAP for Foxglove: PoseStamped, PoseWithCovarianceStamped and
     /// foxglove.LocationFix (WGS84).
     #[arg(long)]
@@ -44,9 +48,14 @@ pub struct Args {
     /// The camera's height above the ground, metres.
     #[arg(long, default_value_t = 1.6)]
     pub camera_height_m: f64,
-    /// Print each estimate as a JSON line the moment it is made.
+    /// Print each estimate as a JSON line the moment it is made. A session file is followed
+    /// while it grows (a recorder still writing it) until its end record, or until it has
+    /// not grown for `--idle-timeout-s`.
     #[arg(long)]
     pub live: bool,
+    /// With `--live` on a file: stop after this long without new bytes, seconds.
+    #[arg(long, default_value_t = 5.0)]
+    pub idle_timeout_s: f64,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -54,6 +63,37 @@ pub struct Args {
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
+    let summary = localize(&args)?;
+    if let Some(e) = summary["stream_error"].as_str() {
+        eprintln!("note: the session ended early ({e}); the frames before it were localized");
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else if !args.live {
+        eprintln!(
+            "{} frames in {:.1} s ({:.1}× real time; map ready in {:.1} s); status: {}; latency median {:.0} ms{}",
+            summary["frames"],
+            summary["seconds"].as_f64().unwrap_or(0.0),
+            summary["real_time_factor"].as_f64().unwrap_or(0.0),
+            summary["map_seconds"].as_f64().unwrap_or(0.0),
+            summary["status"],
+            summary["latency_ms_median"].as_f64().unwrap_or(0.0),
+            match summary["truth"]["share_under_65_cm"].as_f64() {
+                Some(s) => format!(
+                    "; against the truth: {:.1}% under 65 cm, median {:.3} m",
+                    100.0 * s,
+                    summary["truth"]["median_m"].as_f64().unwrap_or(f64::NAN)
+                ),
+                None => String::new(),
+            }
+        );
+    }
+    Ok(())
+}
+
+/// Localizes the session and writes the outputs asked for; returns the summary (what
+/// `--json` prints).
+pub fn localize(args: &Args) -> Result<serde_json::Value> {
     let started = Instant::now();
     let cfg = match &args.config {
         Some(p) => SessionConfig::from_toml(
@@ -105,13 +145,24 @@ pub fn run(args: Args) -> Result<()> {
             Path::new("<stdin>"),
             &cfg,
         )?)
+    } else if args.live {
+        // Live from a file: follow it while the recorder still writes it.
+        let idle = std::time::Duration::from_secs_f64(args.idle_timeout_s.max(0.0));
+        let file = priormap_formats::growing::GrowingFile::open(&args.session, idle)
+            .with_context(|| format!("opening {}", args.session.display()))?;
+        Box::new(SessionReader::new(
+            std::io::BufReader::new(file),
+            &args.session,
+            &cfg,
+        )?)
     } else {
         Box::new(SessionReader::open(&args.session, &cfg)?)
     };
     let bar = crate::progress::bar(0, "frames");
     let mut estimates: Vec<PoseEstimate> = Vec::new();
     let mut truth: Vec<(i64, [f64; 3])> = Vec::new();
-    let mut gps: Vec<[f64; 2]> = Vec::new();
+    let mut truth_poses: Vec<StampedPose> = Vec::new();
+    let mut gps: Vec<(i64, [f64; 2])> = Vec::new();
     let (mut first_ns, mut last_ns) = (i64::MAX, i64::MIN);
     let mut stream_error = None;
     let out = std::io::stdout();
@@ -124,7 +175,19 @@ pub fn run(args: Args) -> Result<()> {
             }
         };
         match &event.payload {
-            Payload::GroundTruth(p) => truth.push((p.header.stamp_ns, p.position)),
+            Payload::GroundTruth(p) => {
+                truth.push((p.header.stamp_ns, p.position));
+                let [x, y, z, w] = p.orientation_xyzw;
+                truth_poses.push(StampedPose {
+                    stamp_ns: p.header.stamp_ns,
+                    map_from_body: nalgebra::Isometry3::from_parts(
+                        nalgebra::Translation3::from(nalgebra::Vector3::from(p.position)),
+                        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                            w, x, y, z,
+                        )),
+                    ),
+                });
+            }
             Payload::Gps(f) => {
                 if let Some(g) = map.manifest().georef {
                     let e = g.to_enu(priormap_formats::georef::Wgs84 {
@@ -132,7 +195,7 @@ pub fn run(args: Args) -> Result<()> {
                         lon_deg: f.longitude_deg,
                         height_m: f.altitude_m,
                     });
-                    gps.push([e[0], e[1]]);
+                    gps.push((f.header.stamp_ns, [e[0], e[1]]));
                 }
             }
             _ => {}
@@ -160,6 +223,12 @@ pub fn run(args: Args) -> Result<()> {
             .collect();
         write_tum(path, &poses)?;
     }
+    if let Some(path) = &args.truth_out {
+        if truth_poses.is_empty() {
+            bail!("--truth-out: the session carries no ground-truth poses");
+        }
+        write_tum(path, &truth_poses)?;
+    }
     if let Some(path) = &args.mcap_out {
         super::localize_mcap::write(path, &estimates)?;
     }
@@ -178,40 +247,20 @@ pub fn run(args: Args) -> Result<()> {
             })
             .collect();
         let truth_xy: Vec<[f64; 2]> = truth.iter().map(|(_, p)| [p[0], p[1]]).collect();
-        let img = trajectory_picture(label, &map.manifest().name, &truth_xy, &gps, &est_xy)?;
+        let gps_xy: Vec<[f64; 2]> = gps.iter().map(|g| g.1).collect();
+        let img = trajectory_picture(label, &map.manifest().name, &truth_xy, &gps_xy, &est_xy)?;
         write_png(path, &image::DynamicImage::ImageRgb8(img))?;
     }
-    let summary = summarize(
+    Ok(summarize(
         &estimates,
         &truth,
+        &gps,
         first_ns,
         last_ns,
         started,
         map_s,
         stream_error,
-    );
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
-    } else if !args.live {
-        eprintln!(
-            "{} frames in {:.1} s ({:.1}× real time; map ready in {:.1} s); status: {}; latency median {:.0} ms{}",
-            estimates.len(),
-            summary["seconds"].as_f64().unwrap_or(0.0),
-            summary["real_time_factor"].as_f64().unwrap_or(0.0),
-            map_s,
-            summary["status"],
-            summary["latency_ms_median"].as_f64().unwrap_or(0.0),
-            match summary["truth"]["share_under_65_cm"].as_f64() {
-                Some(s) => format!(
-                    "; against the truth: {:.1}% under 65 cm, median {:.3} m",
-                    100.0 * s,
-                    summary["truth"]["median_m"].as_f64().unwrap_or(f64::NAN)
-                ),
-                None => String::new(),
-            }
-        );
-    }
-    Ok(())
+    ))
 }
 
 /// The trajectory over the label raster (north up): truth green, GPS fixes red, estimate blue.
@@ -288,9 +337,11 @@ fn estimate_json(e: &PoseEstimate) -> serde_json::Value {
     })
 }
 
+#[allow(clippy::too_many_arguments)]
 fn summarize(
     estimates: &[PoseEstimate],
     truth: &[(i64, [f64; 3])],
+    gps: &[(i64, [f64; 2])],
     first_ns: i64,
     last_ns: i64,
     started: Instant,
@@ -306,6 +357,9 @@ fn summarize(
     let mut latency: Vec<f64> = estimates.iter().map(|e| e.latency_ms).collect();
     latency.sort_by(f64::total_cmp);
     let pct = |v: &[f64], q: f64| v.get(((v.len().max(1) - 1) as f64 * q) as usize).copied();
+    let share = |v: &[f64], pred: &dyn Fn(f64) -> bool| {
+        v.iter().filter(|e| pred(**e)).count() as f64 / v.len().max(1) as f64
+    };
     let mut status = serde_json::Map::new();
     for s in [
         Status::Ok,
@@ -328,14 +382,37 @@ fn summarize(
         }
     }
     errors.sort_by(f64::total_cmp);
+    // GPS alone: each fix against the true position nearest in time (within 50 ms).
+    let mut gps_errors: Vec<f64> = gps
+        .iter()
+        .filter_map(|(stamp, xy)| {
+            let (t, p) = truth.iter().min_by_key(|(t, _)| (t - stamp).abs())?;
+            ((t - stamp).abs() <= 50_000_000)
+                .then(|| ((xy[0] - p[0]).powi(2) + (xy[1] - p[1]).powi(2)).sqrt())
+        })
+        .collect();
+    gps_errors.sort_by(f64::total_cmp);
+    let gps_json = if gps_errors.is_empty() {
+        serde_json::Value::Null
+    } else {
+        serde_json::json!({
+            "fixes": gps_errors.len(),
+            "share_under_65_cm": share(&gps_errors, &|e| e < 0.65),
+            "share_65_cm_to_1_m": share(&gps_errors, &|e| (0.65..=1.0).contains(&e)),
+            "share_over_1_m": share(&gps_errors, &|e| e > 1.0),
+            "median_m": pct(&gps_errors, 0.5), "p95_m": pct(&gps_errors, 0.95), "max_m": gps_errors.last(),
+        })
+    };
     let truth_json = if errors.is_empty() {
         serde_json::Value::Null
     } else {
         serde_json::json!({
             "frames": errors.len(),
-            "share_under_65_cm": errors.iter().filter(|e| **e < 0.65).count() as f64 / errors.len() as f64,
+            "share_under_65_cm": share(&errors, &|e| e < 0.65),
+            "share_65_cm_to_1_m": share(&errors, &|e| (0.65..=1.0).contains(&e)),
+            "share_over_1_m": share(&errors, &|e| e > 1.0),
             "median_m": pct(&errors, 0.5), "p95_m": pct(&errors, 0.95), "max_m": errors.last(),
-            "ok_over_1_m": ok_over_1m,
+            "ok_over_1_m": ok_over_1m, "gps_alone": gps_json,
         })
     };
     serde_json::json!({

@@ -208,8 +208,9 @@ pub fn map_from_stereo() -> Isometry3<f64> {
 
 /// Records the mapping walk into `out`: `scans/NNNNNN.pcd` (sensor frame, true class as
 /// label), `poses.tum` (map_from_lidar at each scan's first point), `stereo.ply` (coloured, in
-/// the stereo frame) and `map_from_stereo.txt` (row-major 4×4: the first scan's frame from the
-/// stereo frame).
+/// the stereo frame), `map_from_stereo.txt` (row-major 4×4: the first scan's frame from the
+/// stereo frame) and `gps.csv` (survey-grade RTK fixes of the LiDAR's origin at 1 Hz over the
+/// recorded stretch: 2 cm horizontal and 3 cm vertical noise).
 pub fn record_walk(
     scene: &Scene,
     cfg: &LidarConfig,
@@ -246,8 +247,10 @@ pub fn record_walk(
         on_scan(n + 1, kept.len());
     }
     write_tum(&out.join("poses.tum"), &poses)?;
-    // The stereo rig records alongside the LiDAR: over the same stretch of the walk.
+    // The stereo rig and the RTK receiver record alongside the LiDAR: over the same stretch.
     let recorded_s = kept.last().map_or(0.0, |&k| (k + 1) as f64 / cfg.rate_hz);
+    let fixes = rtk_fixes(scene, &walk, recorded_s, cfg.seed);
+    priormap_formats::gps::write_fixes(&out.join("gps.csv"), &fixes)?;
     let world_from_stereo = poses
         .first()
         .map_or_else(Isometry3::identity, |p| p.map_from_body)
@@ -274,6 +277,41 @@ pub fn record_walk(
         points,
         duration_s: walk.duration_s(),
     })
+}
+
+/// RTK fixes of the LiDAR's origin at 1 Hz (half a second in) over the first `duration_s` of
+/// the walk: σ 2 cm horizontal, 3 cm vertical.
+fn rtk_fixes(
+    scene: &Scene,
+    walk: &Walk,
+    duration_s: f64,
+    seed: u64,
+) -> Vec<priormap_formats::gps::GpsFix> {
+    const SIGMA_H_M: f64 = 0.02;
+    const SIGMA_V_M: f64 = 0.03;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x6e55);
+    (0..)
+        .map(|k| k as f64 + 0.5)
+        .take_while(|&t| t < duration_s.min(walk.duration_s()))
+        .map(|t| {
+            let (gx, gy, _, _) = walk.ground_at(t);
+            let p = walk
+                .pose_at(t, scene.plan.surface_at(gx, gy).z_m)
+                .translation
+                .vector;
+            let enu = [
+                p.x + SIGMA_H_M * gauss(&mut rng),
+                p.y + SIGMA_H_M * gauss(&mut rng),
+                p.z + SIGMA_V_M * gauss(&mut rng),
+            ];
+            priormap_formats::gps::GpsFix {
+                stamp_ns: EPOCH_NS + (t * 1e9).round() as i64,
+                position: scene.georef.to_wgs84(enu),
+                sigma_horizontal_m: SIGMA_H_M,
+                sigma_vertical_m: SIGMA_V_M,
+            }
+        })
+        .collect()
 }
 
 /// The stereo rig's cloud: depth from viewpoints every 2 m of the walk's first `duration_s`,
