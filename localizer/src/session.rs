@@ -5,8 +5,9 @@
 //! back, time constant `attitude_tau_s`) and integrate the yaw turned about "up"; GPS fixes
 //! are kept in the map frame; a segmentation image is paired with the depth image of the
 //! nearest stamp. Each pair becomes a bird's-eye patch levelled by the filter's pitch and roll
-//! and is tracked ([`Tracker`]): the first frame and every relocalization search around the
-//! GPS fix over all headings (no compass is assumed).
+//! and is tracked ([`Tracker`]): until a frame has matched, relocalization searches around
+//! the GPS fix over all headings (no compass is assumed); after, within ±45° of the heading
+//! the gyro carried through the misses.
 
 use std::collections::VecDeque;
 use std::time::Instant;

@@ -196,5 +196,12 @@ fn lz4_chunks_from_an_independent_writer_read_as_the_original() {
     };
     let (original, lz4) = (read(&d("zstd.mcap")), read(&d("lz4.mcap")));
     assert!(original.len() > 100, "{} events", original.len());
-    assert!(original == lz4, "the same events, decoded alike");
+    assert_eq!(original.len(), lz4.len());
+    // Compared as text: depth images hold NaN where there is no depth, and NaN ≠ NaN.
+    for (a, b) in original.iter().zip(&lz4) {
+        assert!(
+            format!("{a:?}") == format!("{b:?}"),
+            "the same events, decoded alike"
+        );
+    }
 }

@@ -21,8 +21,12 @@ pub struct TrackConfig {
     pub track_yaw_half_range_rad: f64,
     /// Half side of the relocalization window around the GPS fix, metres.
     pub reloc_half_extent_m: f64,
-    /// Yaws searched either side of the compass (or last) yaw when relocalizing, radians.
+    /// Yaws searched either side of the compass (or last) yaw when relocalizing before any
+    /// frame has matched, radians.
     pub reloc_yaw_half_range_rad: f64,
+    /// … and once one has: the gyro carries the heading through the misses, so the search
+    /// stays within this either side of it (unless a compass says otherwise), radians.
+    pub reloc_yaw_half_range_tracked_rad: f64,
     /// Step between yaws, radians.
     pub yaw_step_rad: f64,
     /// Relocalize after this many frames without an `ok` match.
@@ -34,15 +38,18 @@ pub struct TrackConfig {
 }
 
 impl Default for TrackConfig {
-    /// Gyro weight 0.7; tracking ±1.5 m and ±8°; relocalizing ±10 m and ±45° at 1°; after 5
-    /// misses or 4 σ of GPS disagreement.
+    /// Gyro weight 0.7; tracking ±1.5 m and ±4° (the gyro carries the heading well within
+    /// that between frames); relocalizing ±10 m and ±45° at 1° (±45°
+    /// about the gyro-carried heading once tracked); after 5 misses or 4 σ of GPS
+    /// disagreement.
     fn default() -> Self {
         TrackConfig {
             gyro_weight: 0.7,
             track_half_extent_m: 1.5,
-            track_yaw_half_range_rad: 8f64.to_radians(),
+            track_yaw_half_range_rad: 4f64.to_radians(),
             reloc_half_extent_m: 10.0,
             reloc_yaw_half_range_rad: 45f64.to_radians(),
+            reloc_yaw_half_range_tracked_rad: 45f64.to_radians(),
             yaw_step_rad: 1f64.to_radians(),
             reloc_after_misses: 5,
             gps_gate_sigmas: 4.0,
@@ -99,6 +106,8 @@ pub struct Tracker {
     last_covariance: Matrix3<f64>,
     velocity: [f64; 2],
     misses: usize,
+    /// Whether any frame has matched `ok` (the heading is then the gyro's to carry).
+    ever_ok: bool,
 }
 
 impl Tracker {
@@ -152,11 +161,16 @@ impl Tracker {
                     .compass_yaw_rad
                     .or(predicted.map(|p| p.1))
                     .unwrap_or(0.0);
+                let yaw_half_range_rad = if input.compass_yaw_rad.is_none() && self.ever_ok {
+                    cfg.reloc_yaw_half_range_tracked_rad
+                } else {
+                    cfg.reloc_yaw_half_range_rad
+                };
                 SearchWindow {
                     center_xy_m: centre,
                     half_extent_m: cfg.reloc_half_extent_m,
                     yaw_center_rad: yaw,
-                    yaw_half_range_rad: cfg.reloc_yaw_half_range_rad,
+                    yaw_half_range_rad,
                     yaw_step_rad: cfg.yaw_step_rad,
                 }
             }
@@ -187,6 +201,7 @@ impl Tracker {
                 }
             }
             self.misses = 0;
+            self.ever_ok = true;
         } else {
             self.misses += 1;
         }
