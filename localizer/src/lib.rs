@@ -4,6 +4,7 @@
 //! - [`map_view`]: the labelled static points of the tiles around a prior.
 //! - [`scoring_view`]: those points in chunks under a BVH, with levels of detail.
 //! - [`ground`]: the ground's height under a particle.
+//! - [`region`]: the square of map a moving user needs, loaded by tiles.
 //! - [`render`]: a particle's label image (cull, project, z-buffered splats).
 //! - [`score`]: mIoU against the segmentation, and its weighted variant.
 //! - [`particles`]: the particle search and its estimate.
@@ -19,6 +20,7 @@ pub mod eval;
 pub mod ground;
 pub mod map_view;
 pub mod particles;
+pub mod region;
 pub mod render;
 pub mod score;
 pub mod scoring_view;

@@ -17,12 +17,14 @@ use priormap_formats::camera::Camera;
 use priormap_formats::georef::{Georef, Wgs84};
 use priormap_formats::session::{DepthImage, Event, LabelImage, Payload};
 
+use priormap_formats::map::Map;
+use priormap_formats::FormatError;
+
 use crate::bev::patch::{BevPatch, PatchConfig};
-use crate::bev::search::Searcher;
 use crate::bev::track::{FrameInput, TrackConfig, Tracker};
 use crate::bev::BevConfig;
 use crate::estimate::{map_from_camera, Status};
-use crate::ground::GroundGrid;
+use crate::region::MapRegion;
 
 /// How the localizer runs, with units in the names.
 #[derive(Debug, Clone, PartialEq)]
@@ -43,6 +45,12 @@ pub struct LocalizerConfig {
     pub bev: BevConfig,
     /// Bird's-eye patches.
     pub patch: PatchConfig,
+    /// Half the side of the square of map held around the user, metres.
+    pub region_half_m: f64,
+    /// A new square is loaded when the user comes this near the held one's edge, metres
+    /// (at least the relocalization window plus the patch's range, so a search never runs
+    /// off it).
+    pub region_margin_m: f64,
 }
 
 impl Default for LocalizerConfig {
@@ -59,6 +67,8 @@ impl Default for LocalizerConfig {
             },
             bev: BevConfig::default(),
             patch: PatchConfig::default(),
+            region_half_m: 60.0,
+            region_margin_m: 35.0,
         }
     }
 }
@@ -90,8 +100,10 @@ pub struct PoseEstimate {
 
 /// Frames as they come, one estimate each (see the module text).
 pub struct Localizer<'a> {
-    searcher: &'a Searcher<'a>,
-    ground: &'a GroundGrid,
+    /// The map on disk, when regions are loaded from it as the user moves.
+    map: Option<&'a Map>,
+    region: Option<MapRegion>,
+    regions_loaded: usize,
     georef: Option<Georef>,
     cfg: LocalizerConfig,
     camera: Option<Camera>,
@@ -106,16 +118,29 @@ pub struct Localizer<'a> {
 }
 
 impl<'a> Localizer<'a> {
-    /// A localizer over the map's bird's-eye `searcher` and `ground`.
-    pub fn new(
-        searcher: &'a Searcher<'a>,
-        ground: &'a GroundGrid,
+    /// A localizer over a map on disk: it holds the square of `cfg.region_half_m` around the
+    /// user (first around the first GPS fix, or the map's centre when there is none) and
+    /// loads the next square when the user nears its edge.
+    pub fn new(map: &'a Map, cfg: LocalizerConfig) -> Localizer<'a> {
+        let mut l = Localizer::over(None, map.manifest().georef, cfg);
+        l.map = Some(map);
+        l
+    }
+
+    /// A localizer over one region held in memory, never reloaded.
+    pub fn with_region(
+        region: MapRegion,
         georef: Option<Georef>,
         cfg: LocalizerConfig,
     ) -> Localizer<'a> {
+        Localizer::over(Some(region), georef, cfg)
+    }
+
+    fn over(region: Option<MapRegion>, georef: Option<Georef>, cfg: LocalizerConfig) -> Self {
         Localizer {
-            searcher,
-            ground,
+            map: None,
+            region,
+            regions_loaded: 0,
             georef,
             cfg,
             camera: None,
@@ -130,8 +155,44 @@ impl<'a> Localizer<'a> {
         }
     }
 
-    /// Takes one event; returns an estimate when it completes a frame.
-    pub fn push(&mut self, event: &Event) -> Option<PoseEstimate> {
+    /// Regions loaded from the map so far.
+    pub fn regions_loaded(&self) -> usize {
+        self.regions_loaded
+    }
+
+    /// Holds a region that serves a user at `anchor` (or, with none known, at the map's
+    /// centre); loads it when the one held does not. The old region is dropped first, so
+    /// at most one is held.
+    fn ensure_region(&mut self, anchor: Option<[f64; 2]>) -> Result<(), FormatError> {
+        let Some(map) = self.map else {
+            return Ok(());
+        };
+        let centre = anchor.unwrap_or_else(|| {
+            let b = map.manifest().bounds();
+            [0.5 * (b.min[0] + b.max[0]), 0.5 * (b.min[1] + b.max[1])]
+        });
+        if self
+            .region
+            .as_ref()
+            .is_some_and(|r| r.covers(centre, self.cfg.region_margin_m))
+        {
+            return Ok(());
+        }
+        self.region = None;
+        self.region = Some(MapRegion::load(
+            map,
+            centre,
+            self.cfg.region_half_m,
+            self.cfg.patch.cell_m,
+            self.cfg.patch.max_height_m,
+        )?);
+        self.regions_loaded += 1;
+        Ok(())
+    }
+
+    /// Takes one event; returns an estimate when it completes a frame. Fails only when a
+    /// region of the map cannot be read.
+    pub fn push(&mut self, event: &Event) -> Result<Option<PoseEstimate>, FormatError> {
         match &event.payload {
             Payload::CameraInfo(c) => self.camera = Some(Camera::from_camera_info(c)),
             Payload::StaticTransforms(t) => {
@@ -166,7 +227,7 @@ impl<'a> Localizer<'a> {
             Payload::Segmentation(s) => return self.frame(s.clone()),
             Payload::GroundTruth(_) => {}
         }
-        None
+        Ok(None)
     }
 
     /// The attitude filter and the yaw integral.
@@ -193,7 +254,7 @@ impl<'a> Localizer<'a> {
     }
 
     /// One segmentation image with its depth: a patch, tracked.
-    fn frame(&mut self, seg: LabelImage) -> Option<PoseEstimate> {
+    fn frame(&mut self, seg: LabelImage) -> Result<Option<PoseEstimate>, FormatError> {
         let arrived = Instant::now();
         let lag_ns = (self.cfg.max_depth_lag_s * 1e9) as i64;
         let Some(depth) = self
@@ -204,13 +265,15 @@ impl<'a> Localizer<'a> {
         else {
             // Its depth may still come.
             self.pending = Some(seg);
-            return None;
+            return Ok(None);
         };
-        let (camera, up_imu) = (self.camera?, self.up_in_imu?);
+        let (Some(camera), Some(up_imu)) = (self.camera, self.up_in_imu) else {
+            return Ok(None);
+        };
         if (camera.width, camera.height) != (seg.width, seg.height)
             || depth.depth_m.len() != seg.class.len()
         {
-            return None;
+            return Ok(None);
         }
         // Pitch and roll from "up" seen in the camera frame.
         let up = self.imu_from_camera.inverse() * up_imu;
@@ -241,6 +304,12 @@ impl<'a> Localizer<'a> {
             .gps
             .filter(|(t, _, _)| ((seg.stamp_ns - t) as f64 * 1e-9).abs() <= cfg.max_gps_age_s)
             .map(|(_, xy, sigma)| (xy, sigma));
+        // The map around the user: where tracking last put them, else where GPS says.
+        self.ensure_region(self.tracker.last_xy_m().or(gps.map(|g| g.0)))?;
+        let Some(region) = self.region.as_ref() else {
+            return Ok(None);
+        };
+        let cfg = &self.cfg;
         let input = FrameInput {
             stamp_s: seg.stamp_ns as f64 * 1e-9,
             gyro_yaw_delta_rad: std::mem::take(&mut self.yaw_since_frame_rad),
@@ -249,11 +318,11 @@ impl<'a> Localizer<'a> {
         };
         let est = self
             .tracker
-            .update(self.searcher, &patch, &input, &cfg.track, &cfg.bev);
-        let z = self.ground.height_at(est.xy_m).unwrap_or(0.0) + cfg.camera_height_m;
+            .update(&region.searcher, &patch, &input, &cfg.track, &cfg.bev);
+        let z = region.ground.height_at(est.xy_m).unwrap_or(0.0) + cfg.camera_height_m;
         let position = Vector3::new(est.xy_m[0], est.xy_m[1], z);
         let pose = map_from_camera(&position, est.yaw_rad, pitch, roll);
-        Some(PoseEstimate {
+        Ok(Some(PoseEstimate {
             stamp_ns: seg.stamp_ns,
             map_from_camera: pose,
             wgs84: self
@@ -266,7 +335,7 @@ impl<'a> Localizer<'a> {
             relocalized: est.relocalized,
             score: est.score,
             latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
-        })
+        }))
     }
 }
 

@@ -79,12 +79,12 @@ fn patch_at(
 fn branch_and_bound_finds_the_exhaustive_optimum_on_random_patches() {
     let mut rng = ChaCha8Rng::seed_from_u64(3);
     let grid = random_grid(&mut rng, 30.0);
-    let searcher = Searcher::new(&grid, 6);
+    let searcher = Searcher::new(grid, 6);
     let (mut nodes, mut poses) = (0, 0);
     for trial in 0..8 {
         let xy = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
         let yaw = rng.random_range(-3.1..3.1);
-        let patch = patch_at(&grid, xy, yaw, 3.0, 0.15, &mut rng);
+        let patch = patch_at(searcher.grid(), xy, yaw, 3.0, 0.15, &mut rng);
         let window = SearchWindow {
             center_xy_m: [0.0, 0.0],
             half_extent_m: 1.5,
@@ -120,7 +120,7 @@ fn branch_and_bound_finds_the_exhaustive_optimum_on_random_patches() {
 fn the_estimate_lands_on_the_true_pose_and_no_patch_is_no_signal() {
     let mut rng = ChaCha8Rng::seed_from_u64(9);
     let grid = random_grid(&mut rng, 60.0);
-    let searcher = Searcher::new(&grid, 8);
+    let searcher = Searcher::new(grid, 8);
     let window = SearchWindow {
         center_xy_m: [0.0, 0.0],
         half_extent_m: 10.0,
@@ -131,7 +131,7 @@ fn the_estimate_lands_on_the_true_pose_and_no_patch_is_no_signal() {
     for _ in 0..3 {
         let xy = [rng.random_range(-8.0..8.0), rng.random_range(-8.0..8.0)];
         let yaw = rng.random_range(-3.1..3.1);
-        let patch = patch_at(&grid, xy, yaw, 15.0, 0.1, &mut rng);
+        let patch = patch_at(searcher.grid(), xy, yaw, 15.0, 0.1, &mut rng);
         let est = localize_bev(&searcher, &patch, &window, &BevConfig::default());
         let e = ((est.xy_m[0] - xy[0]).powi(2) + (est.xy_m[1] - xy[1]).powi(2)).sqrt();
         let a = (est.yaw_rad - yaw + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)

@@ -150,7 +150,7 @@ fn a_camera_at_semantickitti_scan_1_is_found_in_the_map_of_scan_0() {
         0.1,
         2.0,
     );
-    let searcher = Searcher::new(&grid, 8);
+    let searcher = Searcher::new(grid, 8);
     let patch = BevPatch::from_frame(
         &image.class,
         &image.depth_m,

@@ -47,8 +47,8 @@ pub struct Match {
 }
 
 /// A grid prepared for searching: the labels and their max-pooled levels.
-pub struct Searcher<'a> {
-    grid: &'a LabelGrid,
+pub struct Searcher {
+    grid: LabelGrid,
     /// Level h: per cell, the bit set of classes within 2^h × 2^h cells from it.
     pooled: Vec<Vec<u32>>,
     /// Level h: per cell, the one class of all cells within 2^h × 2^h cells from it (on the
@@ -96,10 +96,10 @@ struct Cells {
     max: [i64; 2],
 }
 
-impl<'a> Searcher<'a> {
+impl Searcher {
     /// Pools `grid` for a search of `levels` levels (the coarsest node 2^(levels−1) cells
     /// wide; one more pooled level serves the coarse bounds).
-    pub fn new(grid: &'a LabelGrid, levels: usize) -> Searcher<'a> {
+    pub fn new(grid: LabelGrid, levels: usize) -> Searcher {
         let levels = levels.max(1) + 1;
         let (w, h) = (grid.width, grid.height);
         let mut pooled: Vec<Vec<u32>> = vec![grid
@@ -152,6 +152,11 @@ impl<'a> Searcher<'a> {
             uniform,
             min_class_share: 0.01,
         }
+    }
+
+    /// The grid searched.
+    pub fn grid(&self) -> &LabelGrid {
+        &self.grid
     }
 
     /// The patch's scored classes and their cell counts.
@@ -252,7 +257,7 @@ impl<'a> Searcher<'a> {
 
     /// The camera cells of `window` whose whole patch lies on the grid.
     fn cells(&self, window: &SearchWindow, reach: [i64; 2]) -> Option<Cells> {
-        let g = self.grid;
+        let g = &self.grid;
         let lo = |k: usize| {
             (((window.center_xy_m[k] - window.half_extent_m - g.origin_xy_m[k]) / g.cell_m).ceil()
                 as i64)

@@ -116,6 +116,11 @@ impl Tracker {
         Tracker::default()
     }
 
+    /// Where the last frame put the camera (map frame, metres), once any frame has.
+    pub fn last_xy_m(&self) -> Option<[f64; 2]> {
+        self.last.map(|l| l.1)
+    }
+
     /// Tracks one frame's `patch`.
     pub fn update(
         &mut self,

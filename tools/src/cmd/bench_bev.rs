@@ -46,7 +46,7 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
         patch_cfg.cell_m,
         patch_cfg.max_height_m,
     );
-    let searcher = Searcher::new(&grid, 8);
+    let searcher = Searcher::new(grid, 8);
     let grid_build_s = t.elapsed().as_secs_f64();
     let bev = BevConfig::default();
     let mut rows = Vec::new();
@@ -142,7 +142,7 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
     Ok(json!({
         "benchmark": "bev",
         "preset": preset,
-        "grid_cells": grid.width * grid.height,
+        "grid_cells": searcher.grid().width * searcher.grid().height,
         "grid_build_s": grid_build_s,
         "threads": rayon::current_num_threads(),
         "window": "±10 m × 360° at 10 cm / 1°, 23 m patch",

@@ -10,10 +10,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use priormap_formats::map::Map;
 use priormap_formats::session::{Payload, SessionConfig, SessionReader};
 use priormap_formats::trajectory::{write_tum, StampedPose};
-use priormap_localizer::bev::grid::LabelGrid;
-use priormap_localizer::bev::search::Searcher;
 use priormap_localizer::estimate::Status;
-use priormap_localizer::ground::GroundGrid;
 use priormap_localizer::map_view::MapView;
 use priormap_localizer::session::{Localizer, LocalizerConfig, PoseEstimate};
 
@@ -102,39 +99,13 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
         .map_err(|e| anyhow!("{}: {e}", p.display()))?,
         None => SessionConfig::default(),
     };
-    // 1. The map: its label raster and ground over the whole map.
+    // 1. The map: opened; the square around the user is loaded as they move.
     let map = Map::open(&args.map)?;
-    let bounds = map.manifest().bounds();
-    let centre = [
-        (bounds.min[0] + bounds.max[0]) / 2.0,
-        (bounds.min[1] + bounds.max[1]) / 2.0,
-    ];
-    let half = ((bounds.max[0] - bounds.min[0]).max(bounds.max[1] - bounds.min[1])) / 2.0 + 1.0;
-    let view = MapView::load_around(&map, centre, half)?;
-    let ground = GroundGrid::new(&view.points, 1.0);
-    let lo = [bounds.min[0], bounds.min[1]];
-    let hi = [bounds.max[0], bounds.max[1]];
     let loc_cfg = LocalizerConfig {
         camera_height_m: args.camera_height_m,
         ..LocalizerConfig::default()
     };
-    let cell = loc_cfg.patch.cell_m;
-    let grid = view
-        .label_raster
-        .as_ref()
-        .and_then(|r| LabelGrid::from_raster(r, lo, hi, cell))
-        .unwrap_or_else(|| {
-            LabelGrid::from_points(
-                &view.points,
-                &ground,
-                lo,
-                hi,
-                cell,
-                loc_cfg.patch.max_height_m,
-            )
-        });
-    let searcher = Searcher::new(&grid, 8);
-    let mut localizer = Localizer::new(&searcher, &ground, map.manifest().georef, loc_cfg);
+    let mut localizer = Localizer::new(&map, loc_cfg);
     let map_s = started.elapsed().as_secs_f64();
 
     // 2. The session, event by event.
@@ -200,7 +171,10 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
             }
             _ => {}
         }
-        let Some(est) = localizer.push(&event) else {
+        let Some(est) = localizer
+            .push(&event)
+            .with_context(|| format!("reading the map {}", args.map.display()))?
+        else {
             continue;
         };
         (first_ns, last_ns) = (first_ns.min(est.stamp_ns), last_ns.max(est.stamp_ns));
@@ -233,10 +207,6 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
         super::localize_mcap::write(path, &estimates)?;
     }
     if let Some(path) = &args.png {
-        let label = view
-            .label_raster
-            .as_ref()
-            .context("the map has no bird's-eye raster to draw on")?;
         let est_xy: Vec<[f64; 2]> = estimates
             .iter()
             .map(|e| {
@@ -248,10 +218,28 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
             .collect();
         let truth_xy: Vec<[f64; 2]> = truth.iter().map(|(_, p)| [p[0], p[1]]).collect();
         let gps_xy: Vec<[f64; 2]> = gps.iter().map(|g| g.1).collect();
+        // The raster under the tracks only (20 m around them), not the whole map.
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for p in est_xy.iter().chain(&truth_xy).chain(&gps_xy) {
+            for k in 0..2 {
+                (lo[k], hi[k]) = (lo[k].min(p[k]), hi[k].max(p[k]));
+            }
+        }
+        if lo[0] > hi[0] {
+            bail!("--png: no estimates to draw");
+        }
+        let centre = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1])];
+        let half = 0.5 * (hi[0] - lo[0]).max(hi[1] - lo[1]) + 20.0;
+        let view = MapView::load_around(&map, centre, half)?;
+        let label = view
+            .label_raster
+            .as_ref()
+            .context("the map has no bird's-eye raster to draw on")?;
         let img = trajectory_picture(label, &map.manifest().name, &truth_xy, &gps_xy, &est_xy)?;
         write_png(path, &image::DynamicImage::ImageRgb8(img))?;
     }
     Ok(summarize(
+        localizer.regions_loaded(),
         &estimates,
         &truth,
         &gps,
@@ -339,6 +327,7 @@ fn estimate_json(e: &PoseEstimate) -> serde_json::Value {
 
 #[allow(clippy::too_many_arguments)]
 fn summarize(
+    regions_loaded: usize,
     estimates: &[PoseEstimate],
     truth: &[(i64, [f64; 3])],
     gps: &[(i64, [f64; 2])],
@@ -421,5 +410,6 @@ fn summarize(
         "real_time_factor": if seconds > 0.0 { span_s / seconds } else { 0.0 },
         "latency_ms_median": pct(&latency, 0.5), "latency_ms_p95": pct(&latency, 0.95),
         "status": status, "truth": truth_json, "stream_error": stream_error,
+        "regions_loaded": regions_loaded,
     })
 }

@@ -314,7 +314,7 @@ fn bird_eye(
             )
         });
     let t = Instant::now();
-    let searcher = Searcher::new(&grid, 8);
+    let searcher = Searcher::new(grid, 8);
     let (pitch, roll) = (args.pitch_deg.to_radians(), args.roll_deg.to_radians());
     let patch = BevPatch::from_frame(
         &seg.class,

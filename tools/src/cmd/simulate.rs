@@ -76,6 +76,10 @@ pub struct MapArgs {
     /// for annotation and auto-labelling.
     #[arg(long)]
     pub unlabelled: bool,
+    /// Repeat the intersection on an N × N grid (N odd; the original in the middle), a city
+    /// of identical blocks, to measure what a large map costs.
+    #[arg(long, default_value_t = 1)]
+    pub repeat: usize,
 }
 
 /// Arguments of `priormap simulate frame`.
@@ -182,9 +186,27 @@ fn sample_map(args: MapArgs) -> Result<()> {
     }
     let scene = Scene::load(&args.scene)?;
     let t = Instant::now();
+    if args.repeat == 0 || args.repeat % 2 == 0 {
+        bail!("expected an odd --repeat (1, 3, 5, …)");
+    }
     let mut cloud = sample_mesh(&scene.mesh, args.spacing_m, args.seed);
     if args.unlabelled {
         cloud.labels = None;
+    }
+    if args.repeat > 1 {
+        let period_m = 2.0 * scene.params.extent_m;
+        let k = (args.repeat / 2) as i64;
+        let block = cloud.clone();
+        for i in -k..=k {
+            for j in -k..=k {
+                if (i, j) != (0, 0) {
+                    let mut copy = block.clone();
+                    copy.origin[0] += i as f64 * period_m;
+                    copy.origin[1] += j as f64 * period_m;
+                    cloud.append(&copy);
+                }
+            }
+        }
     }
     let options = ImportOptions {
         name: "simulated".into(),

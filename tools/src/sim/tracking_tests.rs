@@ -37,7 +37,7 @@ fn track(preset: &'static str, duration_s: f64, fps: f64) -> Run {
     let e = scene.params.extent_m;
     let patch_cfg = PatchConfig::default();
     let grid = LabelGrid::from_points(&cloud, &ground, [-e, -e], [e, e], 0.1, 2.0);
-    let searcher = Searcher::new(&grid, 8);
+    let searcher = Searcher::new(grid, 8);
     let session = SessionConfig::default();
     let walk = pedestrian_walk(&scene, duration_s);
     let mut rng = ChaCha8Rng::seed_from_u64(5);
