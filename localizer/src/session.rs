@@ -7,7 +7,9 @@
 //! nearest stamp. Each pair becomes a bird's-eye patch levelled by the filter's pitch and roll
 //! and is tracked ([`Tracker`]): until a frame has matched, relocalization searches around
 //! the GPS fix over all headings (no compass is assumed); after, within ±45° of the heading
-//! the gyro carried through the misses.
+//! the gyro carried through the misses. Frames are matched at most every
+//! `match_interval_s`; those between are carried from the last match by the walking velocity
+//! and the gyro's turn.
 
 use std::collections::VecDeque;
 use std::time::Instant;
@@ -51,6 +53,11 @@ pub struct LocalizerConfig {
     /// (at least the relocalization window plus the patch's range, so a search never runs
     /// off it).
     pub region_margin_m: f64,
+    /// Frames are matched against the map at most this often, seconds; a frame sooner after
+    /// the last matched one is carried from it by the walking velocity and the gyro's turn
+    /// (method `imu`), so a 15 fps camera costs no more than a 5 fps one. 0 matches every
+    /// frame.
+    pub match_interval_s: f64,
 }
 
 impl Default for LocalizerConfig {
@@ -69,6 +76,7 @@ impl Default for LocalizerConfig {
             patch: PatchConfig::default(),
             region_half_m: 60.0,
             region_margin_m: 35.0,
+            match_interval_s: 0.18,
         }
     }
 }
@@ -86,7 +94,8 @@ pub struct PoseEstimate {
     pub yaw_rad: f64,
     /// Covariance of x (m), y (m) and yaw (rad).
     pub covariance: nalgebra::Matrix3<f64>,
-    /// Which method made it (`bev`).
+    /// Which method made it: `bev` (matched), or `imu` (carried from the last match by the
+    /// walking velocity and the gyro, between matches).
     pub method: &'static str,
     /// `ok`, `ambiguous`, `no_signal` or `lost`.
     pub status: Status,
@@ -115,6 +124,8 @@ pub struct Localizer<'a> {
     depths: VecDeque<DepthImage>,
     pending: Option<LabelImage>,
     tracker: Tracker,
+    /// The last matched frame's stamp and estimate, for the frames carried from it.
+    last_match: Option<(i64, PoseEstimate)>,
 }
 
 impl<'a> Localizer<'a> {
@@ -152,6 +163,7 @@ impl<'a> Localizer<'a> {
             depths: VecDeque::new(),
             pending: None,
             tracker: Tracker::new(),
+            last_match: None,
         }
     }
 
@@ -270,6 +282,14 @@ impl<'a> Localizer<'a> {
         let (Some(camera), Some(up_imu)) = (self.camera, self.up_in_imu) else {
             return Ok(None);
         };
+        // Soon after a match: carried from it, not matched.
+        let interval_ns = (self.cfg.match_interval_s * 1e9) as i64;
+        if let Some((t, last)) = &self.last_match {
+            let since_ns = seg.stamp_ns - t;
+            if (0..interval_ns).contains(&since_ns) {
+                return Ok(Some(self.carried(last, seg.stamp_ns, arrived)));
+            }
+        }
         if (camera.width, camera.height) != (seg.width, seg.height)
             || depth.depth_m.len() != seg.class.len()
         {
@@ -322,7 +342,7 @@ impl<'a> Localizer<'a> {
         let z = region.ground.height_at(est.xy_m).unwrap_or(0.0) + cfg.camera_height_m;
         let position = Vector3::new(est.xy_m[0], est.xy_m[1], z);
         let pose = map_from_camera(&position, est.yaw_rad, pitch, roll);
-        Ok(Some(PoseEstimate {
+        let estimate = PoseEstimate {
             stamp_ns: seg.stamp_ns,
             map_from_camera: pose,
             wgs84: self
@@ -335,7 +355,31 @@ impl<'a> Localizer<'a> {
             relocalized: est.relocalized,
             score: est.score,
             latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
-        }))
+        };
+        self.last_match = Some((seg.stamp_ns, estimate.clone()));
+        Ok(Some(estimate))
+    }
+
+    /// A frame between matches: the last match moved by the tracker's walking velocity and
+    /// turned by the gyro's yaw since (the turn keeps accumulating for the next match).
+    fn carried(&self, last: &PoseEstimate, stamp_ns: i64, arrived: Instant) -> PoseEstimate {
+        let dt_s = (stamp_ns - last.stamp_ns) as f64 * 1e-9;
+        let v = self.tracker.velocity_m_s();
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), self.yaw_since_frame_rad);
+        let mut pose = last.map_from_camera;
+        pose.translation.vector += Vector3::new(v[0] * dt_s, v[1] * dt_s, 0.0);
+        pose.rotation = turn * pose.rotation;
+        let p = pose.translation.vector;
+        PoseEstimate {
+            stamp_ns,
+            map_from_camera: pose,
+            wgs84: self.georef.map(|g| g.to_wgs84([p.x, p.y, p.z])),
+            yaw_rad: crate::estimate::angle_diff(last.yaw_rad + self.yaw_since_frame_rad, 0.0),
+            method: "imu",
+            relocalized: false,
+            latency_ms: arrived.elapsed().as_secs_f64() * 1e3,
+            ..last.clone()
+        }
     }
 }
 

@@ -199,3 +199,48 @@ fn sessions_are_localized_within_a_canes_reach_on_two_presets() {
         }
     }
 }
+
+#[test]
+fn a_city_of_blocks_is_localized_region_by_region() {
+    // Nine intersections side by side (240 m square); the localizer holds ±40 m around the
+    // user and loads the next square as the walk nears its edge.
+    let dir = tempfile::tempdir().unwrap();
+    let d = |name: &str| dir.path().join(name).to_str().unwrap().to_string();
+    let scene = simulate(
+        dir.path(),
+        "plain",
+        &[("city", &["--repeat", "3", "--spacing-m", "0.1"])],
+    );
+    priormap(&[
+        "simulate",
+        "session",
+        "--scene",
+        &scene,
+        "--out",
+        &d("s.mcap"),
+        "--duration-s",
+        "20",
+        "--fps",
+        "4",
+    ]);
+    let s = summary(&[
+        "localize",
+        &d("s.mcap"),
+        "--map",
+        &d("city"),
+        "--region-half-m",
+        "40",
+        "--json",
+    ]);
+    check("a city of nine blocks, ±40 m regions", &s);
+    let regions = s["regions_loaded"].as_u64().unwrap();
+    assert!(regions >= 2, "{regions} regions loaded along the walk");
+    // Too small a region is refused, not run off the edge of.
+    let refused = Command::new(env!("CARGO_BIN_EXE_priormap"))
+        .args(["localize", &d("s.mcap"), "--map", &d("city")])
+        .args(["--region-half-m", "20"])
+        .output()
+        .unwrap();
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("at least 40"));
+}

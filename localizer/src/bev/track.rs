@@ -121,6 +121,11 @@ impl Tracker {
         self.last.map(|l| l.1)
     }
 
+    /// The smoothed walking velocity, map frame, metres per second.
+    pub fn velocity_m_s(&self) -> [f64; 2] {
+        self.velocity
+    }
+
     /// Tracks one frame's `patch`.
     pub fn update(
         &mut self,

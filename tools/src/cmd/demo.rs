@@ -32,8 +32,9 @@ pub struct Args {
     /// Length of the pedestrian's session, seconds.
     #[arg(long, default_value_t = 20.0)]
     pub session_s: f64,
-    /// Camera frames per second of the session.
-    #[arg(long, default_value_t = 5.0)]
+    /// Camera frames per second of the session (the localizer matches about 5 a second and
+    /// carries the rest by the IMU).
+    #[arg(long, default_value_t = 15.0)]
     pub fps: f64,
 }
 
@@ -129,6 +130,7 @@ pub fn run(args: Args) -> Result<()> {
             png: Some(p("trajectory.png")),
             config: None,
             camera_height_m: 1.6,
+            region_half_m: 60.0,
             live: false,
             idle_timeout_s: 5.0,
             json: false,
@@ -245,8 +247,9 @@ fn report(r: &ReportInput) -> String {
         r.build.ape.max * 100.0
     );
     text += &format!(
-        "## Localization\n\n{} frames over {:.1} s, localized at {:.1} frames/s ({:.2}× real \
-         time), latency median {:.0} ms; status {}.\n\n\
+        "## Localization\n\n{} frames over {:.1} s ({} matched against the map, the rest \
+         carried from them by the IMU), localized at {:.1} frames/s ({:.2}× real time), \
+         latency of matched frames median {:.0} ms; status {}.\n\n\
          Horizontal position error against the truth:\n\n\
          | | localized | GPS alone |\n|---|---|---|\n\
          | median | {} | {} |\n\
@@ -257,10 +260,11 @@ fn report(r: &ReportInput) -> String {
          | `ok` frames over 1 m | {} | |\n\n",
         r.summary["frames"],
         r.summary["session_seconds"].as_f64().unwrap_or(0.0),
+        r.summary["frames_matched"],
         r.summary["frames"].as_f64().unwrap_or(0.0)
             / r.summary["seconds"].as_f64().unwrap_or(1.0).max(1e-9),
         r.summary["real_time_factor"].as_f64().unwrap_or(0.0),
-        r.summary["latency_ms_median"].as_f64().unwrap_or(0.0),
+        r.summary["match_latency_ms_median"].as_f64().unwrap_or(0.0),
         r.summary["status"],
         cm(&truth["median_m"]),
         cm(&gps["median_m"]),

@@ -45,6 +45,10 @@ pub struct Args {
     /// The camera's height above the ground, metres.
     #[arg(long, default_value_t = 1.6)]
     pub camera_height_m: f64,
+    /// Half the side of the square of map held around the user, metres (at least 40: the
+    /// next square is loaded 35 m from the held one's edge).
+    #[arg(long, default_value_t = 60.0)]
+    pub region_half_m: f64,
     /// Print each estimate as a JSON line the moment it is made. A session file is followed
     /// while it grows (a recorder still writing it) until its end record, or until it has
     /// not grown for `--idle-timeout-s`.
@@ -68,13 +72,15 @@ pub fn run(args: Args) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else if !args.live {
         eprintln!(
-            "{} frames in {:.1} s ({:.1}× real time; map ready in {:.1} s); status: {}; latency median {:.0} ms{}",
+            "{} frames ({} matched, the rest carried by the IMU) in {:.1} s ({:.1}× real time; map opened in {:.1} s); status: {}; latency median {:.0} ms, of matched frames {:.0} ms{}",
             summary["frames"],
+            summary["frames_matched"],
             summary["seconds"].as_f64().unwrap_or(0.0),
             summary["real_time_factor"].as_f64().unwrap_or(0.0),
             summary["map_seconds"].as_f64().unwrap_or(0.0),
             summary["status"],
             summary["latency_ms_median"].as_f64().unwrap_or(0.0),
+            summary["match_latency_ms_median"].as_f64().unwrap_or(0.0),
             match summary["truth"]["share_under_65_cm"].as_f64() {
                 Some(s) => format!(
                     "; against the truth: {:.1}% under 65 cm, median {:.3} m",
@@ -101,8 +107,12 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
     };
     // 1. The map: opened; the square around the user is loaded as they move.
     let map = Map::open(&args.map)?;
+    if !(args.region_half_m >= 40.0 && args.region_half_m.is_finite()) {
+        bail!("--region-half-m must be at least 40 (the next region loads 35 m from the edge)");
+    }
     let loc_cfg = LocalizerConfig {
         camera_height_m: args.camera_height_m,
+        region_half_m: args.region_half_m,
         ..LocalizerConfig::default()
     };
     let mut localizer = Localizer::new(&map, loc_cfg);
@@ -345,6 +355,13 @@ fn summarize(
     };
     let mut latency: Vec<f64> = estimates.iter().map(|e| e.latency_ms).collect();
     latency.sort_by(f64::total_cmp);
+    // The frames matched against the map (the others are carried from them by the IMU).
+    let mut match_latency: Vec<f64> = estimates
+        .iter()
+        .filter(|e| e.method != "imu")
+        .map(|e| e.latency_ms)
+        .collect();
+    match_latency.sort_by(f64::total_cmp);
     let pct = |v: &[f64], q: f64| v.get(((v.len().max(1) - 1) as f64 * q) as usize).copied();
     let share = |v: &[f64], pred: &dyn Fn(f64) -> bool| {
         v.iter().filter(|e| pred(**e)).count() as f64 / v.len().max(1) as f64
@@ -409,6 +426,9 @@ fn summarize(
         "session_seconds": span_s,
         "real_time_factor": if seconds > 0.0 { span_s / seconds } else { 0.0 },
         "latency_ms_median": pct(&latency, 0.5), "latency_ms_p95": pct(&latency, 0.95),
+        "frames_matched": match_latency.len(),
+        "match_latency_ms_median": pct(&match_latency, 0.5),
+        "match_latency_ms_p95": pct(&match_latency, 0.95),
         "status": status, "truth": truth_json, "stream_error": stream_error,
         "regions_loaded": regions_loaded,
     })
