@@ -324,8 +324,19 @@ impl<'a> Localizer<'a> {
             .gps
             .filter(|(t, _, _)| ((seg.stamp_ns - t) as f64 * 1e-9).abs() <= cfg.max_gps_age_s)
             .map(|(_, xy, sigma)| (xy, sigma));
-        // The map around the user: where tracking last put them, else where GPS says.
-        self.ensure_region(self.tracker.last_xy_m().or(gps.map(|g| g.0)))?;
+        // The map around the user: where tracking last put them, else (or when that is
+        // farther from the fix than the tracker's GPS gate, so it will relocalize there)
+        // where GPS says.
+        let anchor = match (self.tracker.last_xy_m(), gps) {
+            (Some(last), Some((fix, sigma)))
+                if (last[0] - fix[0]).hypot(last[1] - fix[1])
+                    > cfg.track.gps_gate_sigmas * sigma =>
+            {
+                Some(fix)
+            }
+            (last, gps) => last.or(gps.map(|g| g.0)),
+        };
+        self.ensure_region(anchor)?;
         let Some(region) = self.region.as_ref() else {
             return Ok(None);
         };

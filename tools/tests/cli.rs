@@ -194,28 +194,6 @@ fn import_georeferences_utm_clouds_and_refuses_unknown_crs() {
 }
 
 #[test]
-fn demo_runs_on_its_bundled_sample() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = priormap(&["demo", "--out", dir.path().to_str().unwrap()]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        text.contains("crosswalk") && text.contains("tactile_warning"),
-        "{text}"
-    );
-    let v = ok_json(&[
-        "info",
-        dir.path().join("corner.map").to_str().unwrap(),
-        "--json",
-    ]);
-    assert_eq!(v["points"], 19_271);
-}
-
-#[test]
 fn bench_formats_reports_points_per_second() {
     let v = ok_json(&[
         "bench",

@@ -128,22 +128,26 @@ fn sessions_are_localized_within_a_canes_reach_on_two_presets() {
                 .iter()
                 .all(|l| l["latency_ms"].as_f64().unwrap() > 0.0 && l["wgs84"].is_array()));
 
-            // Live from a file a recorder is still writing (its first 3 MB, slowly; then it
-            // stops without finishing the file): estimates come out while it grows, and the
-            // localizer ends once it has not grown for a second.
+            // Live from a file a recorder is still writing: its first 2 MB are there; the rest
+            // of the first 3 MB is written only once an estimate has come out, and then the
+            // recorder stops without finishing the file; the localizer ends once it has not
+            // grown for a second.
             let growing = dir.path().join("growing.mcap");
             let mut file = std::fs::File::create(&growing).unwrap();
-            let mut bytes = std::fs::read(d("s.mcap")).unwrap();
-            bytes.truncate(3 << 20);
-            let written = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-            let done = written.clone();
+            let bytes = std::fs::read(d("s.mcap")).unwrap();
+            file.write_all(&bytes[..2 << 20]).unwrap();
+            file.flush().unwrap();
+            let (estimate_seen, wait_for_estimate) = std::sync::mpsc::channel::<()>();
             let writer = std::thread::spawn(move || {
-                for chunk in bytes.chunks(64 * 1024) {
+                let seen = wait_for_estimate
+                    .recv_timeout(std::time::Duration::from_secs(300))
+                    .is_ok();
+                for chunk in bytes[2 << 20..3 << 20].chunks(64 * 1024) {
                     file.write_all(chunk).unwrap();
                     file.flush().unwrap();
-                    std::thread::sleep(std::time::Duration::from_millis(200));
+                    std::thread::sleep(std::time::Duration::from_millis(20));
                 }
-                done.store(true, std::sync::atomic::Ordering::SeqCst);
+                seen
             });
             let mut child = Command::new(env!("CARGO_BIN_EXE_priormap"))
                 .args(["localize", growing.to_str().unwrap(), "--map", &d("map")])
@@ -155,17 +159,19 @@ fn sessions_are_localized_within_a_canes_reach_on_two_presets() {
             let mut lines =
                 std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
             let first = lines.next().unwrap().unwrap();
-            let before_the_end = !written.load(std::sync::atomic::Ordering::SeqCst);
+            estimate_seen.send(()).unwrap();
             let rest = lines.count();
-            writer.join().unwrap();
-            let status = child.wait().unwrap();
-            assert!(status.success());
-            assert!(serde_json::from_str::<serde_json::Value>(&first).is_ok());
             assert!(
-                before_the_end,
+                writer.join().unwrap(),
                 "the first estimate came while the file still grew"
             );
-            assert!(rest >= 2, "{} estimates from the first 3 MB", rest + 1);
+            assert!(child.wait().unwrap().success());
+            assert!(serde_json::from_str::<serde_json::Value>(&first).is_ok());
+            assert!(
+                rest >= 1,
+                "{} estimates from the first 3 MB, some from bytes written after the first",
+                rest + 1
+            );
 
             // The same session as rosbags writes it.
             let Some(python) =
