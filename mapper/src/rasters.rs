@@ -44,10 +44,13 @@ impl Default for RasterConfig {
 }
 
 /// The rasters of the square `min_xy_m` .. `min_xy_m + size_m` from the points `indices` of
-/// `cloud`, whose ground is `seg` (computed over the whole cloud), with the annotation
-/// `areas` (none for a map not yet annotated).
+/// `cloud` (with their map classes `classes`, of the whole cloud, when it is labelled), whose
+/// ground is `seg` (computed over the whole cloud), with the annotation `areas` (none for a
+/// map not yet annotated).
+#[allow(clippy::too_many_arguments)]
 pub fn square_rasters(
     cloud: &PointCloud,
+    classes: Option<&[ClassId]>,
     indices: &[usize],
     seg: &GroundSegmentation,
     areas: &AreaIndex,
@@ -56,7 +59,6 @@ pub fn square_rasters(
     cfg: &RasterConfig,
 ) -> Vec<Raster> {
     let n = (size_m / cfg.resolution_m).round().max(1.0) as usize;
-    let classes = cloud.classes();
     let mut votes = LabelVotes::new(n * n);
     let mut height_sum = vec![(0.0f64, 0u32); n * n];
     let mut intensity_sum = vec![(0.0f64, 0u32); n * n];
@@ -78,7 +80,7 @@ pub fn square_rasters(
                 *s = (s.0 + v[i] as f64, s.1 + 1);
             }
         }
-        if let Some(c) = classes.as_ref().map(|c| c[i]) {
+        if let Some(c) = classes.map(|c| c[i]) {
             if c.is_static_labelled()
                 && seg
                     .surface

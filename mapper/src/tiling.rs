@@ -62,12 +62,23 @@ pub fn tiles_with_rasters(
     cfg: &RasterConfig,
 ) -> Vec<Tile> {
     let index = AreaIndex::new(areas);
+    // Labels read as map classes once, not once per tile.
+    let classes = cloud.classes();
     tile_members(cloud, tile_size_m)
         .into_iter()
         .map(|(id, indices)| {
             let mut tile = tile_of(cloud, id, &indices, tile_size_m);
             let min_xy_m = [id.x as f64 * tile_size_m, id.y as f64 * tile_size_m];
-            tile.rasters = square_rasters(cloud, &indices, seg, &index, min_xy_m, tile_size_m, cfg);
+            tile.rasters = square_rasters(
+                cloud,
+                classes.as_deref(),
+                &indices,
+                seg,
+                &index,
+                min_xy_m,
+                tile_size_m,
+                cfg,
+            );
             tile
         })
         .collect()
