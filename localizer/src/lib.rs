@@ -7,6 +7,8 @@
 //! - [`region`]: the square of map a moving user needs, loaded by tiles.
 //! - [`render`]: a particle's label image (cull, project, z-buffered splats).
 //! - [`score`]: mIoU against the segmentation, and its weighted variant.
+//! - [`scorer`]: who scores particles ([`scorer::CpuScorer`]; the GPU's in `gpu`).
+//! - `gpu` (cargo feature `gpu`): particle scoring in wgpu compute shaders.
 //! - [`particles`]: the particle search and its estimate.
 //! - [`bev`]: bird's-eye patch matching (branch and bound) and its estimate.
 //! - [`estimate`]: status values and the camera-pose convention.
@@ -16,6 +18,8 @@
 pub mod bev;
 pub mod camera;
 pub mod estimate;
+#[cfg(feature = "gpu")]
+pub mod gpu;
 pub mod eval;
 pub mod ground;
 pub mod map_view;
@@ -23,5 +27,6 @@ pub mod particles;
 pub mod region;
 pub mod render;
 pub mod score;
+pub mod scorer;
 pub mod scoring_view;
 pub mod session;

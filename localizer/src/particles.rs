@@ -7,13 +7,13 @@
 use nalgebra::{Isometry3, Matrix6, Vector3, Vector6};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rayon::prelude::*;
 
 use crate::camera::Camera;
 use crate::estimate::{angle_diff, map_from_camera, Status};
 use crate::ground::GroundGrid;
-use crate::render::{render, RenderBuffers, RenderConfig};
-use crate::score::{confusion, Segmentation, CLASS_SLOTS};
+use crate::render::RenderConfig;
+use crate::score::{Segmentation, CLASS_SLOTS};
+use crate::scorer::{CpuScorer, ParticleScorer};
 use crate::scoring_view::ScoringView;
 
 /// Where the camera probably is: GPS position, compass heading, gravity's tilt, its height.
@@ -157,7 +157,7 @@ pub struct ParticleEstimate {
     pub labelled_share: f64,
 }
 
-/// Localizes a camera seeing `segmentation` against `view` from `prior`.
+/// Localizes a camera seeing `segmentation` against `view` from `prior`, scoring on the CPU.
 pub fn localize(
     view: &ScoringView,
     ground: &GroundGrid,
@@ -166,6 +166,23 @@ pub fn localize(
     prior: &Prior,
     cfg: &ParticleConfig,
 ) -> ParticleEstimate {
+    let scorer = CpuScorer { view };
+    match localize_with(&scorer, ground, camera, segmentation, prior, cfg) {
+        Ok(estimate) => estimate,
+        Err(never) => match never {},
+    }
+}
+
+/// [`localize`] with particles scored by `scorer` (the CPU, or the GPU backend): the same
+/// seed draws the same particles on every backend.
+pub fn localize_with<S: ParticleScorer>(
+    scorer: &S,
+    ground: &GroundGrid,
+    camera: &Camera,
+    segmentation: &Segmentation,
+    prior: &Prior,
+    cfg: &ParticleConfig,
+) -> Result<ParticleEstimate, S::Error> {
     // 1. Two scoring resolutions (the camera scaled, the segmentation's block majorities):
     //    coarse for the wide early rounds, fine for the last ones and the answer.
     let fine = Resolution::new(camera, segmentation, cfg.scoring_scale);
@@ -201,7 +218,7 @@ pub fn localize(
         } else {
             &fine
         };
-        scored.extend(score_all(view, at, first, cfg, &mut count));
+        scored.extend(score_all(scorer, at, first, cfg, &mut count)?);
         // 3. Rounds of resampling around the best, the spread halving each round.
         for round in 0..cfg.rounds {
             scored.sort_by(|a, b| b.score.total_cmp(&a.score));
@@ -210,7 +227,7 @@ pub fn localize(
                 // of each other mode, are scored again at the fine one.
                 at = &fine;
                 let keep = leaders(&scored, cfg);
-                scored = score_all(view, at, keep, cfg, &mut count);
+                scored = score_all(scorer, at, keep, cfg, &mut count)?;
                 scored.sort_by(|a, b| b.score.total_cmp(&a.score));
             }
             let elite: Vec<Particle> = scored.iter().take(cfg.elite.max(1)).copied().collect();
@@ -239,16 +256,16 @@ pub fn localize(
                     })
                 })
                 .collect();
-            scored.extend(score_all(view, at, next, cfg, &mut count));
+            scored.extend(score_all(scorer, at, next, cfg, &mut count)?);
         }
         if !std::ptr::eq(at, &fine) {
             let keep = leaders(&scored, cfg);
-            scored = score_all(view, &fine, keep, cfg, &mut count);
+            scored = score_all(scorer, &fine, keep, cfg, &mut count)?;
         }
     }
     scored.sort_by(|a, b| b.score.total_cmp(&a.score));
     // 4. The estimate and how far to trust it.
-    summarize(&scored, count, prior, labelled_share, cfg)
+    Ok(summarize(&scored, count, prior, labelled_share, cfg))
 }
 
 /// A scoring resolution: the camera and the segmentation at one scale.
@@ -288,24 +305,21 @@ fn apart(a: &Particle, b: &Particle, separation: (f64, f64)) -> bool {
         || angle_diff(a.angles_rad[0], b.angles_rad[0]).abs() > separation.1
 }
 
-/// Scores particles in parallel, one render buffer per worker.
-fn score_all(
-    view: &ScoringView,
+/// Scores particles with `scorer` at one resolution.
+fn score_all<S: ParticleScorer>(
+    scorer: &S,
     at: &Resolution,
-    particles: Vec<Particle>,
+    mut particles: Vec<Particle>,
     cfg: &ParticleConfig,
     count: &mut usize,
-) -> Vec<Particle> {
+) -> Result<Vec<Particle>, S::Error> {
     *count += particles.len();
-    particles
-        .into_par_iter()
-        .map_init(RenderBuffers::default, |buffers, mut p| {
-            render(view, &at.camera, &p.map_from_camera(), &cfg.render, buffers);
-            p.score = confusion(&at.seg.class, &buffers.class)
-                .miou(cfg.weights.as_ref(), cfg.min_class_share);
-            p
-        })
-        .collect()
+    let poses: Vec<Isometry3<f64>> = particles.iter().map(Particle::map_from_camera).collect();
+    let counts = scorer.confusions(&at.camera, &at.seg, &poses, &cfg.render)?;
+    for (p, c) in particles.iter_mut().zip(&counts) {
+        p.score = c.miou(cfg.weights.as_ref(), cfg.min_class_share);
+    }
+    Ok(particles)
 }
 
 /// The weighted mean and covariance of the best particles, the runner-up, the status.

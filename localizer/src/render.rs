@@ -2,6 +2,11 @@
 //! outside the frustum, pick each chunk's level of detail by its distance, project its points
 //! and splat them into a z-buffer, nearest point winning. Splats grow as points come closer
 //! (a point covers its spacing), so surfaces stay closed and near ones hide far ones.
+//!
+//! Visibility is decided by a [`depth_key`]: the depth quantized to 2⁻²⁴ of the range with the
+//! class in the low byte, the smallest key winning. The result is the same whatever order the
+//! points are drawn in, which is what lets the GPU backend (`gpu`), drawing them in parallel
+//! with `atomicMin`-style updates, give the same images.
 
 use nalgebra::{Isometry3, Vector3};
 use priormap_formats::ClassId;
@@ -12,8 +17,8 @@ use crate::scoring_view::ScoringView;
 /// Depth and class buffers of one rendering, reused between particles.
 #[derive(Debug, Clone, Default)]
 pub struct RenderBuffers {
-    /// Depth along the optical axis per pixel, metres (infinity where empty).
-    pub depth_m: Vec<f32>,
+    /// [`depth_key`] of the nearest point per pixel (`u32::MAX` where empty).
+    pub depth_key: Vec<u32>,
     /// Class per pixel (`ClassId::UNLABELED` where empty).
     pub class: Vec<u8>,
     /// Points projected by the last rendering.
@@ -123,8 +128,8 @@ pub fn draw(
 ) {
     let (w, h) = (camera.width as i32, camera.height as i32);
     let n = (w * h) as usize;
-    out.depth_m.clear();
-    out.depth_m.resize(n, f32::INFINITY);
+    out.depth_key.clear();
+    out.depth_key.resize(n, u32::MAX);
     out.class.clear();
     out.class.resize(n, ClassId::UNLABELED.0);
     out.points_drawn = 0;
@@ -142,7 +147,9 @@ pub fn draw(
         camera.cx as f32 + 0.5,
         camera.cy as f32 + 0.5,
     );
+    let distortion = camera.distortion.map(|d| d as f32);
     let distorted = camera.is_distorted();
+    let key_scale = key_scale(cfg);
     let max_size = 2 * cfg.max_splat_px + 1;
     let mut drawn = 0;
     let mut splats = [Splat::default(); BLOCK];
@@ -169,14 +176,13 @@ pub fn draw(
             }
             if distorted {
                 for k in 0..n {
-                    let (dx, dy) = camera.distort(image_x[k] as f64, image_y[k] as f64);
-                    (image_x[k], image_y[k]) = (dx as f32, dy as f32);
+                    (image_x[k], image_y[k]) = distort_f32(&distortion, image_x[k], image_y[k]);
                 }
             }
             for (k, s) in splats[..n].iter_mut().enumerate() {
                 let z = depth[k];
                 // (Rounding by casts: `floor` and `ceil` are library calls on baseline x86-64.)
-                let size = ((size_scale / z + 0.999) as i32).clamp(1, max_size);
+                let size = ((size_scale * (1.0 / z) + 0.999) as i32).clamp(1, max_size);
                 let u0 = floor_i32(fx * image_x[k] + cx) - (size - 1) / 2;
                 let v0 = floor_i32(fy * image_y[k] + cy) - (size - 1) / 2;
                 let visible = (z > cfg.near_m)
@@ -201,14 +207,15 @@ pub fn draw(
                     continue;
                 }
                 drawn += 1;
+                let key = depth_key(s.z, class, key_scale);
                 let (u0, u1) = (s.u0.max(0) as usize, (s.u0 + s.size).min(w) as usize);
                 for pv in s.v0.max(0)..(s.v0 + s.size).min(h) {
                     let row = (pv * w) as usize;
-                    let depth = &mut out.depth_m[row + u0..row + u1];
+                    let keys = &mut out.depth_key[row + u0..row + u1];
                     let classes = &mut out.class[row + u0..row + u1];
-                    for (d, k) in depth.iter_mut().zip(classes.iter_mut()) {
-                        if s.z < *d {
-                            *d = s.z;
+                    for (d, k) in keys.iter_mut().zip(classes.iter_mut()) {
+                        if key < *d {
+                            *d = key;
                             *k = class;
                         }
                     }
@@ -217,6 +224,35 @@ pub fn draw(
         }
     }
     out.points_drawn = drawn;
+}
+
+/// The visibility key of a point at depth `z_m` (metres, within the range) of `class`: the
+/// depth in steps of `1 / key_scale` metres in the high 24 bits, the class in the low 8, so
+/// that the nearer point wins and equally near ones (within a step) go to the lower class.
+#[inline]
+pub fn depth_key(z_m: f32, class: u8, key_scale: f32) -> u32 {
+    ((z_m * key_scale) as u32).min(DEPTH_STEPS) << 8 | class as u32
+}
+
+/// The depth steps of [`depth_key`] per metre for `cfg`'s range (2²⁴ − 1 over the range).
+pub fn key_scale(cfg: &RenderConfig) -> f32 {
+    DEPTH_STEPS as f32 / cfg.max_range_m
+}
+
+/// The largest depth step of a key.
+const DEPTH_STEPS: u32 = (1 << 24) - 1;
+
+/// Plumb-bob distortion of normalized image coordinates in `f32` (k1, k2, p1, p2, k3), as
+/// the GPU backend computes it.
+#[inline]
+pub fn distort_f32(d: &[f32; 5], x: f32, y: f32) -> (f32, f32) {
+    let [k1, k2, p1, p2, k3] = *d;
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+    (
+        x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+        y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+    )
 }
 
 /// Points projected per block.

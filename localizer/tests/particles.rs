@@ -208,3 +208,131 @@ fn a_segmentation_with_no_map_classes_is_no_signal() {
     );
     assert_eq!(est.status, Status::NoSignal);
 }
+
+/// The GPU backend against the CPU one, on a software adapter in CI.
+#[cfg(feature = "gpu")]
+mod gpu {
+    use super::*;
+    use nalgebra::Isometry3;
+    use priormap_localizer::gpu::{GpuContext, GpuError, GpuScorer};
+    use priormap_localizer::particles::localize_with;
+    use priormap_localizer::scorer::{CpuScorer, ParticleScorer};
+
+    /// The GPU, or `None` (with the reason printed) where there is no adapter and
+    /// `PRIORMAP_REQUIRE_GPU` is not `1`. Any other GPU error fails.
+    fn context() -> Option<GpuContext> {
+        match GpuContext::new() {
+            Ok(c) => {
+                println!("adapter: {}", c.adapter_name());
+                Some(c)
+            }
+            Err(e @ GpuError::NoAdapter(_))
+                if std::env::var("PRIORMAP_REQUIRE_GPU").as_deref() != Ok("1") =>
+            {
+                println!("skipped: {e} (PRIORMAP_REQUIRE_GPU=1 makes this a failure)");
+                None
+            }
+            Err(e) => panic!("PRIORMAP_REQUIRE_GPU=1 but {e}"),
+        }
+    }
+
+    /// Particles scattered around the truth: up to 3 m, 30° of yaw, 3° of tilt.
+    fn particles(truth: &Isometry3<f64>, n: usize, seed: u64) -> Vec<Isometry3<f64>> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let (yaw, pitch, roll) = yaw_pitch_roll(truth);
+        let mut out = vec![*truth];
+        for _ in 1..n {
+            let mut r = |s: f64| rng.random_range(-s..s);
+            let at = truth.translation.vector + Vector3::new(r(3.0), r(3.0), r(0.1));
+            let (dy, dp, dr) = (r(0.5), r(0.05), r(0.05));
+            out.push(map_from_camera(&at, yaw + dy, pitch + dp, roll + dr));
+        }
+        out
+    }
+
+    #[test]
+    fn gpu_scores_equal_cpu_scores_on_every_particle() {
+        let Some(context) = context() else { return };
+        let cloud = street();
+        let view = ScoringView::new(&cloud, &ViewConfig::default());
+        let truth = map_from_camera(&Vector3::new(2.5, 5.8, 1.4), 0.4, 0.12, 0.02);
+        let seg = segmentation(&view, &truth, 7);
+        let gpu = GpuScorer::new(&context, &view).unwrap();
+        let cpu = CpuScorer { view: &view };
+        let poses = particles(&truth, 600, 3);
+        let mut distorted = camera();
+        distorted.distortion = [-0.05, 0.03, 0.001, -0.0005, -0.01];
+        for (name, cam, scale) in [
+            ("quarter", camera(), 0.25),
+            ("eighth", camera(), 0.125),
+            ("distorted quarter", distorted, 0.25),
+        ] {
+            let cam = cam.scaled(scale);
+            let seg = seg.downsampled(cam.width, cam.height);
+            let cfg = RenderConfig::default();
+            let on_cpu = cpu.confusions(&cam, &seg, &poses, &cfg).unwrap();
+            let on_gpu = gpu.confusions(&cam, &seg, &poses, &cfg).unwrap();
+            assert_eq!(on_gpu.len(), poses.len());
+            let score = |c: &priormap_localizer::score::Confusion| c.miou(None, 0.005);
+            let (mut worst, mut identical) = (0f64, 0);
+            for (a, b) in on_cpu.iter().zip(&on_gpu) {
+                worst = worst.max((score(a) - score(b)).abs());
+                identical += usize::from(a == b);
+
+            }
+            let best = |all: &[priormap_localizer::score::Confusion]| {
+                (0..all.len())
+                    .max_by(|&i, &j| score(&all[i]).total_cmp(&score(&all[j])))
+                    .unwrap()
+            };
+            println!(
+                "{name}: {identical} of {} particles' counts identical; largest score difference {worst:.2e}",
+                poses.len()
+            );
+            assert!(worst <= 1e-3, "{name}: scores differ by {worst}");
+            assert_eq!(best(&on_cpu), best(&on_gpu), "{name}: another best particle");
+        }
+    }
+
+    #[test]
+    fn gpu_and_cpu_searches_give_the_same_estimate() {
+        let Some(context) = context() else { return };
+        let cloud = street();
+        let view = ScoringView::new(&cloud, &ViewConfig::default());
+        let ground = GroundGrid::new(&cloud, 1.0);
+        let (yaw, pitch, roll) = (0.4f64, 0.12f64, 0.02f64);
+        let truth = map_from_camera(&Vector3::new(2.5, 5.8, 1.4), yaw, pitch, roll);
+        let seg = segmentation(&view, &truth, 7);
+        let prior = Prior {
+            xy_m: [truth.translation.x + 5.0, truth.translation.y],
+            sigma_xy_m: 5.0,
+            yaw_rad: yaw + 30f64.to_radians(),
+            sigma_yaw_rad: 30f64.to_radians(),
+            pitch_rad: pitch,
+            roll_rad: roll,
+            sigma_tilt_rad: 2f64.to_radians(),
+            camera_height_m: 1.4,
+            sigma_height_m: 0.1,
+        };
+        let cfg = ParticleConfig::default();
+        let gpu = GpuScorer::new(&context, &view).unwrap();
+        let on_cpu = localize(&view, &ground, &camera(), &seg, &prior, &cfg);
+        let on_gpu = localize_with(&gpu, &ground, &camera(), &seg, &prior, &cfg).unwrap();
+        let d = on_cpu.map_from_camera.inverse() * on_gpu.map_from_camera;
+        println!(
+            "cpu score {:.5}, gpu score {:.5}; estimates {:.2e} m, {:.2e}° apart; {:?} / {:?}",
+            on_cpu.score,
+            on_gpu.score,
+            d.translation.vector.norm(),
+            d.rotation.angle().to_degrees(),
+            on_cpu.status,
+            on_gpu.status
+        );
+        assert_eq!(on_cpu.particles_scored, on_gpu.particles_scored);
+        assert_eq!(on_cpu.status, on_gpu.status);
+        assert!((on_cpu.score - on_gpu.score).abs() <= 1e-3);
+        assert!(d.translation.vector.norm() <= 0.01 && d.rotation.angle().to_degrees() <= 0.1);
+        let e = truth.inverse() * on_gpu.map_from_camera;
+        assert!(e.translation.vector.norm() < 0.3, "{}", e.translation.vector.norm());
+    }
+}

@@ -1,0 +1,154 @@
+// Particle scoring on the GPU, two passes per batch of particles:
+//   draw:   one workgroup per run of points (one chunk at its level of detail, culled on the
+//           CPU for one particle); each point projected, its splat resolved in the particle's
+//           z-buffer by atomicMax of the inverted depth key (nearest wins, in any order);
+//   reduce: one workgroup per particle; its image counted against the segmentation into
+//           per-class segmentation, rendering and intersection counts (96 numbers back).
+// Every step mirrors `render::draw` and `score::confusion` operation for operation.
+
+struct Params {
+    width: u32,
+    height: u32,
+    max_size: i32,
+    distorted: u32,
+    fx: f32,
+    fy: f32,
+    cx: f32,        // principal point + 0.5 (pixel edges)
+    cy: f32,
+    near_m: f32,
+    max_range_m: f32,
+    key_scale: f32, // depth steps per metre
+    run_count: u32,
+    k1: f32,
+    k2: f32,
+    p1: f32,
+    p2: f32,
+    k3: f32,
+    groups_x: u32,  // workgroups per row of the draw dispatch
+    unlabeled: u32,
+    ignored: u32,
+};
+
+// A particle's camera in the view frame: its axes (x right, y down, z forward) and centre.
+struct Pose {
+    ax: vec4<f32>,
+    ay: vec4<f32>,
+    az: vec4<f32>,
+    center: vec4<f32>,
+};
+
+// Points [start, end) drawn for particle `particle`, splats `size_scale / z` pixels wide.
+struct Run {
+    particle: u32,
+    start: u32,
+    end: u32,
+    size_scale: f32,
+};
+
+const CLASS_SLOTS: u32 = 32u;
+const SHIFT: f32 = 1048576.0;
+
+@group(0) @binding(0) var<uniform> params: Params;
+// x, y, z (f32 bits) and class of each point of the view.
+@group(0) @binding(1) var<storage, read> points: array<vec4<u32>>;
+@group(0) @binding(2) var<storage, read> poses: array<Pose>;
+@group(0) @binding(3) var<storage, read> runs: array<Run>;
+@group(0) @binding(4) var<storage, read_write> zbuffer: array<atomic<u32>>;
+
+// floor(x) exactly as the CPU computes it (shift, truncate, shift back).
+fn floor_i32(x: f32) -> i32 {
+    return i32(clamp(x, -SHIFT, SHIFT) + SHIFT) - 1048576;
+}
+
+@compute @workgroup_size(64)
+fn draw(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) lane: u32) {
+    let r = group.y * params.groups_x + group.x;
+    if (r >= params.run_count) {
+        return;
+    }
+    let run = runs[r];
+    let pose = poses[run.particle];
+    let w = i32(params.width);
+    let h = i32(params.height);
+    let image = run.particle * params.width * params.height;
+    for (var i = run.start + lane; i < run.end; i += 64u) {
+        let p = points[i];
+        let rel = vec3<f32>(
+            bitcast<f32>(p.x) - pose.center.x,
+            bitcast<f32>(p.y) - pose.center.y,
+            bitcast<f32>(p.z) - pose.center.z,
+        );
+        let z = pose.az.x * rel.x + pose.az.y * rel.y + pose.az.z * rel.z;
+        if (!(z > params.near_m && z <= params.max_range_m)) {
+            continue;
+        }
+        // (Division is exact on lavapipe; a GPU whose reciprocal is an ulp off may flip a
+        // rare pixel on an edge. A Newton step does not help: WGSL's fma need not be fused.)
+        let inv_z = 1.0 / z;
+        var x = (pose.ax.x * rel.x + pose.ax.y * rel.y + pose.ax.z * rel.z) * inv_z;
+        var y = (pose.ay.x * rel.x + pose.ay.y * rel.y + pose.ay.z * rel.z) * inv_z;
+        if (params.distorted != 0u) {
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (params.k1 + r2 * (params.k2 + r2 * params.k3));
+            let xd = x * radial + 2.0 * params.p1 * x * y + params.p2 * (r2 + 2.0 * x * x);
+            let yd = y * radial + params.p1 * (r2 + 2.0 * y * y) + 2.0 * params.p2 * x * y;
+            x = xd;
+            y = yd;
+        }
+        let size = clamp(i32(run.size_scale * inv_z + 0.999), 1, params.max_size);
+        let u0 = floor_i32(params.fx * x + params.cx) - (size - 1) / 2;
+        let v0 = floor_i32(params.fy * y + params.cy) - (size - 1) / 2;
+        if (u0 + size <= 0 || u0 >= w || v0 + size <= 0 || v0 >= h) {
+            continue;
+        }
+        let point_class = p.w;
+        let key = (min(u32(z * params.key_scale), 0xFFFFFFu) << 8u) | point_class;
+        let inverted = ~key;
+        for (var v = max(v0, 0); v < min(v0 + size, h); v += 1) {
+            let row = image + u32(v * w);
+            for (var u = max(u0, 0); u < min(u0 + size, w); u += 1) {
+                atomicMax(&zbuffer[row + u32(u)], inverted);
+            }
+        }
+    }
+}
+
+@group(0) @binding(5) var<storage, read> segmentation: array<u32>;
+@group(0) @binding(6) var<storage, read> rendered: array<u32>;
+@group(0) @binding(7) var<storage, read_write> counts: array<u32>;
+
+// Per class: segmentation pixels, rendered pixels (on scored pixels), intersection.
+var<workgroup> tally: array<atomic<u32>, 96>;
+
+@compute @workgroup_size(256)
+fn reduce(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) lane: u32) {
+    let particle = group.x;
+    if (lane < 3u * CLASS_SLOTS) {
+        atomicStore(&tally[lane], 0u);
+    }
+    workgroupBarrier();
+    let n = params.width * params.height;
+    let image = particle * n;
+    for (var i = lane; i < n; i += 256u) {
+        let s = segmentation[i];
+        if (s == params.ignored) {
+            continue;
+        }
+        atomicAdd(&tally[s], 1u);
+        let stored = rendered[image + i];
+        if (stored == 0u) {
+            continue;
+        }
+        let r = (~stored) & 0xFFu;
+        if (r < CLASS_SLOTS && r != params.unlabeled) {
+            atomicAdd(&tally[CLASS_SLOTS + r], 1u);
+            if (r == s) {
+                atomicAdd(&tally[2u * CLASS_SLOTS + s], 1u);
+            }
+        }
+    }
+    workgroupBarrier();
+    if (lane < 3u * CLASS_SLOTS) {
+        counts[particle * 3u * CLASS_SLOTS + lane] = atomicLoad(&tally[lane]);
+    }
+}

@@ -1,0 +1,345 @@
+//! [`GpuScorer`]: a map view's points on the GPU, and particles scored in batches.
+
+use nalgebra::{Isometry3, Vector3};
+use rayon::prelude::*;
+use wgpu::util::DeviceExt;
+
+use super::{GpuContext, GpuError};
+use crate::camera::Camera;
+use crate::render::{cull, key_scale, Draw, RenderConfig};
+use crate::score::{Confusion, Segmentation, CLASS_SLOTS, IGNORED};
+use crate::scorer::ParticleScorer;
+use crate::scoring_view::ScoringView;
+use priormap_formats::ClassId;
+
+/// The z-buffers of one batch take at most this much GPU memory, bytes.
+const ZBUFFER_BUDGET_BYTES: u64 = 64 << 20;
+/// Particles per batch at most (whatever the image size).
+const MAX_BATCH: usize = 2048;
+/// Counts per particle: segmentation, rendering and intersection per class.
+const COUNTS: usize = 3 * CLASS_SLOTS;
+/// Workgroups per row of a dispatch (the minimum every adapter allows).
+const MAX_GROUPS: usize = 65535;
+
+/// A map view uploaded to the GPU, scoring particles against it.
+pub struct GpuScorer<'a> {
+    context: &'a GpuContext,
+    view: &'a ScoringView,
+    /// x, y, z (f32 bits) and class per point.
+    points: wgpu::Buffer,
+}
+
+impl std::fmt::Debug for GpuScorer<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("GpuScorer")
+            .field("adapter", &self.context.adapter)
+            .field("points", &self.view.len())
+            .finish_non_exhaustive()
+    }
+}
+
+impl<'a> GpuScorer<'a> {
+    /// Uploads `view`'s points (16 bytes each) once, for every batch scored against it.
+    pub fn new(context: &'a GpuContext, view: &'a ScoringView) -> Result<GpuScorer<'a>, GpuError> {
+        let words: Vec<[u32; 4]> = (0..view.len().max(1))
+            .map(|i| match view.x.get(i) {
+                Some(&x) => [
+                    x.to_bits(),
+                    view.y[i].to_bits(),
+                    view.z[i].to_bits(),
+                    view.class[i] as u32,
+                ],
+                None => [0; 4],
+            })
+            .collect();
+        let bytes = std::mem::size_of_val(words.as_slice()) as u64;
+        fits(context, "the map view's points", bytes)?;
+        let points = context
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("view points"),
+                contents: bytemuck::cast_slice(&words),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+        context.check()?;
+        Ok(GpuScorer {
+            context,
+            view,
+            points,
+        })
+    }
+
+    /// Scores one batch: cull on the CPU, draw and reduce on the GPU, read the counts back.
+    fn batch(
+        &self,
+        camera: &Camera,
+        seg: &wgpu::Buffer,
+        poses: &[Isometry3<f64>],
+        cfg: &RenderConfig,
+        out: &mut Vec<Confusion>,
+    ) -> Result<(), GpuError> {
+        // 1. Each particle's chunks in view, at their level of detail, as on the CPU.
+        let culled: Vec<Vec<Draw>> = poses
+            .par_iter()
+            .map(|pose| {
+                let mut runs = Vec::new();
+                cull(self.view, camera, pose, cfg, &mut runs);
+                runs
+            })
+            .collect();
+        let fx = camera.fx as f32;
+        let runs: Vec<[u32; 4]> = culled
+            .iter()
+            .enumerate()
+            .flat_map(|(particle, draws)| {
+                draws.iter().map(move |d| {
+                    let size_scale = cfg.splat_factor * d.spacing_m * fx;
+                    [particle as u32, d.start, d.end, size_scale.to_bits()]
+                })
+            })
+            .collect();
+        let runs_bytes = std::mem::size_of_val(runs.as_slice()) as u64;
+        if runs_bytes > self.context.max_binding_bytes() && poses.len() > 1 {
+            // Too many runs for one binding: two half batches.
+            let (a, b) = poses.split_at(poses.len() / 2);
+            self.batch(camera, seg, a, cfg, out)?;
+            return self.batch(camera, seg, b, cfg, out);
+        }
+        fits(self.context, "one particle's runs of points", runs_bytes)?;
+        // 2. Upload the poses, the runs and the parameters.
+        let origin = Vector3::from(self.view.origin);
+        let pose_words: Vec<[f32; 16]> = poses.iter().map(|p| pose_words(p, &origin)).collect();
+        let groups_x = runs.len().clamp(1, MAX_GROUPS);
+        let groups_y = runs.len().div_ceil(groups_x);
+        let params = params_words(camera, cfg, runs.len() as u32, groups_x as u32);
+        let device = &self.context.device;
+        let storage = |label: &str, contents: &[u8]| {
+            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some(label),
+                contents,
+                usage: wgpu::BufferUsages::STORAGE,
+            })
+        };
+        let params = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some("params"),
+            contents: bytemuck::cast_slice(&params),
+            usage: wgpu::BufferUsages::UNIFORM,
+        });
+        let poses_buffer = storage("poses", bytemuck::cast_slice(&pose_words));
+        // (A batch with nothing in view still binds one run.)
+        let runs_buffer = storage(
+            "runs",
+            bytemuck::cast_slice(if runs.is_empty() { &[[0u32; 4]] } else { &runs }),
+        );
+        let image_bytes = (camera.width * camera.height) as u64 * 4;
+        let zbuffer = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("z-buffers"),
+            size: image_bytes * poses.len() as u64,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let counts_bytes = (poses.len() * COUNTS * 4) as u64;
+        let counts = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("counts"),
+            size: counts_bytes,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("counts readback"),
+            size: counts_bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let bind = |pipeline: &wgpu::ComputePipeline, entries: &[(u32, &wgpu::Buffer)]| {
+            let entries: Vec<wgpu::BindGroupEntry> = entries
+                .iter()
+                .map(|(binding, buffer)| wgpu::BindGroupEntry {
+                    binding: *binding,
+                    resource: buffer.as_entire_binding(),
+                })
+                .collect();
+            device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: None,
+                layout: &pipeline.get_bind_group_layout(0),
+                entries: &entries,
+            })
+        };
+        let draw_group = bind(
+            &self.context.draw,
+            &[
+                (0, &params),
+                (1, &self.points),
+                (2, &poses_buffer),
+                (3, &runs_buffer),
+                (4, &zbuffer),
+            ],
+        );
+        let reduce_group = bind(
+            &self.context.reduce,
+            &[(0, &params), (5, seg), (6, &zbuffer), (7, &counts)],
+        );
+        // 3. Clear the z-buffers (0: empty), draw, reduce, copy the counts out.
+        let mut encoder = device.create_command_encoder(&Default::default());
+        encoder.clear_buffer(&zbuffer, 0, None);
+        {
+            let mut pass = encoder.begin_compute_pass(&Default::default());
+            if !runs.is_empty() {
+                pass.set_pipeline(&self.context.draw);
+                pass.set_bind_group(0, &draw_group, &[]);
+                pass.dispatch_workgroups(groups_x as u32, groups_y as u32, 1);
+            }
+            pass.set_pipeline(&self.context.reduce);
+            pass.set_bind_group(0, &reduce_group, &[]);
+            pass.dispatch_workgroups(poses.len() as u32, 1, 1);
+        }
+        encoder.copy_buffer_to_buffer(&counts, 0, &readback, 0, counts_bytes);
+        self.context.queue.submit([encoder.finish()]);
+        // 4. Read the counts back.
+        let words = self.read(&readback)?;
+        out.extend(words.chunks_exact(COUNTS).map(confusion_of));
+        Ok(())
+    }
+
+    /// Waits for the GPU and reads a mappable buffer as words.
+    fn read(&self, buffer: &wgpu::Buffer) -> Result<Vec<u32>, GpuError> {
+        let failed = |reason: String| GpuError::Backend {
+            adapter: self.context.adapter.clone(),
+            reason,
+        };
+        let (sender, receiver) = std::sync::mpsc::channel();
+        buffer.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = sender.send(r);
+        });
+        self.context
+            .device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| failed(e.to_string()))?;
+        self.context.check()?;
+        receiver
+            .recv()
+            .map_err(|e| failed(e.to_string()))?
+            .map_err(|e| failed(e.to_string()))?;
+        let words = {
+            let view = buffer
+                .get_mapped_range(..)
+                .map_err(|e| failed(e.to_string()))?;
+            bytemuck::cast_slice::<u8, u32>(&view).to_vec()
+        };
+        buffer.unmap();
+        Ok(words)
+    }
+}
+
+impl ParticleScorer for GpuScorer<'_> {
+    type Error = GpuError;
+
+    fn confusions(
+        &self,
+        camera: &Camera,
+        segmentation: &Segmentation,
+        map_from_cameras: &[Isometry3<f64>],
+        cfg: &RenderConfig,
+    ) -> Result<Vec<Confusion>, GpuError> {
+        if (segmentation.width, segmentation.height) != (camera.width, camera.height) {
+            return Err(GpuError::SizeMismatch {
+                seg_width: segmentation.width,
+                seg_height: segmentation.height,
+                width: camera.width,
+                height: camera.height,
+            });
+        }
+        let image_bytes = (camera.width * camera.height) as u64 * 4;
+        fits(self.context, "one particle's z-buffer", image_bytes)?;
+        let budget = ZBUFFER_BUDGET_BYTES.min(self.context.max_binding_bytes());
+        let per_batch = ((budget / image_bytes) as usize).clamp(1, MAX_BATCH);
+        let seg_words: Vec<u32> = segmentation.class.iter().map(|&c| c as u32).collect();
+        let seg = self
+            .context
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("segmentation"),
+                contents: bytemuck::cast_slice(&seg_words),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+        let mut out = Vec::with_capacity(map_from_cameras.len());
+        for batch in map_from_cameras.chunks(per_batch) {
+            self.batch(camera, &seg, batch, cfg, &mut out)?;
+        }
+        Ok(out)
+    }
+
+    fn name(&self) -> String {
+        self.context.adapter.clone()
+    }
+}
+
+/// Refuses a buffer larger than the adapter binds.
+fn fits(context: &GpuContext, what: &'static str, bytes: u64) -> Result<(), GpuError> {
+    let max = context.max_binding_bytes();
+    if bytes > max {
+        return Err(GpuError::TooLarge {
+            what,
+            bytes,
+            max,
+            adapter: context.adapter.clone(),
+        });
+    }
+    Ok(())
+}
+
+/// A pose as the shader's `Pose`: the camera's axes in the view frame, then its centre
+/// relative to the view's origin (each as the CPU renderer rounds them).
+fn pose_words(map_from_camera: &Isometry3<f64>, origin: &Vector3<f64>) -> [f32; 16] {
+    let r = map_from_camera.rotation.to_rotation_matrix();
+    let r = r.matrix();
+    let c = map_from_camera.translation.vector - origin;
+    let mut w = [0f32; 16];
+    for k in 0..3 {
+        for row in 0..3 {
+            w[4 * k + row] = r[(row, k)] as f32;
+        }
+        w[12 + k] = c[k] as f32;
+    }
+    w
+}
+
+/// The shader's `Params`, word by word.
+fn params_words(camera: &Camera, cfg: &RenderConfig, runs: u32, groups_x: u32) -> [u32; 20] {
+    let f = f32::to_bits;
+    let [k1, k2, p1, p2, k3] = camera.distortion.map(|d| f(d as f32));
+    [
+        camera.width,
+        camera.height,
+        (2 * cfg.max_splat_px + 1) as u32,
+        u32::from(camera.is_distorted()),
+        f(camera.fx as f32),
+        f(camera.fy as f32),
+        f(camera.cx as f32 + 0.5),
+        f(camera.cy as f32 + 0.5),
+        f(cfg.near_m),
+        f(cfg.max_range_m),
+        f(key_scale(cfg)),
+        runs,
+        k1,
+        k2,
+        p1,
+        p2,
+        k3,
+        groups_x,
+        ClassId::UNLABELED.0 as u32,
+        IGNORED as u32,
+    ]
+}
+
+/// Counts of one particle as a [`Confusion`] (as [`crate::score::confusion`] gives them).
+fn confusion_of(words: &[u32]) -> Confusion {
+    let (seg_n, rest) = words.split_at(CLASS_SLOTS);
+    let (ren_n, inter) = rest.split_at(CLASS_SLOTS);
+    Confusion {
+        scored: seg_n.iter().sum(),
+        present: std::array::from_fn(|c| seg_n[c] + ren_n[c]),
+        intersection: std::array::from_fn(|c| inter[c]),
+        union: std::array::from_fn(|c| seg_n[c] + ren_n[c] - inter[c]),
+    }
+}
