@@ -330,6 +330,7 @@ mod gpu {
         );
         assert_eq!(on_cpu.particles_scored, on_gpu.particles_scored);
         assert_eq!(on_cpu.status, on_gpu.status);
+        assert_eq!(on_cpu.best, on_gpu.best, "another best particle");
         assert!((on_cpu.score - on_gpu.score).abs() <= 1e-3);
         assert!(d.translation.vector.norm() <= 0.01 && d.rotation.angle().to_degrees() <= 0.1);
         let e = truth.inverse() * on_gpu.map_from_camera;

@@ -3,6 +3,7 @@
 mod cmd;
 mod glb;
 mod progress;
+mod scoring;
 mod sim;
 
 use clap::{Parser, Subcommand};

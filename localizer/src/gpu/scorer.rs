@@ -1,5 +1,7 @@
 //! [`GpuScorer`]: a map view's points on the GPU, and particles scored in batches.
 
+use std::sync::Mutex;
+
 use nalgebra::{Isometry3, Vector3};
 use rayon::prelude::*;
 use wgpu::util::DeviceExt;
@@ -27,6 +29,42 @@ pub struct GpuScorer<'a> {
     view: &'a ScoringView,
     /// x, y, z (f32 bits) and class per point.
     points: wgpu::Buffer,
+    /// Buffers of the batches, grown as needed and reused.
+    work: Mutex<Work>,
+}
+
+/// The per-batch buffers, kept between batches (each grows to the largest batch seen).
+#[derive(Default)]
+struct Work {
+    params: Option<wgpu::Buffer>,
+    poses: Option<wgpu::Buffer>,
+    runs: Option<wgpu::Buffer>,
+    zbuffer: Option<wgpu::Buffer>,
+    counts: Option<wgpu::Buffer>,
+    readback: Option<wgpu::Buffer>,
+}
+
+/// `slot`'s buffer, replaced by a larger one (twice the size asked) when it holds fewer than
+/// `bytes`.
+fn grown<'b>(
+    device: &wgpu::Device,
+    slot: &'b mut Option<wgpu::Buffer>,
+    label: &str,
+    usage: wgpu::BufferUsages,
+    bytes: u64,
+) -> &'b wgpu::Buffer {
+    let bytes = bytes.max(16).next_multiple_of(16);
+    if slot.as_ref().is_none_or(|b| b.size() < bytes) {
+        *slot = None;
+    }
+    slot.get_or_insert_with(|| {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(label),
+            size: bytes,
+            usage,
+            mapped_at_creation: false,
+        })
+    })
 }
 
 impl std::fmt::Debug for GpuScorer<'_> {
@@ -66,6 +104,7 @@ impl<'a> GpuScorer<'a> {
             context,
             view,
             points,
+            work: Mutex::default(),
         })
     }
 
@@ -113,44 +152,61 @@ impl<'a> GpuScorer<'a> {
         let groups_y = runs.len().div_ceil(groups_x);
         let params = params_words(camera, cfg, runs.len() as u32, groups_x as u32);
         let device = &self.context.device;
-        let storage = |label: &str, contents: &[u8]| {
-            device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents,
-                usage: wgpu::BufferUsages::STORAGE,
-            })
+        let queue = &self.context.queue;
+        let mut work = self.work.lock().map_err(|_| GpuError::Backend {
+            adapter: self.context.adapter.clone(),
+            reason: "a batch panicked while holding the GPU buffers".into(),
+        })?;
+        let work = &mut *work;
+        use wgpu::BufferUsages as U;
+        let upload = |slot: &mut Option<wgpu::Buffer>, label: &str, usage, data: &[u8]| {
+            let buffer = grown(device, slot, label, usage | U::COPY_DST, data.len() as u64);
+            queue.write_buffer(buffer, 0, data);
+            buffer.clone()
         };
-        let params = device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some("params"),
-            contents: bytemuck::cast_slice(&params),
-            usage: wgpu::BufferUsages::UNIFORM,
-        });
-        let poses_buffer = storage("poses", bytemuck::cast_slice(&pose_words));
+        let params = upload(
+            &mut work.params,
+            "params",
+            U::UNIFORM,
+            bytemuck::cast_slice(&params),
+        );
+        let poses_buffer = upload(
+            &mut work.poses,
+            "poses",
+            U::STORAGE,
+            bytemuck::cast_slice(&pose_words),
+        );
         // (A batch with nothing in view still binds one run.)
-        let runs_buffer = storage(
+        let runs_buffer = upload(
+            &mut work.runs,
             "runs",
+            U::STORAGE,
             bytemuck::cast_slice(if runs.is_empty() { &[[0u32; 4]] } else { &runs }),
         );
         let image_bytes = (camera.width * camera.height) as u64 * 4;
-        let zbuffer = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("z-buffers"),
-            size: image_bytes * poses.len() as u64,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let zbuffer_bytes = image_bytes * poses.len() as u64;
+        let zbuffer = grown(
+            device,
+            &mut work.zbuffer,
+            "z-buffers",
+            U::STORAGE | U::COPY_DST,
+            zbuffer_bytes,
+        );
         let counts_bytes = (poses.len() * COUNTS * 4) as u64;
-        let counts = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("counts"),
-            size: counts_bytes,
-            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC,
-            mapped_at_creation: false,
-        });
-        let readback = device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("counts readback"),
-            size: counts_bytes,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        let counts = grown(
+            device,
+            &mut work.counts,
+            "counts",
+            U::STORAGE | U::COPY_SRC,
+            counts_bytes,
+        );
+        let readback = grown(
+            device,
+            &mut work.readback,
+            "counts readback",
+            U::MAP_READ | U::COPY_DST,
+            counts_bytes,
+        );
         let bind = |pipeline: &wgpu::ComputePipeline, entries: &[(u32, &wgpu::Buffer)]| {
             let entries: Vec<wgpu::BindGroupEntry> = entries
                 .iter()
@@ -172,16 +228,16 @@ impl<'a> GpuScorer<'a> {
                 (1, &self.points),
                 (2, &poses_buffer),
                 (3, &runs_buffer),
-                (4, &zbuffer),
+                (4, zbuffer),
             ],
         );
         let reduce_group = bind(
             &self.context.reduce,
-            &[(0, &params), (5, seg), (6, &zbuffer), (7, &counts)],
+            &[(0, &params), (5, seg), (6, zbuffer), (7, counts)],
         );
         // 3. Clear the z-buffers (0: empty), draw, reduce, copy the counts out.
         let mut encoder = device.create_command_encoder(&Default::default());
-        encoder.clear_buffer(&zbuffer, 0, None);
+        encoder.clear_buffer(zbuffer, 0, Some(zbuffer_bytes));
         {
             let mut pass = encoder.begin_compute_pass(&Default::default());
             if !runs.is_empty() {
@@ -193,22 +249,22 @@ impl<'a> GpuScorer<'a> {
             pass.set_bind_group(0, &reduce_group, &[]);
             pass.dispatch_workgroups(poses.len() as u32, 1, 1);
         }
-        encoder.copy_buffer_to_buffer(&counts, 0, &readback, 0, counts_bytes);
-        self.context.queue.submit([encoder.finish()]);
+        encoder.copy_buffer_to_buffer(counts, 0, readback, 0, counts_bytes);
+        queue.submit([encoder.finish()]);
         // 4. Read the counts back.
-        let words = self.read(&readback)?;
+        let words = self.read(readback, counts_bytes)?;
         out.extend(words.chunks_exact(COUNTS).map(confusion_of));
         Ok(())
     }
 
     /// Waits for the GPU and reads a mappable buffer as words.
-    fn read(&self, buffer: &wgpu::Buffer) -> Result<Vec<u32>, GpuError> {
+    fn read(&self, buffer: &wgpu::Buffer, bytes: u64) -> Result<Vec<u32>, GpuError> {
         let failed = |reason: String| GpuError::Backend {
             adapter: self.context.adapter.clone(),
             reason,
         };
         let (sender, receiver) = std::sync::mpsc::channel();
-        buffer.map_async(wgpu::MapMode::Read, .., move |r| {
+        buffer.map_async(wgpu::MapMode::Read, ..bytes, move |r| {
             let _ = sender.send(r);
         });
         self.context
@@ -222,7 +278,7 @@ impl<'a> GpuScorer<'a> {
             .map_err(|e| failed(e.to_string()))?;
         let words = {
             let view = buffer
-                .get_mapped_range(..)
+                .get_mapped_range(..bytes)
                 .map_err(|e| failed(e.to_string()))?;
             bytemuck::cast_slice::<u8, u32>(&view).to_vec()
         };

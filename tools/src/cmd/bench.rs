@@ -36,6 +36,10 @@ pub struct Args {
     /// Also time these existing files.
     #[arg(long)]
     pub file: Vec<PathBuf>,
+    /// `particles`: where particles are scored (`cpu`, `gpu`, `auto`); on a GPU the same
+    /// searches also run on the CPU in the same run, for the ratio.
+    #[arg(long, value_enum, default_value = "cpu")]
+    pub backend: crate::scoring::Backend,
     /// Print a JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -86,7 +90,7 @@ pub fn run(args: Args) -> Result<()> {
     match args.what.as_str() {
         "formats" => formats(args),
         "particles" => {
-            let report = super::bench_particles::run(&args.preset, args.queries)?;
+            let report = super::bench_particles::run(&args.preset, args.queries, args.backend)?;
             print_report(&report, args.json)
         }
         "bev" => {

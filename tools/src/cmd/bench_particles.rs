@@ -6,7 +6,8 @@
 //! the particles it scored over its wall time give the throughput. Stage times (cull, project,
 //! score) are measured one particle at a time on one thread. The baseline, timed in the same
 //! run, is how the source system rendered: every point of the frustum, no level of detail, at
-//! the segmentation's full resolution.
+//! the segmentation's full resolution. With `--backend gpu` the searches run on the GPU and
+//! again on the CPU in the same run: the ratio, and whether the estimates are the same.
 
 use std::time::Instant;
 
@@ -15,12 +16,14 @@ use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use priormap_localizer::camera::Camera;
 use priormap_localizer::estimate::Status;
 use priormap_localizer::ground::GroundGrid;
-use priormap_localizer::particles::{localize, ParticleConfig};
+use priormap_localizer::particles::{ParticleConfig, ParticleEstimate};
 use priormap_localizer::render::{cull, draw, RenderBuffers, RenderConfig};
 use priormap_localizer::score::{confusion, Segmentation};
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
 use serde_json::{json, Value};
 
+use crate::scoring::{Backend, Scoring, ViewScorer};
+use priormap_localizer::scorer::ParticleScorer;
 use crate::sim::map_points::sample_mesh;
 use crate::sim::params::SceneParams;
 use crate::sim::queries::{queries, Query, QueryConfig};
@@ -29,8 +32,9 @@ use crate::sim::scene::Scene;
 /// Spacing of the sampled map, metres.
 const MAP_SPACING_M: f64 = 0.07;
 
-/// Runs the benchmark on `preset` with `count` queries; returns the JSON report.
-pub fn run(preset: &str, count: usize) -> Result<Value> {
+/// Runs the benchmark on `preset` with `count` queries, scoring on `backend`; returns the
+/// JSON report. On a GPU the same searches also run on the CPU, for the ratio.
+pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
     let Some(params) = SceneParams::preset(preset) else {
         bail!("unknown preset {preset:?}");
     };
@@ -42,14 +46,23 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
     let ground = GroundGrid::new(&cloud, 1.0);
     let cfg = ParticleConfig::default();
     let queries = queries(&scene, count.max(1), &QueryConfig::default());
-    // 1. Whole searches, all cores.
-    let (mut scored, mut search_s, mut within, mut wrong_ok) = (0usize, 0.0, 0usize, 0usize);
+    // 1. Whole searches, all cores (or the GPU).
+    let scoring = backend.open()?;
+    let scorer = scoring.scorer(&view)?;
+    let searched = searches(&scorer, &ground, &queries, &cfg)?;
+    let on_cpu = match scorer {
+        ViewScorer::Cpu(_) => None,
+        #[cfg(feature = "gpu")]
+        ViewScorer::Gpu(_) => Some(searches(
+            &Scoring::Cpu.scorer(&view)?,
+            &ground,
+            &queries,
+            &cfg,
+        )?),
+    };
+    let (mut within, mut wrong_ok) = (0usize, 0usize);
     let mut results = Vec::new();
-    for q in &queries {
-        let t = Instant::now();
-        let e = localize(&view, &ground, &q.camera, &q.segmentation, &q.prior, &cfg);
-        search_s += t.elapsed().as_secs_f64();
-        scored += e.particles_scored;
+    for (q, e) in queries.iter().zip(&searched.estimates) {
         let d = e.map_from_camera.inverse() * q.map_from_camera;
         let (error_m, error_deg) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
         within += usize::from(error_m <= 0.3 && error_deg <= 3.0);
@@ -74,6 +87,7 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
             "score": e.score,
         }));
     }
+    let (scored, search_s) = (searched.particles, searched.seconds);
     // 2. Stage times, and the baseline, one thread.
     let stages = stage_times(&view, &queries, &cfg.render, cfg.scoring_scale, 200);
     let full = RenderConfig {
@@ -82,9 +96,25 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
     };
     let baseline = stage_times(&view, &queries, &full, 1.0, 10);
     let per_s = scored as f64 / search_s.max(1e-9);
+    let versus_cpu = on_cpu.map(|cpu| {
+        let same = cpu
+            .estimates
+            .iter()
+            .zip(&searched.estimates)
+            .filter(|(a, b)| a.best == b.best && a.map_from_camera == b.map_from_camera)
+            .count();
+        let cpu_per_s = cpu.particles as f64 / cpu.seconds.max(1e-9);
+        json!({
+            "cpu_particle_scores_per_s": cpu_per_s,
+            "speedup_vs_cpu": per_s / cpu_per_s.max(1e-9),
+            "same_estimates_as_cpu": same,
+        })
+    });
     Ok(json!({
         "benchmark": "particles",
         "preset": preset,
+        "backend": scorer.name(),
+        "versus_cpu_same_run": versus_cpu,
         "map_points": cloud.len(),
         "view_points": view.len(),
         "view_bytes": view.len() * 13 + view.chunks.len() * std::mem::size_of_val(&view.chunks[0]),
@@ -102,6 +132,35 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
         "ok_over_1m": wrong_ok,
         "queries": results,
     }))
+}
+
+/// The estimates of whole searches, the particles they scored and their wall time.
+struct Searches {
+    estimates: Vec<ParticleEstimate>,
+    particles: usize,
+    seconds: f64,
+}
+
+/// Localizes every query with `scorer`.
+fn searches(
+    scorer: &ViewScorer,
+    ground: &GroundGrid,
+    queries: &[Query],
+    cfg: &ParticleConfig,
+) -> Result<Searches> {
+    let mut out = Searches {
+        estimates: Vec::new(),
+        particles: 0,
+        seconds: 0.0,
+    };
+    for q in queries {
+        let t = Instant::now();
+        let e = scorer.localize(ground, &q.camera, &q.segmentation, &q.prior, cfg)?;
+        out.seconds += t.elapsed().as_secs_f64();
+        out.particles += e.particles_scored;
+        out.estimates.push(e);
+    }
+    Ok(out)
 }
 
 /// Mean microseconds per particle of each stage, over `per_query` particles around each

@@ -23,12 +23,13 @@ use priormap_localizer::camera::Camera;
 use priormap_localizer::estimate::Status;
 use priormap_localizer::ground::GroundGrid;
 use priormap_localizer::map_view::MapView;
-use priormap_localizer::particles::{localize, ParticleConfig, ParticleEstimate, Prior};
+use priormap_localizer::particles::{ParticleConfig, ParticleEstimate, Prior};
 use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
 use priormap_localizer::score::{Segmentation, IGNORED};
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
 use serde_json::json;
 
+use crate::scoring::Backend;
 use crate::sim::exports::write_png;
 
 /// Arguments of `priormap localize-frame`.
@@ -83,6 +84,10 @@ pub struct Args {
     /// Seed of the particle sampling.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Where particles are scored: `cpu`, `gpu` (any adapter wgpu finds, a software one
+    /// too) or `auto` (a hardware GPU if there is one, else the CPU).
+    #[arg(long, value_enum, default_value = "auto")]
+    pub backend: Backend,
     /// Write the segmentation, the rendering at the estimate and their agreement side by side.
     #[arg(long)]
     pub png: Option<PathBuf>,
@@ -206,14 +211,16 @@ pub fn run(args: Args) -> Result<()> {
         seed: args.seed,
         ..ParticleConfig::default()
     };
+    let backend = args.backend.open()?;
+    let scorer = backend.scorer(&scoring)?;
     let t1 = Instant::now();
-    let est = localize(&scoring, &ground, &camera, &seg, &prior, &cfg);
+    let est = scorer.localize(&ground, &camera, &seg, &prior, &cfg)?;
     let search_s = t1.elapsed().as_secs_f64();
     if let Some(png) = &args.png {
         let picture = side_by_side(&scoring, &camera, &seg, &est.map_from_camera, &cfg);
         write_png(png, &image::DynamicImage::ImageRgb8(picture))?;
     }
-    let answer = Answer::from_particles(&est, search_s);
+    let answer = Answer::from_particles(&est, search_s, backend.name());
     report(&args, &map, &answer, view.tiles.len(), load_s)
 }
 
@@ -229,13 +236,15 @@ struct Answer {
     score: f64,
     runner_up_score: f64,
     method: &'static str,
+    /// Where the particles were scored (`cpu`, or the GPU adapter); `cpu` for `bev`.
+    backend: String,
     /// Particles scored, or search nodes bounded.
     work: usize,
     search_s: f64,
 }
 
 impl Answer {
-    fn from_particles(est: &ParticleEstimate, search_s: f64) -> Answer {
+    fn from_particles(est: &ParticleEstimate, search_s: f64, backend: String) -> Answer {
         Answer {
             map_from_camera: est.map_from_camera,
             covariance: est.covariance,
@@ -243,6 +252,7 @@ impl Answer {
             score: est.score,
             runner_up_score: est.runner_up_score,
             method: "particles",
+            backend,
             work: est.particles_scored,
             search_s,
         }
@@ -359,6 +369,7 @@ fn bird_eye(
         score: est.score,
         runner_up_score: est.runner_up_score,
         method: "bev",
+        backend: "cpu".into(),
         work: est.nodes,
         search_s: t.elapsed().as_secs_f64(),
     }
@@ -389,6 +400,7 @@ fn report(args: &Args, map: &Map, est: &Answer, tiles: usize, load_s: f64) -> Re
             "roll_deg": roll.to_degrees(),
             "wgs84": wgs84.map(|w| json!({"lat_deg": w.lat_deg, "lon_deg": w.lon_deg, "height_m": w.height_m})),
             "method": est.method,
+            "backend": est.backend,
             "work": est.work,
             "tiles_loaded": tiles,
             "load_s": load_s,
