@@ -18,9 +18,9 @@
 pub mod bev;
 pub mod camera;
 pub mod estimate;
+pub mod eval;
 #[cfg(feature = "gpu")]
 pub mod gpu;
-pub mod eval;
 pub mod ground;
 pub mod map_view;
 pub mod particles;

@@ -278,7 +278,6 @@ mod gpu {
             for (a, b) in on_cpu.iter().zip(&on_gpu) {
                 worst = worst.max((score(a) - score(b)).abs());
                 identical += usize::from(a == b);
-
             }
             let best = |all: &[priormap_localizer::score::Confusion]| {
                 (0..all.len())
@@ -290,7 +289,11 @@ mod gpu {
                 poses.len()
             );
             assert!(worst <= 1e-3, "{name}: scores differ by {worst}");
-            assert_eq!(best(&on_cpu), best(&on_gpu), "{name}: another best particle");
+            assert_eq!(
+                best(&on_cpu),
+                best(&on_gpu),
+                "{name}: another best particle"
+            );
         }
     }
 
@@ -334,6 +337,10 @@ mod gpu {
         assert!((on_cpu.score - on_gpu.score).abs() <= 1e-3);
         assert!(d.translation.vector.norm() <= 0.01 && d.rotation.angle().to_degrees() <= 0.1);
         let e = truth.inverse() * on_gpu.map_from_camera;
-        assert!(e.translation.vector.norm() < 0.3, "{}", e.translation.vector.norm());
+        assert!(
+            e.translation.vector.norm() < 0.3,
+            "{}",
+            e.translation.vector.norm()
+        );
     }
 }

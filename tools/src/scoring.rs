@@ -75,7 +75,9 @@ impl Scoring {
         Ok(match self {
             Scoring::Cpu => ViewScorer::Cpu(CpuScorer { view }),
             #[cfg(feature = "gpu")]
-            Scoring::Gpu(gpu) => ViewScorer::Gpu(priormap_localizer::gpu::GpuScorer::new(gpu, view)?),
+            Scoring::Gpu(gpu) => {
+                ViewScorer::Gpu(priormap_localizer::gpu::GpuScorer::new(gpu, view)?)
+            }
         })
     }
 

@@ -88,6 +88,43 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
     assert!(est["tiles_loaded"].as_u64().unwrap() < 16);
     let picture = image::open(d("side_by_side.png")).unwrap();
     assert_eq!((picture.width(), picture.height()), (3 * 848, 480));
+    // The same search scored on the GPU (a software adapter in CI) gives the same estimate.
+    let query = [
+        "localize-frame",
+        "--map",
+        &d("map"),
+        "--seg",
+        &format!("{}/seg.png", d("frame")),
+        "--camera-info",
+        &format!("{}/camera_info.yaml", d("frame")),
+        &format!("--prior={}", prior.join(",")),
+        "--range-m",
+        "25",
+        "--json",
+    ];
+    let on_cpu = priormap(&[&query[..], &["--backend", "cpu"]].concat());
+    let on_cpu: serde_json::Value = serde_json::from_slice(&on_cpu.stdout).unwrap();
+    assert_eq!(on_cpu["map_from_camera"], est["map_from_camera"]);
+    assert_eq!(on_cpu["backend"], "cpu");
+    let on_gpu = Command::new(env!("CARGO_BIN_EXE_priormap"))
+        .args(query)
+        .args(["--backend", "gpu"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&on_gpu.stderr);
+    if !on_gpu.status.success()
+        && stderr.contains("no GPU adapter")
+        && std::env::var("PRIORMAP_REQUIRE_GPU").as_deref() != Ok("1")
+    {
+        println!("skipped: --backend gpu: {stderr}");
+    } else {
+        assert!(on_gpu.status.success(), "--backend gpu: {stderr}");
+        let on_gpu: serde_json::Value = serde_json::from_slice(&on_gpu.stdout).unwrap();
+        println!("gpu: {}", on_gpu["backend"]);
+        assert_ne!(on_gpu["backend"], "cpu");
+        assert_eq!(on_gpu["map_from_camera"], on_cpu["map_from_camera"]);
+        assert_eq!(on_gpu["status"], on_cpu["status"]);
+    }
     // The same frame by bird's-eye matching, with its depth image.
     let out = priormap(&[
         "localize-frame",

@@ -23,11 +23,11 @@ use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
 use serde_json::{json, Value};
 
 use crate::scoring::{Backend, Scoring, ViewScorer};
-use priormap_localizer::scorer::ParticleScorer;
 use crate::sim::map_points::sample_mesh;
 use crate::sim::params::SceneParams;
 use crate::sim::queries::{queries, Query, QueryConfig};
 use crate::sim::scene::Scene;
+use priormap_localizer::scorer::ParticleScorer;
 
 /// Spacing of the sampled map, metres.
 const MAP_SPACING_M: f64 = 0.07;

@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# The tests: `cargo test --workspace` (arguments are passed on), with Mesa's software Vulkan
+# adapter (lavapipe, Debian's mesa-vulkan-drivers) installed first where no Vulkan driver is,
+# so that the GPU tests run on a machine without a GPU. Without a driver they print
+# `skipped: no GPU adapter …`; PRIORMAP_REQUIRE_GPU=1 (CI) makes that a failure.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+has_vulkan() {
+    ldconfig -p 2>/dev/null | grep 'libvulkan\.so\.1' >/dev/null && {
+        compgen -G '/usr/share/vulkan/icd.d/*.json' >/dev/null ||
+            compgen -G '/etc/vulkan/icd.d/*.json' >/dev/null
+    }
+}
+if ! has_vulkan; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "installing a software Vulkan adapter for the GPU tests (mesa-vulkan-drivers)"
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+            mesa-vulkan-drivers libvulkan1 >/dev/null
+    else
+        echo "note: no Vulkan driver and not root: the GPU tests will say they were skipped"
+    fi
+fi
+# Mesa warns on every adapter it opens when there is no private runtime folder.
+if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "$XDG_RUNTIME_DIR" ]; then
+    XDG_RUNTIME_DIR="$(mktemp -d)"
+    export XDG_RUNTIME_DIR
+    chmod 700 "$XDG_RUNTIME_DIR"
+fi
+exec cargo test --workspace "$@"
