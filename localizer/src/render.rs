@@ -27,6 +27,24 @@ pub struct RenderBuffers {
     pub runs: Vec<Draw>,
 }
 
+impl RenderBuffers {
+    /// The depth per pixel of the last rendering with `cfg`, metres (to the key's step,
+    /// `max_range_m` / 2²⁴; infinity where empty).
+    pub fn depth_m(&self, cfg: &RenderConfig) -> Vec<f32> {
+        let step_m = 1.0 / key_scale(cfg);
+        self.depth_key
+            .iter()
+            .map(|&k| {
+                if k == u32::MAX {
+                    f32::INFINITY
+                } else {
+                    (k >> 8) as f32 * step_m
+                }
+            })
+            .collect()
+    }
+}
+
 /// What the renderer looks at.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RenderConfig {

@@ -18,7 +18,10 @@
 //!         cloud.xyz.push([i as f32 * 0.1 - 2.0, j as f32 * 0.1 - 2.0, 5.0]);
 //!     }
 //! }
-//! cloud.labels = Some(Labels::new(LabelScheme::Priormap, vec![ClassId::ROAD.0 as u32; 1600]));
+//! cloud.labels = Some(Labels {
+//!     scheme: LabelScheme::Priormap,
+//!     ids: vec![ClassId::ROAD.0 as u32; 1600],
+//! });
 //! let view = ScoringView::new(&cloud, &ViewConfig::default());
 //! let camera = Camera::pinhole(32, 24, 20.0, 20.0, 15.5, 11.5);
 //! let seg = Segmentation::new(32, 24, vec![ClassId::ROAD.0; 32 * 24]).unwrap();

@@ -153,7 +153,7 @@ fn a_camera_at_semantickitti_scan_1_is_found_in_the_map_of_scan_0() {
     let searcher = Searcher::new(grid, 8);
     let patch = BevPatch::from_frame(
         &image.class,
-        &image.depth_m,
+        &image.depth_m(&dense),
         &camera,
         pitch,
         roll,

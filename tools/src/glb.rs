@@ -179,7 +179,7 @@ pub fn write_glb(path: &Path, generator: &str, parts: &[(Part, Mode)]) -> Result
         extras: Default::default(),
     });
     root.scene = Some(scene);
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let mut json_bytes = gj::serialize::to_string(&root)?.into_bytes();

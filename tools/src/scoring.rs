@@ -32,7 +32,7 @@ pub enum Scoring {
     Cpu,
     /// A GPU.
     #[cfg(feature = "gpu")]
-    Gpu(priormap_localizer::gpu::GpuContext),
+    Gpu(Box<priormap_localizer::gpu::GpuContext>),
 }
 
 impl Backend {
@@ -43,9 +43,9 @@ impl Backend {
             use priormap_localizer::gpu::GpuContext;
             match self {
                 Backend::Cpu => Ok(Scoring::Cpu),
-                Backend::Gpu => Ok(Scoring::Gpu(GpuContext::new()?)),
+                Backend::Gpu => Ok(Scoring::Gpu(Box::new(GpuContext::new()?))),
                 Backend::Auto => match GpuContext::new() {
-                    Ok(gpu) if !gpu.is_software() => Ok(Scoring::Gpu(gpu)),
+                    Ok(gpu) if !gpu.is_software() => Ok(Scoring::Gpu(Box::new(gpu))),
                     Ok(gpu) => {
                         eprintln!(
                             "note: only a software GPU adapter ({}); scoring on the CPU \
@@ -75,9 +75,9 @@ impl Scoring {
         Ok(match self {
             Scoring::Cpu => ViewScorer::Cpu(CpuScorer { view }),
             #[cfg(feature = "gpu")]
-            Scoring::Gpu(gpu) => {
-                ViewScorer::Gpu(priormap_localizer::gpu::GpuScorer::new(gpu, view)?)
-            }
+            Scoring::Gpu(gpu) => ViewScorer::Gpu(Box::new(
+                priormap_localizer::gpu::GpuScorer::new(gpu, view)?,
+            )),
         })
     }
 
@@ -97,7 +97,7 @@ pub enum ViewScorer<'a> {
     Cpu(CpuScorer<'a>),
     /// On a GPU.
     #[cfg(feature = "gpu")]
-    Gpu(priormap_localizer::gpu::GpuScorer<'a>),
+    Gpu(Box<priormap_localizer::gpu::GpuScorer<'a>>),
 }
 
 impl ParticleScorer for ViewScorer<'_> {

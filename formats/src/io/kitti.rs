@@ -45,7 +45,7 @@ pub fn label_path(scan: &Path) -> Option<PathBuf> {
 pub fn read(path: &Path, data: &[u8], options: &ReadOptions) -> Result<PointCloud> {
     let k = floats_per_point(path);
     let record = 4 * k;
-    if data.len() % record != 0 {
+    if !data.len().is_multiple_of(record) {
         return Err(FormatError::invalid(
             path,
             Location::Byte((data.len() - data.len() % record) as u64),

@@ -167,7 +167,9 @@ impl GpuContext {
 
     /// The largest storage buffer binding, bytes.
     fn max_binding_bytes(&self) -> u64 {
-        (self.limits.max_storage_buffer_binding_size as u64).min(self.limits.max_buffer_size)
+        self.limits
+            .max_storage_buffer_binding_size
+            .min(self.limits.max_buffer_size)
     }
 
     /// The first error wgpu reported since the last check, if any.

@@ -50,15 +50,11 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
     let scoring = backend.open()?;
     let scorer = scoring.scorer(&view)?;
     let searched = searches(&scorer, &ground, &queries, &cfg)?;
-    let on_cpu = match scorer {
-        ViewScorer::Cpu(_) => None,
-        #[cfg(feature = "gpu")]
-        ViewScorer::Gpu(_) => Some(searches(
-            &Scoring::Cpu.scorer(&view)?,
-            &ground,
-            &queries,
-            &cfg,
-        )?),
+    let on_cpu = if matches!(scoring, Scoring::Cpu) {
+        None
+    } else {
+        let cpu = Scoring::Cpu;
+        Some(searches(&cpu.scorer(&view)?, &ground, &queries, &cfg)?)
     };
     let (mut within, mut wrong_ok) = (0usize, 0usize);
     let mut results = Vec::new();

@@ -186,7 +186,7 @@ fn sample_map(args: MapArgs) -> Result<()> {
     }
     let scene = Scene::load(&args.scene)?;
     let t = Instant::now();
-    if args.repeat == 0 || args.repeat % 2 == 0 {
+    if args.repeat == 0 || args.repeat.is_multiple_of(2) {
         bail!("expected an odd --repeat (1, 3, 5, …)");
     }
     let mut cloud = sample_mesh(&scene.mesh, args.spacing_m, args.seed);
