@@ -2,6 +2,7 @@
 
 mod cmd;
 mod glb;
+mod memory;
 mod progress;
 mod scoring;
 mod sim;

@@ -20,8 +20,6 @@ const ZBUFFER_BUDGET_BYTES: u64 = 64 << 20;
 const MAX_BATCH: usize = 2048;
 /// Counts per particle: segmentation, rendering and intersection per class.
 const COUNTS: usize = 3 * CLASS_SLOTS;
-/// Workgroups per row of a dispatch (the minimum every adapter allows).
-const MAX_GROUPS: usize = 65535;
 
 /// A map view uploaded to the GPU, scoring particles against it.
 pub struct GpuScorer<'a> {
@@ -42,6 +40,9 @@ struct Work {
     zbuffer: Option<wgpu::Buffer>,
     counts: Option<wgpu::Buffer>,
     readback: Option<wgpu::Buffer>,
+    /// The last segmentation uploaded, and its buffer: every round of a frame's search at one
+    /// resolution scores against the same one.
+    segmentation: Option<(Vec<u8>, wgpu::Buffer)>,
 }
 
 /// `slot`'s buffer, replaced by a larger one (twice the size asked) when it holds fewer than
@@ -138,8 +139,12 @@ impl<'a> GpuScorer<'a> {
             })
             .collect();
         let runs_bytes = std::mem::size_of_val(runs.as_slice()) as u64;
-        if runs_bytes > self.context.max_binding_bytes() && poses.len() > 1 {
-            // Too many runs for one binding: two half batches.
+        let max_groups = self.context.limits.max_compute_workgroups_per_dimension as usize;
+        let groups_x = runs.len().clamp(1, max_groups);
+        let groups_y = runs.len().div_ceil(groups_x);
+        let too_many = runs_bytes > self.context.max_binding_bytes() || groups_y > max_groups;
+        if too_many && poses.len() > 1 {
+            // Too many runs for one binding or one dispatch: two half batches.
             let (a, b) = poses.split_at(poses.len() / 2);
             self.batch(camera, seg, a, cfg, out)?;
             return self.batch(camera, seg, b, cfg, out);
@@ -148,15 +153,10 @@ impl<'a> GpuScorer<'a> {
         // 2. Upload the poses, the runs and the parameters.
         let origin = Vector3::from(self.view.origin);
         let pose_words: Vec<[f32; 16]> = poses.iter().map(|p| pose_words(p, &origin)).collect();
-        let groups_x = runs.len().clamp(1, MAX_GROUPS);
-        let groups_y = runs.len().div_ceil(groups_x);
         let params = params_words(camera, cfg, runs.len() as u32, groups_x as u32);
         let device = &self.context.device;
         let queue = &self.context.queue;
-        let mut work = self.work.lock().map_err(|_| GpuError::Backend {
-            adapter: self.context.adapter.clone(),
-            reason: "a batch panicked while holding the GPU buffers".into(),
-        })?;
+        let mut work = self.lock_work()?;
         let work = &mut *work;
         use wgpu::BufferUsages as U;
         let upload = |slot: &mut Option<wgpu::Buffer>, label: &str, usage, data: &[u8]| {
@@ -257,6 +257,36 @@ impl<'a> GpuScorer<'a> {
         Ok(())
     }
 
+    /// The GPU copy of `segmentation`'s classes (one word a pixel), uploaded unless it is the
+    /// one uploaded last.
+    fn segmentation_buffer(&self, segmentation: &Segmentation) -> Result<wgpu::Buffer, GpuError> {
+        let mut work = self.lock_work()?;
+        if let Some((classes, buffer)) = &work.segmentation {
+            if *classes == segmentation.class {
+                return Ok(buffer.clone());
+            }
+        }
+        let words: Vec<u32> = segmentation.class.iter().map(|&c| c as u32).collect();
+        let buffer = self
+            .context
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("segmentation"),
+                contents: bytemuck::cast_slice(&words),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
+        work.segmentation = Some((segmentation.class.clone(), buffer.clone()));
+        Ok(buffer)
+    }
+
+    /// The batch buffers (one batch at a time).
+    fn lock_work(&self) -> Result<std::sync::MutexGuard<'_, Work>, GpuError> {
+        self.work.lock().map_err(|_| GpuError::Backend {
+            adapter: self.context.adapter.clone(),
+            reason: "a batch panicked while holding the GPU buffers".into(),
+        })
+    }
+
     /// Waits for the GPU and reads a mappable buffer as words.
     fn read(&self, buffer: &wgpu::Buffer, bytes: u64) -> Result<Vec<u32>, GpuError> {
         let failed = |reason: String| GpuError::Backend {
@@ -308,16 +338,9 @@ impl ParticleScorer for GpuScorer<'_> {
         let image_bytes = (camera.width * camera.height) as u64 * 4;
         fits(self.context, "one particle's z-buffer", image_bytes)?;
         let budget = ZBUFFER_BUDGET_BYTES.min(self.context.max_binding_bytes());
-        let per_batch = ((budget / image_bytes) as usize).clamp(1, MAX_BATCH);
-        let seg_words: Vec<u32> = segmentation.class.iter().map(|&c| c as u32).collect();
-        let seg = self
-            .context
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("segmentation"),
-                contents: bytemuck::cast_slice(&seg_words),
-                usage: wgpu::BufferUsages::STORAGE,
-            });
+        let max_groups = self.context.limits.max_compute_workgroups_per_dimension as usize;
+        let per_batch = ((budget / image_bytes) as usize).clamp(1, MAX_BATCH.min(max_groups));
+        let seg = self.segmentation_buffer(segmentation)?;
         let mut out = Vec::with_capacity(map_from_cameras.len());
         for batch in map_from_cameras.chunks(per_batch) {
             self.batch(camera, &seg, batch, cfg, &mut out)?;

@@ -152,7 +152,7 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
         "speedup_vs_exhaustive_coarse": c / f.max(1e-9),
         "agrees_with_exhaustive": agree,
         "tracking_update_ms": track_ms,
-        "peak_rss_bytes": super::bench_particles::peak_rss_bytes(),
+        "peak_rss_bytes": crate::memory::peak_rss_bytes(),
         "queries": rows,
     }))
 }

@@ -123,7 +123,7 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
         "baseline_full_resolution_no_lod_one_thread": baseline,
         "speedup_vs_baseline_one_thread": baseline["particle_us"].as_f64().unwrap_or(0.0)
             / stages["particle_us"].as_f64().unwrap_or(f64::INFINITY),
-        "peak_rss_bytes": peak_rss_bytes(),
+        "peak_rss_bytes": crate::memory::peak_rss_bytes(),
         "within_30cm_3deg": within as f64 / queries.len() as f64,
         "ok_over_1m": wrong_ok,
         "queries": results,
@@ -210,16 +210,4 @@ fn stage_times(
         "particle_us": us(cull_s + draw_s + score_s),
         "points_per_particle": points as f64 / n.max(1) as f64,
     })
-}
-
-/// The process's peak resident memory, bytes (Linux; 0 elsewhere).
-pub fn peak_rss_bytes() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
-        })
-        .map_or(0, |kb| kb * 1024)
 }

@@ -146,6 +146,8 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
     let mut gps: Vec<(i64, [f64; 2])> = Vec::new();
     let (mut first_ns, mut last_ns) = (i64::MAX, i64::MIN);
     let mut stream_error = None;
+    // Resident memory at the start of each minute of the session (it must not grow).
+    let mut rss_by_minute: Vec<u64> = Vec::new();
     let out = std::io::stdout();
     for event in reader {
         let event = match event {
@@ -188,6 +190,9 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
             continue;
         };
         (first_ns, last_ns) = (first_ns.min(est.stamp_ns), last_ns.max(est.stamp_ns));
+        if est.stamp_ns - first_ns >= rss_by_minute.len() as i64 * 60_000_000_000 {
+            rss_by_minute.push(crate::memory::rss_bytes());
+        }
         if args.live {
             let mut o = out.lock();
             writeln!(o, "{}", estimate_json(&est))?;
@@ -258,6 +263,7 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
         started,
         map_s,
         stream_error,
+        &rss_by_minute,
     ))
 }
 
@@ -346,6 +352,7 @@ fn summarize(
     started: Instant,
     map_s: f64,
     stream_error: Option<String>,
+    rss_by_minute: &[u64],
 ) -> serde_json::Value {
     let seconds = started.elapsed().as_secs_f64();
     let span_s = if last_ns > first_ns {
@@ -377,10 +384,13 @@ fn summarize(
         status.insert(s.name().into(), n.into());
     }
     // Errors against the true pose of the same stamp, when the session carries one.
+    let mut by_stamp: Vec<(i64, [f64; 3])> = truth.to_vec();
+    by_stamp.sort_by_key(|t| t.0);
     let mut errors: Vec<f64> = Vec::new();
     let mut ok_over_1m = 0;
     for e in estimates {
-        if let Some((_, p)) = truth.iter().find(|(t, _)| *t == e.stamp_ns) {
+        let at = by_stamp.binary_search_by_key(&e.stamp_ns, |t| t.0);
+        if let Some((_, p)) = at.ok().map(|i| &by_stamp[i]) {
             let q = e.map_from_camera.translation.vector;
             let err = ((q.x - p[0]).powi(2) + (q.y - p[1]).powi(2)).sqrt();
             ok_over_1m += usize::from(err > 1.0 && e.status == Status::Ok);
@@ -392,34 +402,37 @@ fn summarize(
     let mut gps_errors: Vec<f64> = gps
         .iter()
         .filter_map(|(stamp, xy)| {
-            let (t, p) = truth.iter().min_by_key(|(t, _)| (t - stamp).abs())?;
+            let i = by_stamp.partition_point(|t| t.0 < *stamp);
+            let (t, p) = by_stamp[i.saturating_sub(1)..(i + 1).min(by_stamp.len())]
+                .iter()
+                .min_by_key(|(t, _)| (t - stamp).abs())?;
             ((t - stamp).abs() <= 50_000_000)
                 .then(|| ((xy[0] - p[0]).powi(2) + (xy[1] - p[1]).powi(2)).sqrt())
         })
         .collect();
     gps_errors.sort_by(f64::total_cmp);
+    // The safety bands and percentiles of sorted position errors (metres).
+    let bands = |sorted: &[f64], count_name: &str| {
+        serde_json::json!({
+            count_name: sorted.len(),
+            "share_under_65_cm": share(sorted, &|e| e < 0.65),
+            "share_65_cm_to_1_m": share(sorted, &|e| (0.65..=1.0).contains(&e)),
+            "share_over_1_m": share(sorted, &|e| e > 1.0),
+            "median_m": pct(sorted, 0.5), "p95_m": pct(sorted, 0.95), "max_m": sorted.last(),
+        })
+    };
     let gps_json = if gps_errors.is_empty() {
         serde_json::Value::Null
     } else {
-        serde_json::json!({
-            "fixes": gps_errors.len(),
-            "share_under_65_cm": share(&gps_errors, &|e| e < 0.65),
-            "share_65_cm_to_1_m": share(&gps_errors, &|e| (0.65..=1.0).contains(&e)),
-            "share_over_1_m": share(&gps_errors, &|e| e > 1.0),
-            "median_m": pct(&gps_errors, 0.5), "p95_m": pct(&gps_errors, 0.95), "max_m": gps_errors.last(),
-        })
+        bands(&gps_errors, "fixes")
     };
     let truth_json = if errors.is_empty() {
         serde_json::Value::Null
     } else {
-        serde_json::json!({
-            "frames": errors.len(),
-            "share_under_65_cm": share(&errors, &|e| e < 0.65),
-            "share_65_cm_to_1_m": share(&errors, &|e| (0.65..=1.0).contains(&e)),
-            "share_over_1_m": share(&errors, &|e| e > 1.0),
-            "median_m": pct(&errors, 0.5), "p95_m": pct(&errors, 0.95), "max_m": errors.last(),
-            "ok_over_1_m": ok_over_1m, "gps_alone": gps_json,
-        })
+        let mut j = bands(&errors, "frames");
+        j["ok_over_1_m"] = ok_over_1m.into();
+        j["gps_alone"] = gps_json;
+        j
     };
     serde_json::json!({
         "frames": estimates.len(), "seconds": seconds, "map_seconds": map_s,
@@ -431,5 +444,9 @@ fn summarize(
         "match_latency_ms_p95": pct(&match_latency, 0.95),
         "status": status, "truth": truth_json, "stream_error": stream_error,
         "regions_loaded": regions_loaded,
+        "memory": {
+            "peak_rss_mb": crate::memory::peak_rss_bytes() as f64 / 1e6,
+            "rss_mb_by_session_minute": rss_by_minute.iter().map(|&b| b as f64 / 1e6).collect::<Vec<_>>(),
+        },
     })
 }
