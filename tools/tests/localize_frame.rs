@@ -64,6 +64,12 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
         "--json",
     ]);
     let est: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // `--backend auto` (the default) scores on a hardware GPU, or says in one line that it
+    // scores on the CPU.
+    if est["backend"] == "cpu" {
+        let notice = String::from_utf8_lossy(&out.stderr);
+        assert!(notice.contains("scoring on the CPU"), "{notice}");
+    }
     let (e, t) = (
         matrix(&est["map_from_camera"]),
         matrix(&truth["map_from_camera"]),
