@@ -334,3 +334,53 @@ fn frustum_planes(
         side(3, 0),
     ]
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use priormap_formats::cloud::Labels;
+    use priormap_formats::{LabelScheme, PointCloud};
+
+    /// A rendering of `points` (x, y, z, class) seen from the origin looking along +z.
+    fn image_of(points: &[([f32; 3], u8)]) -> Vec<u8> {
+        let cloud = PointCloud {
+            xyz: points.iter().map(|p| p.0).collect(),
+            labels: Some(Labels {
+                scheme: LabelScheme::Priormap,
+                ids: points.iter().map(|p| p.1 as u32).collect(),
+            }),
+            ..Default::default()
+        };
+        let view = ScoringView::new(&cloud, &crate::scoring_view::ViewConfig::default());
+        let camera = Camera::pinhole(16, 12, 10.0, 10.0, 7.5, 5.5);
+        let mut out = RenderBuffers::default();
+        render(
+            &view,
+            &camera,
+            &Isometry3::identity(),
+            &RenderConfig::default(),
+            &mut out,
+        );
+        out.class
+    }
+
+    #[test]
+    fn the_image_does_not_depend_on_the_order_points_are_drawn_in() {
+        let (road, curb, pole) = (ClassId::ROAD.0, ClassId::CURB.0, ClassId::POLE.0);
+        // Two points at the same depth on one pixel (20 cm apart, 50 cm pixels: the lower class
+        // wins either way), and a nearer one beside them that hides part of a farther one.
+        let points = [
+            ([0.0, 0.0, 5.0], curb),
+            ([0.2, 0.0, 5.0], road),
+            ([1.0, 0.0, 4.0], pole),
+            ([1.05, 0.0, 6.0], road),
+        ];
+        let forward = image_of(&points);
+        let mut reversed = points;
+        reversed.reverse();
+        assert_eq!(forward, image_of(&reversed));
+        let centre = 6 * 16 + 8;
+        assert_eq!(forward[centre], road.min(curb));
+        assert!(forward.contains(&pole));
+    }
+}
