@@ -48,7 +48,7 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
         .iter()
         .map(|v| format!("{:.3}", v.as_f64().unwrap()))
         .collect();
-    let out = priormap(&[
+    let query = [
         "localize-frame",
         "--map",
         &d("map"),
@@ -59,10 +59,9 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
         &format!("--prior={}", prior.join(",")),
         "--range-m",
         "25",
-        "--png",
-        &d("side_by_side.png"),
         "--json",
-    ]);
+    ];
+    let out = priormap(&[&query[..], &["--png", &d("side_by_side.png")]].concat());
     let est: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     // `--backend auto` (the default) scores on a hardware GPU, or says in one line that it
     // scores on the CPU.
@@ -95,19 +94,6 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
     let picture = image::open(d("side_by_side.png")).unwrap();
     assert_eq!((picture.width(), picture.height()), (3 * 848, 480));
     // The same search scored on the GPU (a software adapter in CI) gives the same estimate.
-    let query = [
-        "localize-frame",
-        "--map",
-        &d("map"),
-        "--seg",
-        &format!("{}/seg.png", d("frame")),
-        "--camera-info",
-        &format!("{}/camera_info.yaml", d("frame")),
-        &format!("--prior={}", prior.join(",")),
-        "--range-m",
-        "25",
-        "--json",
-    ];
     let on_cpu = priormap(&[&query[..], &["--backend", "cpu"]].concat());
     let on_cpu: serde_json::Value = serde_json::from_slice(&on_cpu.stdout).unwrap();
     assert_eq!(on_cpu["map_from_camera"], est["map_from_camera"]);
