@@ -11,6 +11,7 @@
 //! - `gpu` (cargo feature `gpu`): particle scoring in wgpu compute shaders.
 //! - [`particles`]: the particle search and its estimate.
 //! - [`bev`]: bird's-eye patch matching (branch and bound) and its estimate.
+//! - [`walking`]: whether the user walks, from the accelerometer.
 //! - [`estimate`]: status values and the camera-pose convention.
 //! - [`session`]: the [`session::Localizer`]: a session's events in, one pose per frame out.
 //! - [`eval`]: trajectory errors against ground truth (APE, RPE, recall, safety), as evo.
@@ -30,3 +31,4 @@ pub mod score;
 pub mod scorer;
 pub mod scoring_view;
 pub mod session;
+pub mod walking;

@@ -2,7 +2,8 @@
 //!
 //! Per event: the camera's intrinsics and its extrinsics to the IMU are kept; IMU samples
 //! drive an attitude filter (the gyro turns the estimate of "up", the accelerometer pulls it
-//! back, time constant `attitude_tau_s`) and integrate the yaw turned about "up"; GPS fixes
+//! back, time constant `attitude_tau_s`), integrate the yaw turned about "up" and tell
+//! walking from standing ([`WalkingDetector`]); GPS fixes
 //! are kept in the map frame; a segmentation image is paired with the depth image of the
 //! nearest stamp. Each pair becomes a bird's-eye patch levelled by the filter's pitch and roll
 //! and is tracked ([`Tracker`]): until a frame has matched, relocalization searches around
@@ -27,6 +28,7 @@ use crate::bev::track::{FrameInput, TrackConfig, Tracker};
 use crate::bev::BevConfig;
 use crate::estimate::{map_from_camera, Status};
 use crate::region::MapRegion;
+use crate::walking::WalkingDetector;
 
 /// How the localizer runs, with units in the names.
 #[derive(Debug, Clone, PartialEq)]
@@ -120,6 +122,7 @@ pub struct Localizer<'a> {
     up_in_imu: Option<Vector3<f64>>,
     last_imu_ns: Option<i64>,
     yaw_since_frame_rad: f64,
+    walking: WalkingDetector,
     gps: Option<(i64, [f64; 2], f64)>,
     depths: VecDeque<DepthImage>,
     pending: Option<LabelImage>,
@@ -159,6 +162,7 @@ impl<'a> Localizer<'a> {
             up_in_imu: None,
             last_imu_ns: None,
             yaw_since_frame_rad: 0.0,
+            walking: WalkingDetector::default(),
             gps: None,
             depths: VecDeque::new(),
             pending: None,
@@ -250,6 +254,8 @@ impl<'a> Localizer<'a> {
             ((m.header.stamp_ns - t) as f64 * 1e-9).clamp(0.0, 0.1)
         });
         self.last_imu_ns = Some(m.header.stamp_ns);
+        self.walking
+            .push(m.header.stamp_ns as f64 * 1e-9, m.linear_acceleration);
         let measured = accel.try_normalize(1e-6);
         let up = match (self.up_in_imu, measured) {
             (None, Some(a)) => a,
@@ -346,6 +352,7 @@ impl<'a> Localizer<'a> {
             gyro_yaw_delta_rad: std::mem::take(&mut self.yaw_since_frame_rad),
             gps,
             compass_yaw_rad: None,
+            walking: self.walking.walking(),
         };
         let est = self
             .tracker

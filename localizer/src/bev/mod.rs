@@ -39,12 +39,16 @@ pub struct BevConfig {
     pub ambiguity_margin: f64,
     /// A plausible spread wider than this (1σ: metres, radians) is `ambiguous`.
     pub max_ok_sigma: (f64, f64),
+    /// A best pose this near the window's side (metres), or a step and a half from the end
+    /// of its yaws, is `ambiguous`: a better one may lie just outside.
+    pub edge_margin_m: f64,
 }
 
 impl Default for BevConfig {
     /// 300 cells at least, 1500 (15 m²) for `ok`; plausible within 0.03 of the best (up to 500 poses); kernels of
-    /// 0.3 m and 3°; ambiguous when a pose 1.5 m or 15° away scores within 0.02, or the
-    /// plausible poses spread wider than 30 cm or 3°.
+    /// 0.3 m and 3°; ambiguous when a pose 1.5 m or 15° away scores within 0.02, when the
+    /// plausible poses spread wider than 30 cm or 3°, or when the best lies within 15 cm of
+    /// the window's side or at the end of its yaws.
     fn default() -> Self {
         BevConfig {
             min_cells: 300,
@@ -55,6 +59,7 @@ impl Default for BevConfig {
             separation: (1.5, 15f64.to_radians()),
             ambiguity_margin: 0.02,
             max_ok_sigma: (0.3, 3f64.to_radians()),
+            edge_margin_m: 0.15,
         }
     }
 }
@@ -80,6 +85,8 @@ pub struct BevEstimate {
     pub plausible: usize,
     /// Search nodes bounded (both passes).
     pub nodes: usize,
+    /// Whether the best pose lies on the window's edge (see [`BevConfig::edge_margin_m`]).
+    pub on_edge: bool,
 }
 
 /// Localizes `patch` within `window` of the map `searcher` holds.
@@ -99,6 +106,7 @@ pub fn localize_bev(
         best: None,
         plausible: 0,
         nodes: 0,
+        on_edge: false,
     };
     if patch.cells.len() < cfg.min_cells {
         return no_signal;
@@ -170,10 +178,12 @@ pub fn localize_bev(
         .max()
         .max(0.0)
         .sqrt();
+    let on_edge = window.on_edge(&best, cfg.edge_margin_m);
     let status = if runner_up_score > 0.0 && runner_up_score >= best.score - cfg.ambiguity_margin
         || sigma_xy > cfg.max_ok_sigma.0
         || patch.cells.len() < cfg.min_cells_ok
         || covariance[(2, 2)].max(0.0).sqrt() > cfg.max_ok_sigma.1
+        || on_edge
     {
         Status::Ambiguous
     } else {
@@ -189,5 +199,6 @@ pub fn localize_bev(
         best: Some(best),
         plausible: plausible.len(),
         nodes: first.nodes + second.nodes,
+        on_edge,
     }
 }

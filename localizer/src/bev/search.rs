@@ -35,6 +35,19 @@ pub struct SearchWindow {
     pub yaw_step_rad: f64,
 }
 
+impl SearchWindow {
+    /// Whether `m` lies on the window's edge: within `margin_m` of a side of the square, or
+    /// within one and a half steps of either end of the yaws (a window all around has no yaw
+    /// edge). The best pose there may be the slope of a better one outside the window.
+    pub fn on_edge(&self, m: &Match, margin_m: f64) -> bool {
+        let near_side =
+            (0..2).any(|k| (m.xy_m[k] - self.center_xy_m[k]).abs() > self.half_extent_m - margin_m);
+        let all_around = self.yaw_half_range_rad >= std::f64::consts::PI - 1e-9;
+        let off_centre = crate::estimate::angle_diff(m.yaw_rad, self.yaw_center_rad).abs();
+        near_side || (!all_around && off_centre > self.yaw_half_range_rad - 1.5 * self.yaw_step_rad)
+    }
+}
+
 /// One scored pose.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Match {

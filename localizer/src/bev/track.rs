@@ -2,6 +2,11 @@
 //! the pose; a narrow search around the prediction matches the frame; a complementary filter
 //! blends the gyro's yaw with the matched yaw; a wide search around the GPS fix relocalizes
 //! when matches keep failing or GPS and the estimate disagree beyond their errors.
+//!
+//! Wrong poses reported `ok` are the failure to avoid, so: a GPS outlier can throw the wide
+//! window off the truth, and its best pose then replaces a sure match near the prediction
+//! only when it scores clearly higher; a sure match far from the prediction (one frame's
+//! occluded patch can match well elsewhere) is `ok` only once the next match agrees.
 
 use nalgebra::Matrix3;
 
@@ -35,13 +40,31 @@ pub struct TrackConfig {
     pub gps_gate_sigmas: f64,
     /// Weight of the newest velocity in the smoothed velocity.
     pub velocity_gain: f64,
+    /// Share of the velocity kept for each frame missed when nobody knows whether the user
+    /// walks (a pedestrian whose frames fail to match is often turning or waiting at the
+    /// kerb).
+    pub miss_velocity_keep: f64,
+    /// The window near the prediction grows by this for each frame missed: metres of half
+    /// side, and radians of yaw either side (up to the relocalization window's).
+    pub miss_growth_m: f64,
+    /// See `miss_growth_m`.
+    pub miss_growth_rad: f64,
+    /// A sure match farther than this from the prediction (metres) is `ok` only once the
+    /// next match within a second lands within this of it.
+    pub jump_m: f64,
+    /// When GPS disagreement asks for a relocalization while the track still matches, the
+    /// wide search's pose replaces the tracked one only when it scores this much higher
+    /// (mIoU); within this either way, the frame is `ambiguous`.
+    pub jump_margin: f64,
 }
 
 impl Default for TrackConfig {
     /// Gyro weight 0.7; tracking ±1.5 m and ±4° (the gyro carries the heading well within
     /// that between frames); relocalizing ±10 m and ±45° at 1° (±45°
     /// about the gyro-carried heading once tracked); after 5 misses or 4 σ of GPS
-    /// disagreement.
+    /// disagreement, jumping from a matching track only for 0.05 more mIoU; a jump over
+    /// 1 m confirmed by the next match; velocity kept 0.7 per miss when walking is
+    /// unknown; the window near the prediction grows 0.5 m and 3° per miss.
     fn default() -> Self {
         TrackConfig {
             gyro_weight: 0.7,
@@ -54,6 +77,11 @@ impl Default for TrackConfig {
             reloc_after_misses: 5,
             gps_gate_sigmas: 4.0,
             velocity_gain: 0.3,
+            miss_velocity_keep: 0.7,
+            miss_growth_m: 0.5,
+            miss_growth_rad: 3f64.to_radians(),
+            jump_margin: 0.05,
+            jump_m: 1.0,
         }
     }
 }
@@ -69,6 +97,10 @@ pub struct FrameInput {
     pub gps: Option<([f64; 2], f64)>,
     /// A compass heading (radians), for the first frame and relocalization.
     pub compass_yaw_rad: Option<f64>,
+    /// Whether the user walks (from the accelerometer, [`crate::walking`]): a walker keeps
+    /// the velocity through missed frames, a standing user is held still; unknown, the
+    /// velocity fades with each frame missed.
+    pub walking: Option<bool>,
 }
 
 /// One frame's tracked pose.
@@ -99,6 +131,28 @@ fn miss_growth() -> Matrix3<f64> {
     ))
 }
 
+/// The tracking search: when its best pose lies on the window's edge (the prediction fell
+/// short, as when the user starts walking), once more around that pose.
+fn track_search(
+    searcher: &Searcher,
+    patch: &BevPatch,
+    window: &SearchWindow,
+    bev: &BevConfig,
+) -> super::BevEstimate {
+    let est = localize_bev(searcher, patch, window, bev);
+    match est.best.filter(|_| est.on_edge) {
+        Some(best) => {
+            let moved = SearchWindow {
+                center_xy_m: best.xy_m,
+                yaw_center_rad: best.yaw_rad,
+                ..*window
+            };
+            localize_bev(searcher, patch, &moved, bev)
+        }
+        None => est,
+    }
+}
+
 /// The tracker's state between frames.
 #[derive(Debug, Clone, Default)]
 pub struct Tracker {
@@ -108,6 +162,8 @@ pub struct Tracker {
     misses: usize,
     /// Whether any frame has matched `ok` (the heading is then the gyro's to carry).
     ever_ok: bool,
+    /// A sure match that jumped from the prediction, not yet confirmed: its time and place.
+    jump: Option<(f64, [f64; 2])>,
 }
 
 impl Tracker {
@@ -126,6 +182,36 @@ impl Tracker {
         self.velocity
     }
 
+    /// The relocalization window: around the GPS fix (else the prediction), over the compass
+    /// heading's range, or all around until a frame has matched, or about the gyro-carried
+    /// heading after.
+    fn wide_window(
+        &self,
+        input: &FrameInput,
+        predicted: Option<([f64; 2], f64)>,
+        cfg: &TrackConfig,
+    ) -> SearchWindow {
+        let yaw_half_range_rad = if input.compass_yaw_rad.is_none() && self.ever_ok {
+            cfg.reloc_yaw_half_range_tracked_rad
+        } else {
+            cfg.reloc_yaw_half_range_rad
+        };
+        SearchWindow {
+            center_xy_m: input
+                .gps
+                .map(|g| g.0)
+                .or(predicted.map(|p| p.0))
+                .unwrap_or([0.0, 0.0]),
+            half_extent_m: cfg.reloc_half_extent_m,
+            yaw_center_rad: input
+                .compass_yaw_rad
+                .or(predicted.map(|p| p.1))
+                .unwrap_or(0.0),
+            yaw_half_range_rad,
+            yaw_step_rad: cfg.yaw_step_rad,
+        }
+    }
+
     /// Tracks one frame's `patch`.
     pub fn update(
         &mut self,
@@ -136,6 +222,9 @@ impl Tracker {
         bev: &BevConfig,
     ) -> TrackEstimate {
         // 1. The prediction: the last pose moved by the smoothed velocity, turned by the gyro.
+        if input.walking == Some(false) {
+            self.velocity = [0.0, 0.0];
+        }
         let predicted = self.last.map(|(t, xy, yaw)| {
             let dt = (input.stamp_s - t).max(0.0);
             (
@@ -153,42 +242,64 @@ impl Tracker {
         };
         let relocalize =
             predicted.is_none() || self.misses >= cfg.reloc_after_misses || gps_disagrees;
-        let window = match predicted {
-            Some((xy, yaw)) if !relocalize => SearchWindow {
-                center_xy_m: xy,
-                half_extent_m: cfg.track_half_extent_m,
-                yaw_center_rad: yaw,
-                yaw_half_range_rad: cfg.track_yaw_half_range_rad,
-                yaw_step_rad: cfg.yaw_step_rad,
-            },
+        // Near the prediction, in a window that grows with each frame missed.
+        let misses = self.misses as f64;
+        let near_window = predicted.map(|(xy, yaw)| SearchWindow {
+            center_xy_m: xy,
+            half_extent_m: (cfg.track_half_extent_m + cfg.miss_growth_m * misses)
+                .min(cfg.reloc_half_extent_m),
+            yaw_center_rad: yaw,
+            yaw_half_range_rad: (cfg.track_yaw_half_range_rad + cfg.miss_growth_rad * misses)
+                .min(cfg.reloc_yaw_half_range_tracked_rad),
+            yaw_step_rad: cfg.yaw_step_rad,
+        });
+        let near = near_window.map(|w| track_search(searcher, patch, &w, bev));
+        let (est, near_prediction) = match near {
+            Some(near) if !relocalize => (near, true),
             _ => {
-                let centre = input
-                    .gps
-                    .map(|g| g.0)
-                    .or(predicted.map(|p| p.0))
-                    .unwrap_or([0.0, 0.0]);
-                let yaw = input
-                    .compass_yaw_rad
-                    .or(predicted.map(|p| p.1))
-                    .unwrap_or(0.0);
-                let yaw_half_range_rad = if input.compass_yaw_rad.is_none() && self.ever_ok {
-                    cfg.reloc_yaw_half_range_tracked_rad
-                } else {
-                    cfg.reloc_yaw_half_range_rad
-                };
-                SearchWindow {
-                    center_xy_m: centre,
-                    half_extent_m: cfg.reloc_half_extent_m,
-                    yaw_center_rad: yaw,
-                    yaw_half_range_rad,
-                    yaw_step_rad: cfg.yaw_step_rad,
+                let wide = localize_bev(
+                    searcher,
+                    patch,
+                    &self.wide_window(input, predicted, cfg),
+                    bev,
+                );
+                // A wide window around a GPS outlier can leave the truth outside it: its pose
+                // replaces a sure one near the prediction only when it scores clearly higher.
+                match near {
+                    Some(mut near)
+                        if near.status == Status::Ok
+                            && wide.score < near.score + cfg.jump_margin =>
+                    {
+                        let apart = (wide.xy_m[0] - near.xy_m[0])
+                            .hypot(wide.xy_m[1] - near.xy_m[1])
+                            > bev.separation.0
+                            || angle_diff(wide.yaw_rad, near.yaw_rad).abs() > bev.separation.1;
+                        if apart && wide.score > near.score - cfg.jump_margin {
+                            near.status = Status::Ambiguous;
+                        }
+                        (near, true)
+                    }
+                    _ => (wide, false),
                 }
             }
         };
-        let est = localize_bev(searcher, patch, &window, bev);
+        // 2c. A sure match far from the prediction is a jump: `ok` only once a match within
+        //     a second agrees with it (one frame's occluded patch can match well elsewhere).
+        let mut est = est;
+        if let (Status::Ok, Some((p_xy, _))) = (est.status, predicted) {
+            let far = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) > cfg.jump_m;
+            let confirmed = self
+                .jump
+                .is_some_and(|(t, xy)| input.stamp_s - t <= 1.0 && !far(xy, est.xy_m));
+            self.jump = None;
+            if far(est.xy_m, p_xy) && !confirmed {
+                est.status = Status::Ambiguous;
+                self.jump = Some((input.stamp_s, est.xy_m));
+            }
+        }
         // 3. Fuse: the matched position; the gyro's yaw blended with the matched one.
         let (xy, yaw, status) = match (est.status, predicted) {
-            (Status::Ok, Some((_, p_yaw))) if !relocalize => {
+            (Status::Ok, Some((_, p_yaw))) if near_prediction => {
                 let d = angle_diff(est.yaw_rad, p_yaw);
                 (est.xy_m, p_yaw + (1.0 - cfg.gyro_weight) * d, Status::Ok)
             }
@@ -200,7 +311,10 @@ impl Tracker {
             (s, None) => (est.xy_m, est.yaw_rad, s),
         };
         if status == Status::Ok {
-            if let Some((t, last_xy, _)) = self.last {
+            // The velocity from two matches in a row near the prediction only: a jump out of
+            // dead reckoning is a correction, not a walk.
+            let consecutive = self.misses == 0 && near_prediction;
+            if let Some((t, last_xy, _)) = self.last.filter(|_| consecutive) {
                 let dt = input.stamp_s - t;
                 if dt > 1e-6 {
                     let g = cfg.velocity_gain;
@@ -214,6 +328,9 @@ impl Tracker {
             self.ever_ok = true;
         } else {
             self.misses += 1;
+            if input.walking.is_none() {
+                self.velocity = self.velocity.map(|v| v * cfg.miss_velocity_keep);
+            }
         }
         if status == Status::Ok || self.last.is_some() {
             self.last = Some((input.stamp_s, xy, yaw));

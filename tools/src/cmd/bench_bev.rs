@@ -196,6 +196,7 @@ fn tracking_update_ms(
             gyro_yaw_delta_rad: last_yaw.map_or(0.0, |l: f64| yaw - l),
             gps: Some(([p.x + 2.0, p.y - 1.5], 2.5)),
             compass_yaw_rad: Some(yaw + 0.3),
+            walking: Some(true),
         };
         last_yaw = Some(yaw);
         let start = Instant::now();

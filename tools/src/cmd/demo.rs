@@ -133,6 +133,8 @@ pub fn run(args: Args) -> Result<()> {
             region_half_m: 60.0,
             live: false,
             idle_timeout_s: 5.0,
+            from_s: 0.0,
+            to_s: None,
             json: false,
         })?;
         Ok(())

@@ -57,6 +57,13 @@ pub struct Args {
     /// With `--live` on a file: stop after this long without new bytes, seconds.
     #[arg(long, default_value_t = 5.0)]
     pub idle_timeout_s: f64,
+    /// Localize from this many seconds after the session's first message (the sensors'
+    /// calibration messages before it are still read).
+    #[arg(long, default_value_t = 0.0)]
+    pub from_s: f64,
+    /// … up to this many seconds after it (the whole session when absent).
+    #[arg(long)]
+    pub to_s: Option<f64>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -149,6 +156,7 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
     // Resident memory at the start of each minute of the session (it must not grow).
     let mut rss_by_minute: Vec<u64> = Vec::new();
     let out = std::io::stdout();
+    let mut session_start_ns = None;
     for event in reader {
         let event = match event {
             Ok(e) => e,
@@ -157,6 +165,19 @@ pub fn localize(args: &Args) -> Result<serde_json::Value> {
                 break;
             }
         };
+        // The time range asked for (calibration is kept from before it).
+        let start = *session_start_ns.get_or_insert(event.log_time_ns);
+        let since_s = event.log_time_ns.saturating_sub(start) as f64 * 1e-9;
+        if args.to_s.is_some_and(|to| since_s > to) {
+            break;
+        }
+        let calibration = matches!(
+            event.payload,
+            Payload::CameraInfo(_) | Payload::StaticTransforms(_)
+        );
+        if since_s < args.from_s && !calibration {
+            continue;
+        }
         match &event.payload {
             Payload::GroundTruth(p) => {
                 truth.push((p.header.stamp_ns, p.position));

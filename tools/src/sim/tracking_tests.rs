@@ -10,6 +10,7 @@ use priormap_localizer::bev::track::{FrameInput, TrackConfig, Tracker};
 use priormap_localizer::bev::BevConfig;
 use priormap_localizer::estimate::{yaw_pitch_roll, Status};
 use priormap_localizer::ground::GroundGrid;
+use priormap_localizer::walking::WalkingDetector;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -30,7 +31,15 @@ struct Run {
     ok_over_1m: usize,
 }
 
-fn track(preset: &'static str, duration_s: f64, fps: f64) -> Run {
+/// A GPS outlier: from `from_s` to `to_s` every fix is `offset_m` (map frame) further off,
+/// as when multipath throws a phone's fix across the street.
+struct GpsOutlier {
+    from_s: f64,
+    to_s: f64,
+    offset_m: [f64; 2],
+}
+
+fn track(preset: &'static str, duration_s: f64, fps: f64, outlier: Option<GpsOutlier>) -> Run {
     let scene = Scene::new(SceneParams::preset(preset).unwrap_or_default());
     let cloud = sample_mesh(&scene.mesh, 0.07, 1);
     let ground = GroundGrid::new(&cloud, 1.0);
@@ -53,6 +62,7 @@ fn track(preset: &'static str, duration_s: f64, fps: f64) -> Run {
     };
     let frames = (duration_s * fps) as usize;
     let mut last_t = 0.0;
+    let mut walking = WalkingDetector::default();
     for f in 0..frames {
         let t = f as f64 / fps;
         let frame = segmented_frame(&scene, &session, &walk, &D435I_848X480, t, &mut rng);
@@ -81,6 +91,7 @@ fn track(preset: &'static str, duration_s: f64, fps: f64) -> Run {
                 let (gx, gy, _, _) = walk.ground_at(ts);
                 let body = walk.pose_at(ts, scene.plan.surface_at(gx, gy).z_m);
                 gyro_yaw += (body.rotation * Vector3::from(s.angular_velocity)).z / IMU_HZ;
+                walking.push(ts, s.linear_acceleration);
             }
         }
         last_t = t;
@@ -90,7 +101,14 @@ fn track(preset: &'static str, duration_s: f64, fps: f64) -> Run {
                 lon_deg: g.longitude_deg,
                 height_m: g.altitude_m,
             });
-            ([enu[0], enu[1]], g.position_covariance[0].sqrt())
+            let extra = outlier
+                .as_ref()
+                .filter(|o| (o.from_s..o.to_s).contains(&t))
+                .map_or([0.0, 0.0], |o| o.offset_m);
+            (
+                [enu[0] + extra[0], enu[1] + extra[1]],
+                g.position_covariance[0].sqrt(),
+            )
         });
         let input = FrameInput {
             stamp_s: t,
@@ -98,6 +116,7 @@ fn track(preset: &'static str, duration_s: f64, fps: f64) -> Run {
             gps: fix,
             // A compass 20° off.
             compass_yaw_rad: Some(yaw + 20f64.to_radians()),
+            walking: walking.walking(),
         };
         let est = tracker.update(&searcher, &patch, &input, &cfg, &bev);
         let p = frame.map_from_camera.translation.vector;
@@ -135,7 +154,7 @@ fn percentile(v: &[f64], q: f64) -> f64 {
 #[test]
 fn tracking_stays_within_a_canes_reach_along_the_walk_on_two_presets() {
     for preset in ["plain", "t-junction"] {
-        let run = track(preset, 40.0, 4.0);
+        let run = track(preset, 40.0, 4.0, None);
         let n = run.errors_m.len() as f64;
         let safe = run.errors_m.iter().filter(|&&e| e < 0.65).count() as f64 / n;
         let heading = run.yaw_errors_deg.iter().filter(|&&e| e < 5.0).count() as f64 / n;
@@ -155,6 +174,31 @@ fn tracking_stays_within_a_canes_reach_along_the_walk_on_two_presets() {
             "{preset}: {:.1}% within 5°",
             heading * 100.0
         );
+        assert_eq!(run.ok_over_1m, 0, "{preset}");
+    }
+}
+
+/// A fix thrown 14 m off for six seconds mid-walk (5.5 of its σ, farther than the
+/// relocalization window's half side) must not drag a matching track off, nor make a wrong
+/// pose `ok`.
+#[test]
+fn a_gps_outlier_does_not_pull_a_matching_track_away() {
+    for (preset, offset_m) in [("plain", [0.0, -14.0]), ("t-junction", [12.0, 8.0])] {
+        let outlier = GpsOutlier {
+            from_s: 20.0,
+            to_s: 26.0,
+            offset_m,
+        };
+        let run = track(preset, 40.0, 4.0, Some(outlier));
+        let n = run.errors_m.len() as f64;
+        let safe = run.errors_m.iter().filter(|&&e| e < 0.65).count() as f64 / n;
+        println!(
+            "{preset} with a GPS outlier: {:.1}% under 65 cm, 95th {:.3} m; {} ok over 1 m",
+            safe * 100.0,
+            percentile(&run.errors_m, 0.95),
+            run.ok_over_1m
+        );
+        assert!(safe >= 0.95, "{preset}: {:.1}% under 65 cm", safe * 100.0);
         assert_eq!(run.ok_over_1m, 0, "{preset}");
     }
 }
