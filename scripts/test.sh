@@ -2,7 +2,10 @@
 # The tests: `cargo test --workspace` (arguments are passed on), with Mesa's software Vulkan
 # adapter (lavapipe, Debian's mesa-vulkan-drivers) installed first where no Vulkan driver is,
 # so that the GPU tests run on a machine without a GPU. Without a driver they print
-# `skipped: no GPU adapter …`; PRIORMAP_REQUIRE_GPU=1 (CI) makes that a failure.
+# `skipped: no GPU adapter …`; PRIORMAP_REQUIRE_GPU=1 (CI) makes that a failure. Python 3
+# with venv is installed the same way where it is missing: the tests that compare with
+# independent tools (evo's ATE/RPE, sessions written by rosbags and the mcap library) make
+# their own virtual environments from PyPI, and say they were skipped without one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 has_vulkan() {
@@ -19,6 +22,18 @@ if ! has_vulkan; then
             mesa-vulkan-drivers libvulkan1 >/dev/null
     else
         echo "note: no Vulkan driver and not root: the GPU tests will say they were skipped"
+    fi
+fi
+if ! python3 -c 'import venv, ensurepip' >/dev/null 2>&1; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "installing Python 3 with venv for the tests against evo, rosbags and mcap"
+        # Not fatal: without it those tests say they were skipped.
+        { apt-get update -qq &&
+            DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+                python3 python3-venv python3-pip >/dev/null; } ||
+            echo "note: could not install Python 3 venv: the tests against evo and rosbags will say they were skipped"
+    else
+        echo "note: no Python 3 venv and not root: the tests against evo and rosbags will say they were skipped"
     fi
 fi
 # Mesa warns on every adapter it opens when there is no private runtime folder.
