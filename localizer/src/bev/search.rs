@@ -39,6 +39,25 @@ impl SearchWindow {
     /// Whether `m` lies on the window's edge: within `margin_m` of a side of the square, or
     /// within one and a half steps of either end of the yaws (a window all around has no yaw
     /// edge). The best pose there may be the slope of a better one outside the window.
+    ///
+    /// ```
+    /// use priormap_localizer::bev::search::{Match, SearchWindow};
+    /// let w = SearchWindow {
+    ///     center_xy_m: [10.0, 0.0],
+    ///     half_extent_m: 1.5,
+    ///     yaw_center_rad: 0.0,
+    ///     yaw_half_range_rad: 4f64.to_radians(),
+    ///     yaw_step_rad: 1f64.to_radians(),
+    /// };
+    /// let at = |x: f64, yaw_deg: f64| Match {
+    ///     xy_m: [x, 0.3],
+    ///     yaw_rad: yaw_deg.to_radians(),
+    ///     score: 0.5,
+    /// };
+    /// assert!(!w.on_edge(&at(10.2, 1.0), 0.15));
+    /// assert!(w.on_edge(&at(11.45, 1.0), 0.15)); // 5 cm from the side
+    /// assert!(w.on_edge(&at(10.2, -4.0), 0.15)); // the last yaw
+    /// ```
     pub fn on_edge(&self, m: &Match, margin_m: f64) -> bool {
         let near_side =
             (0..2).any(|k| (m.xy_m[k] - self.center_xy_m[k]).abs() > self.half_extent_m - margin_m);

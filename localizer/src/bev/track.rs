@@ -283,7 +283,7 @@ impl Tracker {
                 }
             }
         };
-        // 2c. A sure match far from the prediction is a jump: `ok` only once a match within
+        // 3. A sure match far from the prediction is a jump: `ok` only once a match within
         //     a second agrees with it (one frame's occluded patch can match well elsewhere).
         let mut est = est;
         if let (Status::Ok, Some((p_xy, _))) = (est.status, predicted) {
@@ -297,7 +297,7 @@ impl Tracker {
                 self.jump = Some((input.stamp_s, est.xy_m));
             }
         }
-        // 3. Fuse: the matched position; the gyro's yaw blended with the matched one.
+        // 4. Fuse: the matched position; the gyro's yaw blended with the matched one.
         let (xy, yaw, status) = match (est.status, predicted) {
             (Status::Ok, Some((_, p_yaw))) if near_prediction => {
                 let d = angle_diff(est.yaw_rad, p_yaw);
