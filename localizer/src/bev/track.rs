@@ -221,7 +221,11 @@ impl Tracker {
         cfg: &TrackConfig,
         bev: &BevConfig,
     ) -> TrackEstimate {
-        // 1. The prediction: the last pose moved by the smoothed velocity, turned by the gyro.
+        // 1. The prediction: the last pose moved by the smoothed velocity, turned by the gyro
+        //    (a pedestrian walks where they face: the velocity turns with the heading).
+        let (sin, cos) = input.gyro_yaw_delta_rad.sin_cos();
+        let [vx, vy] = self.velocity;
+        self.velocity = [cos * vx - sin * vy, sin * vx + cos * vy];
         if input.walking == Some(false) {
             self.velocity = [0.0, 0.0];
         }
@@ -285,7 +289,7 @@ impl Tracker {
         };
         // 3. A sure match far from the prediction is a jump: `ok` only once a match within
         //     a second agrees with it (one frame's occluded patch can match well elsewhere).
-        let mut est = est;
+        let mut unconfirmed = false;
         if let (Status::Ok, Some((p_xy, _))) = (est.status, predicted) {
             let far = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]) > cfg.jump_m;
             let confirmed = self
@@ -293,8 +297,8 @@ impl Tracker {
                 .is_some_and(|(t, xy)| input.stamp_s - t <= 1.0 && !far(xy, est.xy_m));
             self.jump = None;
             if far(est.xy_m, p_xy) && !confirmed {
-                est.status = Status::Ambiguous;
                 self.jump = Some((input.stamp_s, est.xy_m));
+                unconfirmed = true;
             }
         }
         // 4. Fuse: the matched position; the gyro's yaw blended with the matched one.
@@ -309,6 +313,18 @@ impl Tracker {
                 (p_xy, p_yaw, if lost { Status::Lost } else { s })
             }
             (s, None) => (est.xy_m, est.yaw_rad, s),
+        };
+        // An unconfirmed jump is followed (the next frame searches around it and confirms it
+        // or moves on) but counts as a miss.
+        let status = if unconfirmed && status == Status::Ok {
+            let lost = self.misses + 1 >= cfg.reloc_after_misses;
+            if lost {
+                Status::Lost
+            } else {
+                Status::Ambiguous
+            }
+        } else {
+            status
         };
         if status == Status::Ok {
             // The velocity from two matches in a row near the prediction only: a jump out of
