@@ -81,15 +81,20 @@ fn branch_and_bound_finds_the_exhaustive_optimum_on_random_patches() {
     let grid = random_grid(&mut rng, 30.0);
     let searcher = Searcher::new(grid, 6);
     let (mut nodes, mut poses) = (0, 0);
-    for trial in 0..8 {
+    for trial in 0..16 {
         let xy = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
         let yaw = rng.random_range(-3.1..3.1);
         let patch = patch_at(searcher.grid(), xy, yaw, 3.0, 0.15, &mut rng);
+        // Every other trial searches part of the yaws only, around a wrong guess.
         let window = SearchWindow {
             center_xy_m: [0.0, 0.0],
             half_extent_m: 1.5,
-            yaw_center_rad: 0.0,
-            yaw_half_range_rad: std::f64::consts::PI,
+            yaw_center_rad: if trial % 2 == 0 { 0.0 } else { yaw + 0.2 },
+            yaw_half_range_rad: if trial % 2 == 0 {
+                std::f64::consts::PI
+            } else {
+                0.5
+            },
             yaw_step_rad: 3f64.to_radians(),
         };
         let exhaustive = searcher.exhaustive(&patch, &window, 1);
@@ -107,6 +112,19 @@ fn branch_and_bound_finds_the_exhaustive_optimum_on_random_patches() {
             exhaustive.len()
         );
         assert!(e == f || (e.score - f.score).abs() < 1e-12, "trial {trial}");
+        // Every pose scoring near the best, as the estimate asks for them: the same poses.
+        let keep = e.score - 0.05;
+        let near = searcher.fast(&patch, &window, Some(keep)).matches;
+        let expected: Vec<_> = exhaustive.iter().filter(|m| m.score >= keep).collect();
+        assert_eq!(
+            near.len(),
+            expected.len(),
+            "trial {trial}: poses within 0.05"
+        );
+        assert!(
+            near.iter().zip(&expected).all(|(a, b)| a == *b),
+            "trial {trial}"
+        );
         nodes += fast.nodes;
         poses += exhaustive.len();
     }

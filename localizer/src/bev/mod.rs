@@ -5,9 +5,11 @@
 //!
 //! - [`grid`]: label grids (the map's raster), the shared cell vote and class priority.
 //! - [`patch`]: the camera's patch from segmentation, depth and gravity.
-//! - [`search`]: exhaustive search and branch and bound over max-pooled grids.
+//! - [`search`]: exhaustive search and branch and bound over max-pooled grids (`count`: its
+//!   counting kernels).
 //! - [`track`]: tracking across frames (gyro prediction, complementary filter, relocalization).
 
+mod count;
 pub mod grid;
 pub mod patch;
 pub mod search;

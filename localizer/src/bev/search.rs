@@ -13,10 +13,11 @@
 //! for every position of the node, and P_c bounds the union from below: mean_c min(1,
 //! Î_c / P_c) bounds the score. Nodes whose bound is below the best score so far are dropped.
 
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::collections::BinaryHeap;
 
 use rayon::prelude::*;
 
+use super::count::{count_bit, ScoredClasses, SlotCounts};
 use super::grid::LabelGrid;
 use super::patch::BevPatch;
 
@@ -95,8 +96,6 @@ struct Turned {
     yaw_rad: f64,
     /// Linear offsets (dy · width + dx), grouped by class.
     offsets: Vec<isize>,
-    /// Class of each offset.
-    class: Vec<u8>,
     /// (class, start, end) of each scored class's group within `offsets`.
     groups: Vec<(u8, usize, usize)>,
     /// Largest |dx| and |dy|, cells.
@@ -104,6 +103,13 @@ struct Turned {
     /// For the coarse levels (index h − BLOCKS_FROM): the cells gathered into 2^h × 2^h
     /// blocks of their offsets, as (block corner dx, dy in cells, class, count).
     blocks: Vec<Vec<(i64, i64, u8, u32)>>,
+}
+
+impl Turned {
+    /// Where the cells of classes not scored begin in `offsets`.
+    fn scored_end(&self) -> usize {
+        self.groups.last().map_or(0, |g| g.2)
+    }
 }
 
 /// From this level up, bounds are computed from blocks of cells rather than cell by cell.
@@ -208,83 +214,63 @@ impl Searcher {
         let (s, c) = yaw_rad.sin_cos();
         let w = self.grid.width as isize;
         let inv = 1.0 / self.grid.cell_m;
-        let mut by_class: Vec<Vec<isize>> = vec![Vec::new(); 32];
+        // 1. Each cell turned to its offset (dx, dy) from the camera's cell.
+        let mut cells: Vec<(i64, i64, u8)> = Vec::with_capacity(patch.cells.len());
         let mut reach = [0i64; 2];
+        let mut per_class = [0usize; 32];
         for cell in &patch.cells {
             let (x, y) = (cell.x_m as f64, cell.y_m as f64);
-            let dx = (0.5 + (c * x - s * y) * inv).floor() as i64;
-            let dy = (0.5 + (s * x + c * y) * inv).floor() as i64;
+            let dx = round_to_cell((c * x - s * y) * inv);
+            let dy = round_to_cell((s * x + c * y) * inv);
             reach = [reach[0].max(dx.abs()), reach[1].max(dy.abs())];
-            by_class[cell.class as usize % 32].push(dy as isize * w + dx as isize);
+            let k = cell.class % 32;
+            per_class[k as usize] += 1;
+            cells.push((dx, dy, k));
         }
-        let mut turned = Turned {
-            yaw_rad,
-            offsets: Vec::with_capacity(patch.cells.len()),
-            class: Vec::with_capacity(patch.cells.len()),
-            groups: Vec::new(),
-            reach,
-            blocks: Vec::new(),
-        };
-        // Scored classes first, as groups; the rest only count towards M_c.
-        let is_scored = |k: usize| scored.iter().any(|&(c, _)| c as usize == k);
-        for (k, offs) in by_class.iter().enumerate() {
-            if is_scored(k) {
-                let start = turned.offsets.len();
-                turned.offsets.extend(offs);
-                turned
-                    .class
-                    .extend(std::iter::repeat_n(k as u8, offs.len()));
-                turned.groups.push((k as u8, start, turned.offsets.len()));
+        // 2. Grouped by class (a counting sort): scored classes first, in slot order, then
+        //    the rest, which only count towards M_c.
+        let mut is_scored = [false; 32];
+        for &(k, _) in scored {
+            is_scored[k as usize % 32] = true;
+        }
+        let order: Vec<usize> = (0..32)
+            .filter(|&k| is_scored[k])
+            .chain((0..32).filter(|&k| !is_scored[k]))
+            .collect();
+        let mut start = [0usize; 32];
+        let mut groups = Vec::with_capacity(scored.len());
+        let mut next = 0;
+        for &k in &order {
+            start[k] = next;
+            next += per_class[k];
+            if is_scored[k] {
+                groups.push((k as u8, start[k], next));
             }
         }
-        for (k, offs) in by_class.iter().enumerate() {
-            if !is_scored(k) {
-                turned.offsets.extend(offs);
-                turned
-                    .class
-                    .extend(std::iter::repeat_n(k as u8, offs.len()));
-            }
+        let mut offsets = vec![0isize; cells.len()];
+        for &(dx, dy, k) in &cells {
+            let i = &mut start[k as usize];
+            offsets[*i] = dy as isize * w + dx as isize;
+            *i += 1;
         }
-        // The coarse levels' blocks: counts on a dense grid of blocks, per scored class.
+        // 3. The coarse levels' blocks, each level from the one below.
         let top = self.pooled.len().saturating_sub(2);
+        let mut blocks: Vec<Vec<(i64, i64, u8, u32)>> = Vec::new();
         for level in BLOCKS_FROM..=top {
             let size = 1i64 << level;
-            let first = [
-                -reach[0].div_euclid(size) - 1,
-                -reach[1].div_euclid(size) - 1,
-            ];
-            let n = [
-                (reach[0].div_euclid(size) - first[0] + 2) as usize,
-                (reach[1].div_euclid(size) - first[1] + 2) as usize,
-            ];
-            let present: Vec<u8> = (0..32u8)
-                .filter(|&k| !by_class[k as usize].is_empty())
-                .collect();
-            let mut counts = vec![0u32; n[0] * n[1] * present.len()];
-            for (g, &k) in present.iter().enumerate() {
-                for &off in &by_class[k as usize] {
-                    let (dx, dy) = split(off, w);
-                    let (kx, ky) = (
-                        dx.div_euclid(size) - first[0],
-                        dy.div_euclid(size) - first[1],
-                    );
-                    counts[(g * n[1] + ky as usize) * n[0] + kx as usize] += 1;
-                }
-            }
-            let mut blocks = Vec::new();
-            for (i, &count) in counts.iter().enumerate().filter(|(_, &c)| c > 0) {
-                let (g, rest) = (i / (n[0] * n[1]), i % (n[0] * n[1]));
-                let (ky, kx) = ((rest / n[0]) as i64, (rest % n[0]) as i64);
-                blocks.push((
-                    (kx + first[0]) * size,
-                    (ky + first[1]) * size,
-                    present[g],
-                    count,
-                ));
-            }
-            turned.blocks.push(blocks);
+            let below: Vec<(i64, i64, u8, u32)> = match blocks.last() {
+                Some(b) => b.clone(),
+                None => cells.iter().map(|&(dx, dy, k)| (dx, dy, k, 1)).collect(),
+            };
+            blocks.push(gather_blocks(&below, size, reach));
         }
-        turned
+        Turned {
+            yaw_rad,
+            offsets,
+            groups,
+            reach,
+            blocks,
+        }
     }
 
     /// The camera cells of `window` whose whole patch lies on the grid.
@@ -308,90 +294,71 @@ impl Searcher {
     }
 
     /// The exact score of the turned patch with the camera in cell `o`.
-    fn score(&self, t: &Turned, scored: &[(u8, usize)], o: [i64; 2]) -> f64 {
+    fn score(&self, t: &Turned, scored: &ScoredClasses, o: [i64; 2]) -> f64 {
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
-        let (mut inter, mut under) = ([0u32; 32], [0u32; 32]);
-        for (&off, &c) in t.offsets.iter().zip(&t.class) {
-            let m = self.grid.class[(base + off) as usize];
-            under[m as usize % 32] += 1;
-            inter[m as usize % 32] += u32::from(m == c);
+        let class = &self.grid.class;
+        // M_c: the map cells of c under the whole patch; I_c: those under the cells of c.
+        let (mut under, mut inter): (SlotCounts, SlotCounts) = ([0; 32], [0; 32]);
+        for (g, &(_, start, end)) in t.groups.iter().enumerate() {
+            let before = under[g];
+            scored.count(class, base, &t.offsets[start..end], &mut under);
+            inter[g] = under[g] - before;
         }
+        scored.count(class, base, &t.offsets[t.scored_end()..], &mut under);
         let total: f64 = scored
+            .classes
             .iter()
-            .map(|&(c, p)| {
-                let (i, m) = (inter[c as usize] as f64, under[c as usize] as f64);
+            .enumerate()
+            .map(|(g, &(_, p))| {
+                let (i, m) = (inter[g] as f64, under[g] as f64);
                 i / (p as f64 + m - i)
             })
             .sum();
-        total / scored.len().max(1) as f64
+        total / scored.classes.len().max(1) as f64
     }
 
     /// The upper bound of the score over the 2^level × 2^level cells from `o`.
-    fn bound(&self, t: &Turned, scored: &[(u8, usize)], level: usize, o: [i64; 2]) -> f64 {
+    fn bound(&self, t: &Turned, scored: &ScoredClasses, level: usize, o: [i64; 2]) -> f64 {
         if level >= BLOCKS_FROM && level - BLOCKS_FROM < t.blocks.len() {
             return self.block_bound(t, scored, level, o);
         }
         let (pooled, uniform) = (&self.pooled[level], &self.uniform[level]);
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
-        let mut tally = Tally::new(scored);
-        for (&off, &k) in t.offsets.iter().zip(&t.class) {
-            let i = (base + off) as usize;
-            tally.add(k, 1, pooled[i], uniform[i]);
+        // Î_c: cells of c whose window holds c. N_c: cells of other classes whose window holds
+        // nothing but c (all cells whose window is c only, less those of c itself).
+        let (mut hits, mut own, mut only): (SlotCounts, SlotCounts, SlotCounts) =
+            ([0; 32], [0; 32], [0; 32]);
+        for (g, &(c, start, end)) in t.groups.iter().enumerate() {
+            let offs = &t.offsets[start..end];
+            hits[g] = count_bit(pooled, base, offs, u32::from(c % 32));
+            let before = only[g];
+            scored.count(uniform, base, offs, &mut only);
+            own[g] = only[g] - before;
         }
-        tally.bound(scored)
+        scored.count(uniform, base, &t.offsets[t.scored_end()..], &mut only);
+        let total: f64 = scored
+            .classes
+            .iter()
+            .enumerate()
+            .map(|(g, &(_, p))| {
+                let extra = (only[g] - own[g]) as f64;
+                (hits[g] as f64 / (p as f64 + extra)).min(1.0)
+            })
+            .sum();
+        total / scored.classes.len().max(1) as f64
     }
 
     /// The bound from blocks: a block's cells land within 2^(level+1) cells of its corner
     /// plus `o`, so the pooled grids one level up say which classes can be there.
-    fn block_bound(&self, t: &Turned, scored: &[(u8, usize)], level: usize, o: [i64; 2]) -> f64 {
+    fn block_bound(&self, t: &Turned, scored: &ScoredClasses, level: usize, o: [i64; 2]) -> f64 {
         let (pooled, uniform) = (&self.pooled[level + 1], &self.uniform[level + 1]);
         let w = self.grid.width as i64;
-        let mut tally = Tally::new(scored);
+        let mut tally = Tally::new(&scored.classes);
         for &(bx, by, k, count) in &t.blocks[level - BLOCKS_FROM] {
             let i = ((o[1] + by).max(0) * w + (o[0] + bx).max(0)) as usize;
             tally.add(k, count, pooled[i], uniform[i]);
         }
-        tally.bound(scored)
-    }
-
-    /// The score of the pose reached by always taking the child with the best bound.
-    fn descend(&self, t: &Turned, scored: &[(u8, usize)], top: usize, cells: &Cells) -> f64 {
-        let size = 1i64 << top;
-        let mut node: Option<(f64, [i64; 2])> = None;
-        for oy in (cells.min[1]..=cells.max[1]).step_by(size as usize) {
-            for ox in (cells.min[0]..=cells.max[0]).step_by(size as usize) {
-                let b = self.bound(t, scored, top, [ox, oy]);
-                if node.is_none_or(|n| b > n.0) {
-                    node = Some((b, [ox, oy]));
-                }
-            }
-        }
-        let Some((_, mut o)) = node else {
-            return 0.0;
-        };
-        for level in (0..top).rev() {
-            let half = 1i64 << level;
-            let mut next: Option<(f64, [i64; 2])> = None;
-            for (dx, dy) in [(0, 0), (half, 0), (0, half), (half, half)] {
-                let c = [o[0] + dx, o[1] + dy];
-                if c[0] > cells.max[0] || c[1] > cells.max[1] {
-                    continue;
-                }
-                let b = if level == 0 {
-                    self.score(t, scored, c)
-                } else {
-                    self.bound(t, scored, level, c)
-                };
-                if next.is_none_or(|n| b > n.0) {
-                    next = Some((b, c));
-                }
-            }
-            match next {
-                Some((_, c)) => o = c,
-                None => break,
-            }
-        }
-        self.score(t, scored, o)
+        tally.bound(&scored.classes)
     }
 
     fn yaws(window: &SearchWindow) -> Vec<f64> {
@@ -425,8 +392,8 @@ impl Searcher {
         window: &SearchWindow,
         step_cells: usize,
     ) -> Vec<Match> {
-        let scored = self.scored_classes(patch);
-        if scored.is_empty() {
+        let scored = ScoredClasses::new(self.scored_classes(patch));
+        if scored.classes.is_empty() {
             return Vec::new();
         }
         let step = step_cells.max(1);
@@ -434,7 +401,7 @@ impl Searcher {
             .into_par_iter()
             .enumerate()
             .flat_map_iter(|(k, yaw)| {
-                let t = self.turn(patch, yaw, &scored);
+                let t = self.turn(patch, yaw, &scored.classes);
                 let mut out = Vec::new();
                 if let Some(cells) = self.cells(window, t.reach) {
                     let first = self.cells(window, [0, 0]).map_or(cells.min, |c| c.min);
@@ -458,14 +425,14 @@ impl Searcher {
     /// The patch turned to every yaw of `window`, ready for [`Searcher::fast_prepared`]
     /// (one preparation serves several searches of the same patch).
     pub fn prepare(&self, patch: &BevPatch, window: &SearchWindow) -> Prepared {
-        let scored = self.scored_classes(patch);
-        let turned = if scored.is_empty() {
+        let scored = ScoredClasses::new(self.scored_classes(patch));
+        let turned = if scored.classes.is_empty() {
             Vec::new()
         } else {
             Self::yaws(window)
                 .into_par_iter()
                 .map(|yaw| {
-                    let t = self.turn(patch, yaw, &scored);
+                    let t = self.turn(patch, yaw, &scored.classes);
                     let cells = self.cells(window, t.reach);
                     cells.map(|c| (t, c))
                 })
@@ -487,97 +454,180 @@ impl Searcher {
     }
 
     /// [`Searcher::fast`] on a prepared patch.
+    ///
+    /// Best first over the nodes of every yaw together: a batch of the nodes with the highest
+    /// bounds is split into its children in parallel, each leaf reached raises the best score,
+    /// and nodes bounded below it are dropped. Every leaf scoring at least the final best is
+    /// reached (its ancestors' bounds are no lower), so the answer does not depend on the
+    /// order; the nodes counted depend only on the thread count.
     pub fn fast_prepared(&self, prepared: &Prepared, keep_from: Option<f64>) -> FastResult {
         let scored = &prepared.scored;
         let mut result = FastResult::default();
-        if scored.is_empty() {
+        if scored.classes.is_empty() {
             return result;
         }
         let top = self.pooled.len() - 2;
-        // The best score so far, shared by all yaws (a monotone maximum of f64 bits; scores
-        // are non-negative, so their bits order as the numbers do).
-        let best = AtomicU64::new(0f64.to_bits());
-        if keep_from.is_none() {
-            // A first guess for every yaw (follow the best child down to one pose), so that
-            // pruning is strong from the start.
-            let guess = prepared
-                .turned
-                .par_iter()
-                .map(|tc| {
-                    tc.as_ref()
-                        .map_or(0.0, |(t, cells)| self.descend(t, scored, top, cells))
-                })
-                .reduce(|| 0.0, f64::max);
-            best.store(guess.to_bits(), Ordering::Relaxed);
-        }
-        let floor = |keep: Option<f64>| keep.map_or(0.0, |k| k.max(0.0));
-        let found: Vec<(Vec<Ranked>, usize)> = prepared
+        // With `keep_from`, the threshold stays there; else it is the best score so far.
+        let mut threshold = keep_from.map_or(0.0, |k| k.max(0.0));
+        let raise = keep_from.is_none();
+        let mut leaves: Vec<Ranked> = Vec::new();
+        let mut heap: BinaryHeap<Node> = BinaryHeap::new();
+        let roots: Vec<Node> = prepared
             .turned
             .par_iter()
             .enumerate()
-            .map(|(k, tc)| {
-                let Some((t, cells)) = tc.as_ref() else {
-                    return (Vec::new(), 0);
-                };
-                let (t, cells, scored) = (t, *cells, scored.as_slice());
-                let threshold = || match keep_from {
-                    Some(keep) => keep,
-                    None => f64::from_bits(best.load(Ordering::Relaxed)),
-                };
-                let mut out: Vec<Ranked> = Vec::new();
-                let mut nodes = 0usize;
-                let size = 1i64 << top;
-                let mut stack: Vec<(f64, usize, [i64; 2])> = Vec::new();
-                for oy in (cells.min[1]..=cells.max[1]).step_by(size as usize) {
-                    for ox in (cells.min[0]..=cells.max[0]).step_by(size as usize) {
-                        nodes += 1;
-                        stack.push((self.bound(t, scored, top, [ox, oy]), top, [ox, oy]));
+            .flat_map_iter(|(k, tc)| {
+                let mut out = Vec::new();
+                if let Some((t, cells)) = tc.as_ref() {
+                    let size = 1usize << top;
+                    for oy in (cells.min[1]..=cells.max[1]).step_by(size) {
+                        for ox in (cells.min[0]..=cells.max[0]).step_by(size) {
+                            let bound = self.bound(t, scored, top, [ox, oy]);
+                            out.push(Node::new(bound, top, k, [ox, oy]));
+                        }
                     }
                 }
-                stack.sort_by(|a, b| a.0.total_cmp(&b.0));
-                while let Some((bound, level, o)) = stack.pop() {
-                    if bound < threshold().max(floor(keep_from)) {
-                        continue;
+                out
+            })
+            .collect();
+        result.nodes += roots.len();
+        let threads = rayon::current_num_threads().max(1);
+        let mut children: Vec<Node> = roots;
+        loop {
+            // 1. The nodes just bounded: leaves raise the best score, the rest wait their turn.
+            for n in children.drain(..) {
+                if n.bound < threshold {
+                    continue;
+                }
+                if n.level == 0 {
+                    if raise {
+                        threshold = threshold.max(n.bound);
                     }
-                    if level == 0 {
-                        let s = self.score(t, scored, o);
-                        if s >= threshold() {
-                            if keep_from.is_none() {
-                                best.fetch_max(s.to_bits(), Ordering::Relaxed);
-                            }
-                            out.push((self.to_match(t, o, s), k, o));
-                        }
-                        continue;
-                    }
-                    let half = 1i64 << (level - 1);
-                    let mut children: Vec<(f64, usize, [i64; 2])> = Vec::with_capacity(4);
+                    let t = &self.turned(prepared, n.yaw);
+                    leaves.push((self.to_match(t, n.cell, n.bound), n.yaw, n.cell));
+                } else {
+                    heap.push(n);
+                }
+            }
+            // 2. The most promising nodes, split into their children in parallel.
+            let mut batch = Vec::with_capacity(BATCH_PER_THREAD * threads);
+            while batch.len() < BATCH_PER_THREAD * threads {
+                match heap.peek() {
+                    Some(n) if n.bound >= threshold => batch.extend(heap.pop()),
+                    _ => break,
+                }
+            }
+            if batch.is_empty() {
+                break;
+            }
+            let cut = threshold;
+            let split: Vec<(usize, Vec<Node>)> = batch
+                .par_iter()
+                .map(|n| {
+                    let Some((t, cells)) = prepared.turned[n.yaw].as_ref() else {
+                        return (0, Vec::new());
+                    };
+                    let half = 1i64 << (n.level - 1);
+                    let (mut bounded, mut out) = (0, Vec::with_capacity(4));
                     for (dx, dy) in [(0, 0), (half, 0), (0, half), (half, half)] {
-                        let c = [o[0] + dx, o[1] + dy];
+                        let c = [n.cell[0] + dx, n.cell[1] + dy];
                         if c[0] > cells.max[0] || c[1] > cells.max[1] {
                             continue;
                         }
-                        nodes += 1;
-                        let b = self.bound(t, scored, level - 1, c);
-                        if b >= threshold() {
-                            children.push((b, level - 1, c));
+                        // A leaf's bound is its score (level 0 pools nothing).
+                        let bound = self.bound(t, scored, n.level - 1, c);
+                        bounded += 1;
+                        if bound >= cut {
+                            out.push(Node::new(bound, n.level - 1, n.yaw, c));
                         }
                     }
-                    children.sort_by(|a, b| a.0.total_cmp(&b.0));
-                    stack.extend(children);
-                }
-                (out, nodes)
-            })
-            .collect();
-        let mut all: Vec<Ranked> = Vec::new();
-        for (out, nodes) in found {
-            result.nodes += nodes;
-            all.extend(out);
+                    (bounded, out)
+                })
+                .collect();
+            for (bounded, out) in split {
+                result.nodes += bounded;
+                children.extend(out);
+            }
         }
-        let best = f64::from_bits(best.load(Ordering::Relaxed));
-        all.retain(|a| keep_from.is_some() || a.0.score >= best);
-        all.sort_by(rank_order);
-        result.matches = all.into_iter().map(|a| a.0).collect();
+        leaves.retain(|a| a.0.score >= threshold);
+        leaves.sort_by(rank_order);
+        result.matches = leaves.into_iter().map(|a| a.0).collect();
         result
+    }
+
+    fn turned<'p>(&self, prepared: &'p Prepared, yaw: usize) -> &'p Turned {
+        #[allow(clippy::expect_used)] // nodes are only made for yaws with a patch
+        &prepared.turned[yaw]
+            .as_ref()
+            .expect("a node's yaw has a patch")
+            .0
+    }
+}
+
+/// Nodes split per thread in one step of the best-first search.
+const BATCH_PER_THREAD: usize = 8;
+
+/// A node of the search: 2^level × 2^level camera cells from `cell`, at yaw index `yaw`.
+#[derive(Debug, Clone, Copy)]
+struct Node {
+    bound: f64,
+    level: usize,
+    yaw: usize,
+    cell: [i64; 2],
+}
+
+impl Node {
+    fn new(bound: f64, level: usize, yaw: usize, cell: [i64; 2]) -> Node {
+        Node {
+            bound,
+            level,
+            yaw,
+            cell,
+        }
+    }
+
+    /// Highest bound first; among equal bounds the deeper node (nearer a leaf), then a fixed
+    /// order of yaw and cell, so the search runs the same way every time.
+    fn key(&self) -> impl Ord {
+        (
+            OrderedBound(self.bound),
+            std::cmp::Reverse(self.level),
+            std::cmp::Reverse(self.yaw),
+            std::cmp::Reverse(self.cell[1]),
+            std::cmp::Reverse(self.cell[0]),
+        )
+    }
+}
+
+impl PartialEq for Node {
+    fn eq(&self, other: &Self) -> bool {
+        self.cmp(other) == std::cmp::Ordering::Equal
+    }
+}
+impl Eq for Node {}
+impl PartialOrd for Node {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Node {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.key().cmp(&other.key())
+    }
+}
+
+/// A bound ordered by `total_cmp`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct OrderedBound(f64);
+impl Eq for OrderedBound {}
+impl PartialOrd for OrderedBound {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for OrderedBound {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0)
     }
 }
 
@@ -629,15 +679,66 @@ impl Tally {
     }
 }
 
-/// A linear offset `dy · width + dx` back into (dx, dy), for |dx| < width / 2.
-fn split(off: isize, width: isize) -> (i64, i64) {
-    let dy = (off + width / 2).div_euclid(width);
-    ((off - dy * width) as i64, dy as i64)
+/// The nearest whole number of cells to `v` (halves up), for |v| < 2^20: by a cast, since
+/// `floor` is a library call on baseline x86-64.
+#[inline]
+fn round_to_cell(v: f64) -> i64 {
+    const SHIFT: f64 = (1u64 << 20) as f64;
+    (v + 0.5 + SHIFT) as i64 - (1i64 << 20)
+}
+
+/// Counts `(dx, dy, class, count)` (cells, or blocks of the level below, by their corner)
+/// gathered into blocks of `size` cells, as (corner dx, dy in cells, class, count); the
+/// offsets lie within `reach` of the camera's cell. Blocks come in class, row, column order.
+fn gather_blocks(
+    below: &[(i64, i64, u8, u32)],
+    size: i64,
+    reach: [i64; 2],
+) -> Vec<(i64, i64, u8, u32)> {
+    let first = [
+        -reach[0].div_euclid(size) - 1,
+        -reach[1].div_euclid(size) - 1,
+    ];
+    let n = [
+        (reach[0].div_euclid(size) - first[0] + 2) as usize,
+        (reach[1].div_euclid(size) - first[1] + 2) as usize,
+    ];
+    let shift = size.trailing_zeros();
+    let mut slot = [usize::MAX; 32];
+    let mut present = Vec::new();
+    for &(_, _, k, _) in below {
+        if slot[k as usize % 32] == usize::MAX {
+            slot[k as usize % 32] = 0;
+            present.push(k);
+        }
+    }
+    present.sort_unstable();
+    for (g, &k) in present.iter().enumerate() {
+        slot[k as usize % 32] = g;
+    }
+    let mut counts = vec![0u32; n[0] * n[1] * present.len()];
+    for &(dx, dy, k, count) in below {
+        // An arithmetic shift floors, as div_euclid by a power of two does.
+        let (kx, ky) = ((dx >> shift) - first[0], (dy >> shift) - first[1]);
+        counts[(slot[k as usize % 32] * n[1] + ky as usize) * n[0] + kx as usize] += count;
+    }
+    let mut blocks = Vec::new();
+    for (i, &count) in counts.iter().enumerate().filter(|(_, &c)| c > 0) {
+        let (g, rest) = (i / (n[0] * n[1]), i % (n[0] * n[1]));
+        let (ky, kx) = ((rest / n[0]) as i64, (rest % n[0]) as i64);
+        blocks.push((
+            (kx + first[0]) * size,
+            (ky + first[1]) * size,
+            present[g],
+            count,
+        ));
+    }
+    blocks
 }
 
 /// A patch turned to every yaw of a window ([`Searcher::prepare`]).
 pub struct Prepared {
-    scored: Vec<(u8, usize)>,
+    scored: ScoredClasses,
     turned: Vec<Option<(Turned, Cells)>>,
 }
 
