@@ -4,6 +4,22 @@
 //! cell adds a one-hot word from a table to a register instead: 8-bit lanes, one per scored
 //! class, emptied into 32-bit totals every 255 cells.
 
+/// Class ids the search tells apart (the taxonomy has 23): each has a bit in a pooled cell,
+/// whose top byte holds one class id.
+pub const SEARCH_CLASSES: u8 = 24;
+/// The class bits of a pooled cell.
+pub(super) const CLASS_BITS: u32 = (1 << SEARCH_CLASSES) - 1;
+
+/// A class id the search tells apart, or 0 (empty).
+#[inline]
+pub(super) fn sanitize(class: u8) -> u8 {
+    if class < SEARCH_CLASSES {
+        class
+    } else {
+        0
+    }
+}
+
 /// Lanes per word.
 const LANES: usize = 8;
 /// Words of lanes: 32 classes at most.
@@ -44,7 +60,7 @@ impl ScoredClasses {
     /// The slot of each scored class among `values[base + off]` for `offs`, added to `out`.
     /// Every index must lie within `values` (the search keeps patches on the grid).
     #[inline]
-    pub fn count(&self, values: &[u8], base: isize, offs: &[isize], out: &mut SlotCounts) {
+    pub fn count(&self, values: &[u8], base: isize, offs: &[i32], out: &mut SlotCounts) {
         match self.words {
             1 => self.count_words::<1>(values, base, offs, out),
             2 => self.count_words::<2>(values, base, offs, out),
@@ -53,37 +69,80 @@ impl ScoredClasses {
         }
     }
 
+    /// For pooled cells `pooled[base + off]`: the slot of the class in each one's top byte
+    /// added to `out`, and how many hold `class` in their bit set (0 counts none).
+    #[inline]
+    pub fn count_pooled(
+        &self,
+        pooled: &[u32],
+        base: isize,
+        offs: &[i32],
+        class: u8,
+        out: &mut SlotCounts,
+    ) -> u32 {
+        match self.words {
+            1 => self.count_pooled_words::<1>(pooled, base, offs, class, out),
+            2 => self.count_pooled_words::<2>(pooled, base, offs, class, out),
+            3 => self.count_pooled_words::<3>(pooled, base, offs, class, out),
+            _ => self.count_pooled_words::<4>(pooled, base, offs, class, out),
+        }
+    }
+
+    #[inline]
+    fn count_pooled_words<const N: usize>(
+        &self,
+        pooled: &[u32],
+        base: isize,
+        offs: &[i32],
+        class: u8,
+        out: &mut SlotCounts,
+    ) -> u32 {
+        let bit = if class == 0 { 0 } else { 1u32 << class };
+        let mut hits = 0;
+        for chunk in offs.chunks(FLUSH) {
+            let mut acc = [0u64; N];
+            for &off in chunk {
+                let v = pooled[(base + off as isize) as usize];
+                hits += u32::from(v & bit != 0);
+                let row = &self.table[(v >> 24) as usize];
+                for w in 0..N {
+                    acc[w] += row[w];
+                }
+            }
+            empty_lanes(&acc, out);
+        }
+        hits
+    }
+
     #[inline]
     fn count_words<const N: usize>(
         &self,
         values: &[u8],
         base: isize,
-        offs: &[isize],
+        offs: &[i32],
         out: &mut SlotCounts,
     ) {
         for chunk in offs.chunks(FLUSH) {
             let mut acc = [0u64; N];
             for &off in chunk {
-                let row = &self.table[values[(base + off) as usize] as usize];
+                let row = &self.table[values[(base + off as isize) as usize] as usize];
                 for w in 0..N {
                     acc[w] += row[w];
                 }
             }
-            for (w, word) in acc.iter().enumerate() {
-                for lane in 0..LANES {
-                    out[w * LANES + lane] += ((word >> (8 * lane)) & 0xff) as u32;
-                }
-            }
+            empty_lanes(&acc, out);
         }
     }
 }
 
-/// How many of `bits[base + off]` for `offs` have bit `bit` set.
+/// The 8-bit lanes of `acc` added to `out`.
 #[inline]
-pub(super) fn count_bit(bits: &[u32], base: isize, offs: &[isize], bit: u32) -> u32 {
-    offs.iter()
-        .map(|&off| (bits[(base + off) as usize] >> bit) & 1)
-        .sum()
+fn empty_lanes<const N: usize>(acc: &[u64; N], out: &mut SlotCounts) {
+    for (w, word) in acc.iter().enumerate() {
+        for lane in 0..LANES {
+            out[w * LANES + lane] += ((word >> (8 * lane)) & 0xff) as u32;
+        }
+    }
 }
 
 #[cfg(test)]
@@ -95,7 +154,7 @@ mod tests {
         let values: Vec<u8> = (0..2000u32)
             .map(|i| ((i * 7 + i / 13) % 20) as u8)
             .collect();
-        let offs: Vec<isize> = (0..1500).map(|i| (i * 3 % 1990) as isize).collect();
+        let offs: Vec<i32> = (0..1500).map(|i| i * 3 % 1990).collect();
         let classes: Vec<(u8, usize)> = (1..20u8).step_by(2).map(|c| (c, 1)).collect();
         let scored = ScoredClasses::new(classes.clone());
         let mut lanes = [0u32; 32];
@@ -108,11 +167,18 @@ mod tests {
             assert_eq!(lanes[slot] as usize, expected, "class {c}");
         }
         assert!(lanes[classes.len()..].iter().all(|&n| n == 0));
-        let bits: Vec<u32> = values.iter().map(|&v| 1 << (v % 32)).collect();
+        // Pooled cells: the class's bit and the class in the top byte.
+        let pooled: Vec<u32> = values
+            .iter()
+            .map(|&v| 1 << v | u32::from(v) << 24)
+            .collect();
+        let mut only = [0u32; 32];
+        let hits = scored.count_pooled(&pooled, 5, &offs, 3, &mut only);
         let expected = offs
             .iter()
             .filter(|&&o| values[(5 + o) as usize] == 3)
             .count();
-        assert_eq!(count_bit(&bits, 5, &offs, 3) as usize, expected);
+        assert_eq!(hits as usize, expected);
+        assert_eq!(only, lanes);
     }
 }

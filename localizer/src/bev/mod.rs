@@ -14,6 +14,7 @@ pub mod grid;
 pub mod patch;
 pub mod search;
 pub mod track;
+mod turned;
 
 use nalgebra::Matrix3;
 

@@ -5,21 +5,26 @@
 //! cells of c under the patch and I_c the cells where both say c, IoU_c = I_c / (P_c + M_c −
 //! I_c). The camera stands at a cell centre (positions step by one cell).
 //!
-//! Two searches give the same optimum: [`exhaustive`] scores every pose of a grid (the source
-//! system's method, and the reference); [`fast`] is branch and bound over max-pooled grids in
-//! the style of Cartographer's fast correlative scan matcher. A node at level h stands for
-//! 2^h × 2^h positions; the pooled grid of level h holds, per cell, the set of classes within
-//! the 2^h × 2^h cells from it, so the patch cells of c that find c there bound I_c from above
-//! for every position of the node, and P_c bounds the union from below: mean_c min(1,
-//! Î_c / P_c) bounds the score. Nodes whose bound is below the best score so far are dropped.
+//! Two searches give the same optimum: [`Searcher::exhaustive`] scores every pose of a grid
+//! (the source system's method, and the reference); [`Searcher::fast`] is branch and bound
+//! over max-pooled grids in the style of Cartographer's fast correlative scan matcher. A node
+//! at level h stands for 2^h × 2^h positions; the pooled grid of level h holds, per cell, the
+//! set of classes within the 2^h × 2^h cells from it, so the patch cells of c that find c
+//! there bound I_c from above for every position of the node, and P_c bounds the union from
+//! below: mean_c min(1, Î_c / P_c) bounds the score. At the fine levels the bound also counts
+//! the patch cells of other classes whose whole window is c (they add to the union). From
+//! level 3 up, the patch's cells are counted in blocks, each looked up once in a grid pooled
+//! over the wider window its cells can reach. Nodes are taken best first over all yaws
+//! together; those whose bound is below the best score so far are dropped.
 
 use std::collections::BinaryHeap;
 
 use rayon::prelude::*;
 
-use super::count::{count_bit, ScoredClasses, SlotCounts};
+use super::count::{sanitize, ScoredClasses, SlotCounts, CLASS_BITS, SEARCH_CLASSES};
 use super::grid::LabelGrid;
 use super::patch::BevPatch;
+use super::turned::{SortedPatch, Turned};
 
 /// The poses searched: positions within a square around a centre, yaws within a range.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -82,38 +87,47 @@ pub struct Match {
 /// A grid prepared for searching: the labels and their max-pooled levels.
 pub struct Searcher {
     grid: LabelGrid,
-    /// Level h: per cell, the bit set of classes within 2^h × 2^h cells from it.
+    /// Level h: per cell, the bit set of classes within 2^h × 2^h cells from it (bits 0 to
+    /// 23) and the one class of all those cells on the grid, or 0 where they differ (bits 24
+    /// to 31): one load serves both halves of a bound.
     pooled: Vec<Vec<u32>>,
-    /// Level h: per cell, the one class of all cells within 2^h × 2^h cells from it (on the
-    /// grid), or 0 where they differ.
-    uniform: Vec<Vec<u8>>,
+    /// Level h from [`BLOCKS_FROM`] (index h − BLOCKS_FROM): the same over windows of 2^h +
+    /// 2^(h − BLOCK_SHRINK) − 1 cells, where a node's block of cells can land.
+    wide: Vec<Vec<u32>>,
     /// A class counts from this share of the patch's cells.
     pub min_class_share: f64,
 }
 
-/// The patch turned to one yaw, as cell offsets from the camera's cell.
-struct Turned {
-    yaw_rad: f64,
-    /// Linear offsets (dy · width + dx), grouped by class.
-    offsets: Vec<isize>,
-    /// (class, start, end) of each scored class's group within `offsets`.
-    groups: Vec<(u8, usize, usize)>,
-    /// Largest |dx| and |dy|, cells.
-    reach: [i64; 2],
-    /// For the coarse levels (index h − BLOCKS_FROM): the cells gathered into 2^h × 2^h
-    /// blocks of their offsets, as (block corner dx, dy in cells, class, count).
-    blocks: Vec<Vec<(i64, i64, u8, u32)>>,
-}
-
-impl Turned {
-    /// Where the cells of classes not scored begin in `offsets`.
-    fn scored_end(&self) -> usize {
-        self.groups.last().map_or(0, |g| g.2)
-    }
-}
-
 /// From this level up, bounds are computed from blocks of cells rather than cell by cell.
 const BLOCKS_FROM: usize = 3;
+/// The blocks of level h are 2^(h − BLOCK_SHRINK) cells wide: smaller blocks cost more to
+/// count and give tighter bounds.
+const BLOCK_SHRINK: usize = 1;
+
+/// Pooled cells (see [`Searcher`]) combined with the cells `s` to the east, north and
+/// north-east (those off the grid left out): the window of each grows by `s` cells.
+fn pool(prev: &[u32], w: usize, h: usize, s: usize) -> Vec<u32> {
+    if s == 0 {
+        return prev.to_vec();
+    }
+    let mut next = prev.to_vec();
+    for y in 0..h {
+        for x in 0..w {
+            let a = prev[y * w + x];
+            let (mut bits, mut same) = (a & CLASS_BITS, true);
+            for (xx, yy) in [(x + s, y), (x, y + s), (x + s, y + s)] {
+                if xx < w && yy < h {
+                    let b = prev[yy * w + xx];
+                    bits |= b & CLASS_BITS;
+                    same &= b >> 24 == a >> 24;
+                }
+            }
+            let only = if same { a & !CLASS_BITS } else { 0 };
+            next[y * w + x] = bits | only;
+        }
+    }
+    next
+}
 
 /// A match with its yaw index and camera cell, for a deterministic order of equal scores.
 type Ranked = (Match, usize, [i64; 2]);
@@ -136,58 +150,42 @@ struct Cells {
 
 impl Searcher {
     /// Pools `grid` for a search of `levels` levels (the coarsest node 2^(levels−1) cells
-    /// wide; one more pooled level serves the coarse bounds).
-    pub fn new(grid: LabelGrid, levels: usize) -> Searcher {
+    /// wide; one more pooled level serves the coarse bounds). Class ids from
+    /// [`SEARCH_CLASSES`] up count as empty, in the grid and in patches.
+    pub fn new(mut grid: LabelGrid, levels: usize) -> Searcher {
         let levels = levels.max(1) + 1;
         let (w, h) = (grid.width, grid.height);
-        let mut pooled: Vec<Vec<u32>> = vec![grid
+        for c in &mut grid.class {
+            *c = sanitize(*c);
+        }
+        let first: Vec<u32> = grid
             .class
             .iter()
-            .map(|&c| if c == 0 { 0 } else { 1u32 << (c % 32) })
-            .collect()];
-        for level in 1..levels.max(1) {
-            let prev = &pooled[level - 1];
-            let s = 1usize << (level - 1);
-            let mut next = prev.clone();
-            for y in 0..h {
-                for x in 0..w {
-                    let mut bits = prev[y * w + x];
-                    if x + s < w {
-                        bits |= prev[y * w + x + s];
-                    }
-                    if y + s < h {
-                        bits |= prev[(y + s) * w + x];
-                        if x + s < w {
-                            bits |= prev[(y + s) * w + x + s];
-                        }
-                    }
-                    next[y * w + x] = bits;
+            .map(|&c| {
+                if c == 0 {
+                    0
+                } else {
+                    1u32 << c | u32::from(c) << 24
                 }
-            }
-            pooled.push(next);
-        }
-        let mut uniform: Vec<Vec<u8>> = vec![grid.class.clone()];
+            })
+            .collect();
+        let mut pooled = vec![first];
         for level in 1..levels {
-            let prev = &uniform[level - 1];
-            let s = 1usize << (level - 1);
-            let mut next = prev.clone();
-            for y in 0..h {
-                for x in 0..w {
-                    let a = prev[y * w + x];
-                    let same = |xx: usize, yy: usize| xx >= w || yy >= h || prev[yy * w + xx] == a;
-                    next[y * w + x] = if same(x + s, y) && same(x, y + s) && same(x + s, y + s) {
-                        a
-                    } else {
-                        0
-                    };
-                }
-            }
-            uniform.push(next);
+            pooled.push(pool(&pooled[level - 1], w, h, 1 << (level - 1)));
         }
+        // The windows of the block bounds: 2^h + 2^(h − BLOCK_SHRINK) − 1 cells, from the
+        // largest power-of-two window inside, shifted.
+        let wide = (BLOCKS_FROM..levels.saturating_sub(1))
+            .map(|level| {
+                let size = (1usize << level) + (1 << level.saturating_sub(BLOCK_SHRINK)) - 1;
+                let k = size.ilog2() as usize;
+                pool(&pooled[k], w, h, size - (1 << k))
+            })
+            .collect();
         Searcher {
             grid,
             pooled,
-            uniform,
+            wide,
             min_class_share: 0.01,
         }
     }
@@ -201,76 +199,32 @@ impl Searcher {
     fn scored_classes(&self, patch: &BevPatch) -> Vec<(u8, usize)> {
         let mut counts = [0usize; 32];
         for c in &patch.cells {
-            counts[c.class as usize % 32] += 1;
+            counts[sanitize(c.class) as usize] += 1;
         }
         let min = (self.min_class_share * patch.cells.len() as f64).max(1.0);
-        (1..32u8)
+        (1..SEARCH_CLASSES)
             .filter(|&c| counts[c as usize] as f64 >= min)
             .map(|c| (c, counts[c as usize]))
             .collect()
     }
 
-    fn turn(&self, patch: &BevPatch, yaw_rad: f64, scored: &[(u8, usize)]) -> Turned {
-        let (s, c) = yaw_rad.sin_cos();
-        let w = self.grid.width as isize;
-        let inv = 1.0 / self.grid.cell_m;
-        // 1. Each cell turned to its offset (dx, dy) from the camera's cell.
-        let mut cells: Vec<(i64, i64, u8)> = Vec::with_capacity(patch.cells.len());
-        let mut reach = [0i64; 2];
-        let mut per_class = [0usize; 32];
-        for cell in &patch.cells {
-            let (x, y) = (cell.x_m as f64, cell.y_m as f64);
-            let dx = round_to_cell((c * x - s * y) * inv);
-            let dy = round_to_cell((s * x + c * y) * inv);
-            reach = [reach[0].max(dx.abs()), reach[1].max(dy.abs())];
-            let k = cell.class % 32;
-            per_class[k as usize] += 1;
-            cells.push((dx, dy, k));
-        }
-        // 2. Grouped by class (a counting sort): scored classes first, in slot order, then
-        //    the rest, which only count towards M_c.
-        let mut is_scored = [false; 32];
-        for &(k, _) in scored {
-            is_scored[k as usize % 32] = true;
-        }
-        let order: Vec<usize> = (0..32)
-            .filter(|&k| is_scored[k])
-            .chain((0..32).filter(|&k| !is_scored[k]))
-            .collect();
-        let mut start = [0usize; 32];
-        let mut groups = Vec::with_capacity(scored.len());
-        let mut next = 0;
-        for &k in &order {
-            start[k] = next;
-            next += per_class[k];
-            if is_scored[k] {
-                groups.push((k as u8, start[k], next));
-            }
-        }
-        let mut offsets = vec![0isize; cells.len()];
-        for &(dx, dy, k) in &cells {
-            let i = &mut start[k as usize];
-            offsets[*i] = dy as isize * w + dx as isize;
-            *i += 1;
-        }
-        // 3. The coarse levels' blocks, each level from the one below.
+    /// `patch` sorted for turning, its classes scored.
+    fn sort(&self, patch: &BevPatch) -> SortedPatch {
+        let scored = ScoredClasses::new(self.scored_classes(patch));
+        SortedPatch::new(patch, self.grid.cell_m, scored)
+    }
+
+    /// `patch` turned to `yaw_rad`, with the blocks of the coarse levels when `blocks`.
+    fn turn(&self, patch: &SortedPatch, yaw_rad: f64, blocks: bool) -> Turned {
         let top = self.pooled.len().saturating_sub(2);
-        let mut blocks: Vec<Vec<(i64, i64, u8, u32)>> = Vec::new();
-        for level in BLOCKS_FROM..=top {
-            let size = 1i64 << level;
-            let below: Vec<(i64, i64, u8, u32)> = match blocks.last() {
-                Some(b) => b.clone(),
-                None => cells.iter().map(|&(dx, dy, k)| (dx, dy, k, 1)).collect(),
-            };
-            blocks.push(gather_blocks(&below, size, reach));
-        }
-        Turned {
-            yaw_rad,
-            offsets,
-            groups,
-            reach,
-            blocks,
-        }
+        let sizes: Vec<i32> = if blocks {
+            (BLOCKS_FROM..=top)
+                .map(|level| 1 << (level - BLOCK_SHRINK))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        Turned::new(patch, yaw_rad, self.grid.width, &sizes)
     }
 
     /// The camera cells of `window` whose whole patch lies on the grid.
@@ -294,17 +248,18 @@ impl Searcher {
     }
 
     /// The exact score of the turned patch with the camera in cell `o`.
-    fn score(&self, t: &Turned, scored: &ScoredClasses, o: [i64; 2]) -> f64 {
+    fn score(&self, p: &SortedPatch, t: &Turned, o: [i64; 2]) -> f64 {
+        let scored = &p.scored;
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
         let class = &self.grid.class;
         // M_c: the map cells of c under the whole patch; I_c: those under the cells of c.
         let (mut under, mut inter): (SlotCounts, SlotCounts) = ([0; 32], [0; 32]);
-        for (g, &(_, start, end)) in t.groups.iter().enumerate() {
+        for (g, &(_, start, end)) in p.groups().iter().enumerate() {
             let before = under[g];
             scored.count(class, base, &t.offsets[start..end], &mut under);
             inter[g] = under[g] - before;
         }
-        scored.count(class, base, &t.offsets[t.scored_end()..], &mut under);
+        scored.count(class, base, &t.offsets[p.scored_end()..], &mut under);
         let total: f64 = scored
             .classes
             .iter()
@@ -318,24 +273,23 @@ impl Searcher {
     }
 
     /// The upper bound of the score over the 2^level × 2^level cells from `o`.
-    fn bound(&self, t: &Turned, scored: &ScoredClasses, level: usize, o: [i64; 2]) -> f64 {
+    fn bound(&self, p: &SortedPatch, t: &Turned, level: usize, o: [i64; 2]) -> f64 {
         if level >= BLOCKS_FROM && level - BLOCKS_FROM < t.blocks.len() {
-            return self.block_bound(t, scored, level, o);
+            return self.block_bound(p, t, level, o);
         }
-        let (pooled, uniform) = (&self.pooled[level], &self.uniform[level]);
+        let scored = &p.scored;
+        let pooled = &self.pooled[level];
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
         // Î_c: cells of c whose window holds c. N_c: cells of other classes whose window holds
         // nothing but c (all cells whose window is c only, less those of c itself).
         let (mut hits, mut own, mut only): (SlotCounts, SlotCounts, SlotCounts) =
             ([0; 32], [0; 32], [0; 32]);
-        for (g, &(c, start, end)) in t.groups.iter().enumerate() {
-            let offs = &t.offsets[start..end];
-            hits[g] = count_bit(pooled, base, offs, u32::from(c % 32));
+        for (g, &(c, start, end)) in p.groups().iter().enumerate() {
             let before = only[g];
-            scored.count(uniform, base, offs, &mut only);
+            hits[g] = scored.count_pooled(pooled, base, &t.offsets[start..end], c, &mut only);
             own[g] = only[g] - before;
         }
-        scored.count(uniform, base, &t.offsets[t.scored_end()..], &mut only);
+        scored.count_pooled(pooled, base, &t.offsets[p.scored_end()..], 0, &mut only);
         let total: f64 = scored
             .classes
             .iter()
@@ -348,17 +302,37 @@ impl Searcher {
         total / scored.classes.len().max(1) as f64
     }
 
-    /// The bound from blocks: a block's cells land within 2^(level+1) cells of its corner
-    /// plus `o`, so the pooled grids one level up say which classes can be there.
-    fn block_bound(&self, t: &Turned, scored: &ScoredClasses, level: usize, o: [i64; 2]) -> f64 {
-        let (pooled, uniform) = (&self.pooled[level + 1], &self.uniform[level + 1]);
-        let w = self.grid.width as i64;
-        let mut tally = Tally::new(&scored.classes);
-        for &(bx, by, k, count) in &t.blocks[level - BLOCKS_FROM] {
-            let i = ((o[1] + by).max(0) * w + (o[0] + bx).max(0)) as usize;
-            tally.add(k, count, pooled[i], uniform[i]);
-        }
-        tally.bound(&scored.classes)
+    /// The bound from blocks: a block's cells land within 2^level + 2^(level − BLOCK_SHRINK)
+    /// − 1 cells of its corner plus `o`, so the wide grids say which classes can be there;
+    /// IoU_c ≤ Î_c / P_c (the map cells of c under other classes, which would tighten it,
+    /// are seldom certain in such wide windows).
+    fn block_bound(&self, p: &SortedPatch, t: &Turned, level: usize, o: [i64; 2]) -> f64 {
+        let wide = &self.wide[level - BLOCKS_FROM];
+        let blocks = &t.blocks[level - BLOCKS_FROM];
+        let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
+        let total: f64 = p
+            .scored
+            .classes
+            .iter()
+            .zip(&blocks.runs)
+            .map(|(&(_, cells), &(class, start, end))| {
+                let bit = 1u32 << class;
+                let hits: u32 = blocks.offsets[start..end]
+                    .iter()
+                    .zip(&blocks.counts[start..end])
+                    .map(|(&off, &count)| {
+                        let v = wide[(base + off as isize) as usize];
+                        if v & bit != 0 {
+                            count
+                        } else {
+                            0
+                        }
+                    })
+                    .sum();
+                (f64::from(hits) / cells as f64).min(1.0)
+            })
+            .sum();
+        total / p.scored.classes.len().max(1) as f64
     }
 
     fn yaws(window: &SearchWindow) -> Vec<f64> {
@@ -392,8 +366,8 @@ impl Searcher {
         window: &SearchWindow,
         step_cells: usize,
     ) -> Vec<Match> {
-        let scored = ScoredClasses::new(self.scored_classes(patch));
-        if scored.classes.is_empty() {
+        let sorted = self.sort(patch);
+        if sorted.scored.classes.is_empty() {
             return Vec::new();
         }
         let step = step_cells.max(1);
@@ -401,7 +375,7 @@ impl Searcher {
             .into_par_iter()
             .enumerate()
             .flat_map_iter(|(k, yaw)| {
-                let t = self.turn(patch, yaw, &scored.classes);
+                let t = self.turn(&sorted, yaw, false);
                 let mut out = Vec::new();
                 if let Some(cells) = self.cells(window, t.reach) {
                     let first = self.cells(window, [0, 0]).map_or(cells.min, |c| c.min);
@@ -410,7 +384,7 @@ impl Searcher {
                             if ox < cells.min[0] || oy < cells.min[1] {
                                 continue;
                             }
-                            let s = self.score(&t, &scored, [ox, oy]);
+                            let s = self.score(&sorted, &t, [ox, oy]);
                             out.push((self.to_match(&t, [ox, oy], s), k, [ox, oy]));
                         }
                     }
@@ -425,20 +399,23 @@ impl Searcher {
     /// The patch turned to every yaw of `window`, ready for [`Searcher::fast_prepared`]
     /// (one preparation serves several searches of the same patch).
     pub fn prepare(&self, patch: &BevPatch, window: &SearchWindow) -> Prepared {
-        let scored = ScoredClasses::new(self.scored_classes(patch));
-        let turned = if scored.classes.is_empty() {
+        let sorted = self.sort(patch);
+        let turned = if sorted.scored.classes.is_empty() {
             Vec::new()
         } else {
             Self::yaws(window)
                 .into_par_iter()
                 .map(|yaw| {
-                    let t = self.turn(patch, yaw, &scored.classes);
+                    let t = self.turn(&sorted, yaw, true);
                     let cells = self.cells(window, t.reach);
                     cells.map(|c| (t, c))
                 })
                 .collect()
         };
-        Prepared { scored, turned }
+        Prepared {
+            patch: sorted,
+            turned,
+        }
     }
 
     /// Branch and bound over every position (one cell apart) and yaw of `window`: the best
@@ -461,9 +438,9 @@ impl Searcher {
     /// reached (its ancestors' bounds are no lower), so the answer does not depend on the
     /// order; the nodes counted depend only on the thread count.
     pub fn fast_prepared(&self, prepared: &Prepared, keep_from: Option<f64>) -> FastResult {
-        let scored = &prepared.scored;
+        let patch = &prepared.patch;
         let mut result = FastResult::default();
-        if scored.classes.is_empty() {
+        if patch.scored.classes.is_empty() {
             return result;
         }
         let top = self.pooled.len() - 2;
@@ -482,7 +459,7 @@ impl Searcher {
                     let size = 1usize << top;
                     for oy in (cells.min[1]..=cells.max[1]).step_by(size) {
                         for ox in (cells.min[0]..=cells.max[0]).step_by(size) {
-                            let bound = self.bound(t, scored, top, [ox, oy]);
+                            let bound = self.bound(patch, t, top, [ox, oy]);
                             out.push(Node::new(bound, top, k, [ox, oy]));
                         }
                     }
@@ -510,10 +487,16 @@ impl Searcher {
                 }
             }
             // 2. The most promising nodes, split into their children in parallel.
-            let mut batch = Vec::with_capacity(BATCH_PER_THREAD * threads);
-            while batch.len() < BATCH_PER_THREAD * threads {
+            //    A batch holds about `WORK_PER_THREAD` cells or blocks to visit per thread:
+            //    enough to be worth the threads, few enough that a leaf found in it soon
+            //    prunes the rest.
+            let (mut batch, mut work) = (Vec::new(), 0);
+            while work < WORK_PER_THREAD * threads {
                 match heap.peek() {
-                    Some(n) if n.bound >= threshold => batch.extend(heap.pop()),
+                    Some(n) if n.bound >= threshold => {
+                        work += 4 * self.entries(prepared, n.yaw, n.level - 1);
+                        batch.extend(heap.pop());
+                    }
                     _ => break,
                 }
             }
@@ -535,7 +518,7 @@ impl Searcher {
                             continue;
                         }
                         // A leaf's bound is its score (level 0 pools nothing).
-                        let bound = self.bound(t, scored, n.level - 1, c);
+                        let bound = self.bound(patch, t, n.level - 1, c);
                         bounded += 1;
                         if bound >= cut {
                             out.push(Node::new(bound, n.level - 1, n.yaw, c));
@@ -555,6 +538,15 @@ impl Searcher {
         result
     }
 
+    /// The cells or blocks a bound at `level` visits.
+    fn entries(&self, prepared: &Prepared, yaw: usize, level: usize) -> usize {
+        let t = self.turned(prepared, yaw);
+        match level.checked_sub(BLOCKS_FROM).and_then(|l| t.blocks.get(l)) {
+            Some(blocks) => blocks.counts.len(),
+            None => t.offsets.len(),
+        }
+    }
+
     fn turned<'p>(&self, prepared: &'p Prepared, yaw: usize) -> &'p Turned {
         #[allow(clippy::expect_used)] // nodes are only made for yaws with a patch
         &prepared.turned[yaw]
@@ -564,8 +556,8 @@ impl Searcher {
     }
 }
 
-/// Nodes split per thread in one step of the best-first search.
-const BATCH_PER_THREAD: usize = 8;
+/// Cells or blocks visited per thread in one step of the best-first search.
+const WORK_PER_THREAD: usize = 200_000;
 
 /// A node of the search: 2^level × 2^level camera cells from `cell`, at yaw index `yaw`.
 #[derive(Debug, Clone, Copy)]
@@ -631,114 +623,9 @@ impl Ord for OrderedBound {
     }
 }
 
-/// Counts towards a bound. For class c: Î_c, the patch cells of c whose window holds c (at
-/// least I_c at any position of the node), and N_c, the patch cells of other classes whose
-/// window holds nothing but c (at most the map cells of c under them, which the union
-/// counts): IoU_c ≤ Î_c / (P_c + N_c).
-struct Tally {
-    /// Index into the scored classes, per class id (`u8::MAX`: not scored).
-    slot: [u8; 32],
-    hits: [u32; 32],
-    extra: [u32; 32],
-}
-
-impl Tally {
-    fn new(scored: &[(u8, usize)]) -> Tally {
-        let mut slot = [u8::MAX; 32];
-        for (g, &(c, _)) in scored.iter().enumerate() {
-            slot[c as usize % 32] = g as u8;
-        }
-        Tally {
-            slot,
-            hits: [0; 32],
-            extra: [0; 32],
-        }
-    }
-
-    #[inline]
-    fn add(&mut self, class: u8, count: u32, classes_there: u32, only_class_there: u8) {
-        let g = self.slot[class as usize % 32];
-        if g != u8::MAX && classes_there & (1u32 << (class % 32)) != 0 {
-            self.hits[g as usize] += count;
-        }
-        if only_class_there != 0 && only_class_there != class {
-            let u = self.slot[only_class_there as usize % 32];
-            if u != u8::MAX {
-                self.extra[u as usize] += count;
-            }
-        }
-    }
-
-    fn bound(&self, scored: &[(u8, usize)]) -> f64 {
-        let total: f64 = scored
-            .iter()
-            .enumerate()
-            .map(|(g, &(_, p))| (self.hits[g] as f64 / (p as f64 + self.extra[g] as f64)).min(1.0))
-            .sum();
-        total / scored.len().max(1) as f64
-    }
-}
-
-/// The nearest whole number of cells to `v` (halves up), for |v| < 2^20: by a cast, since
-/// `floor` is a library call on baseline x86-64.
-#[inline]
-fn round_to_cell(v: f64) -> i64 {
-    const SHIFT: f64 = (1u64 << 20) as f64;
-    (v + 0.5 + SHIFT) as i64 - (1i64 << 20)
-}
-
-/// Counts `(dx, dy, class, count)` (cells, or blocks of the level below, by their corner)
-/// gathered into blocks of `size` cells, as (corner dx, dy in cells, class, count); the
-/// offsets lie within `reach` of the camera's cell. Blocks come in class, row, column order.
-fn gather_blocks(
-    below: &[(i64, i64, u8, u32)],
-    size: i64,
-    reach: [i64; 2],
-) -> Vec<(i64, i64, u8, u32)> {
-    let first = [
-        -reach[0].div_euclid(size) - 1,
-        -reach[1].div_euclid(size) - 1,
-    ];
-    let n = [
-        (reach[0].div_euclid(size) - first[0] + 2) as usize,
-        (reach[1].div_euclid(size) - first[1] + 2) as usize,
-    ];
-    let shift = size.trailing_zeros();
-    let mut slot = [usize::MAX; 32];
-    let mut present = Vec::new();
-    for &(_, _, k, _) in below {
-        if slot[k as usize % 32] == usize::MAX {
-            slot[k as usize % 32] = 0;
-            present.push(k);
-        }
-    }
-    present.sort_unstable();
-    for (g, &k) in present.iter().enumerate() {
-        slot[k as usize % 32] = g;
-    }
-    let mut counts = vec![0u32; n[0] * n[1] * present.len()];
-    for &(dx, dy, k, count) in below {
-        // An arithmetic shift floors, as div_euclid by a power of two does.
-        let (kx, ky) = ((dx >> shift) - first[0], (dy >> shift) - first[1]);
-        counts[(slot[k as usize % 32] * n[1] + ky as usize) * n[0] + kx as usize] += count;
-    }
-    let mut blocks = Vec::new();
-    for (i, &count) in counts.iter().enumerate().filter(|(_, &c)| c > 0) {
-        let (g, rest) = (i / (n[0] * n[1]), i % (n[0] * n[1]));
-        let (ky, kx) = ((rest / n[0]) as i64, (rest % n[0]) as i64);
-        blocks.push((
-            (kx + first[0]) * size,
-            (ky + first[1]) * size,
-            present[g],
-            count,
-        ));
-    }
-    blocks
-}
-
 /// A patch turned to every yaw of a window ([`Searcher::prepare`]).
 pub struct Prepared {
-    scored: ScoredClasses,
+    patch: SortedPatch,
     turned: Vec<Option<(Turned, Cells)>>,
 }
 
