@@ -151,7 +151,7 @@ struct Cells {
 impl Searcher {
     /// Pools `grid` for a search of `levels` levels (the coarsest node 2^(levels−1) cells
     /// wide; one more pooled level serves the coarse bounds). Class ids from
-    /// [`SEARCH_CLASSES`] up count as empty, in the grid and in patches.
+    /// 24 up (the taxonomy has 23) count as empty, in the grid and in patches.
     pub fn new(mut grid: LabelGrid, levels: usize) -> Searcher {
         let levels = levels.max(1) + 1;
         let (w, h) = (grid.width, grid.height);

@@ -1,0 +1,170 @@
+//! Bird's-eye matching benchmarks on real labels (SemanticKITTI 00, in `../shared/data`): the
+//! map's label grid from scan 000000, the patch from scan 000001's labelled points seen by a
+//! virtual camera (KITTI's P0) at its true pose, as in the real-data test. Timed: the fast
+//! search (branch and bound) over ±10 m × 360° at 10 cm / 1°; the source system's exhaustive
+//! search at 50 cm / 15° over the same window (the baseline); a tracking window (±1.5 m ×
+//! ±4°); and the whole estimate (both passes and the kernel density). Run: `cd benches &&
+//! cargo bench --bench bev`.
+
+use std::path::{Path, PathBuf};
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use priormap_formats::cloud::Labels;
+use priormap_formats::io::{read_cloud, ReadOptions};
+use priormap_formats::{LabelScheme, PointCloud};
+use priormap_localizer::bev::grid::LabelGrid;
+use priormap_localizer::bev::patch::{BevPatch, PatchConfig};
+use priormap_localizer::bev::search::{SearchWindow, Searcher};
+use priormap_localizer::bev::{localize_bev, BevConfig};
+use priormap_localizer::camera::Camera;
+use priormap_localizer::estimate::yaw_pitch_roll;
+use priormap_localizer::ground::GroundGrid;
+use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
+use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
+
+/// A row-major 3 × 4 matrix (KITTI's text layout) as an isometry.
+fn isometry(text: &str) -> Isometry3<f64> {
+    let v: Vec<f64> = text
+        .split_whitespace()
+        .filter_map(|t| t.parse().ok())
+        .collect();
+    let m = Matrix4::new(
+        v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], 0.0, 0.0, 0.0,
+        1.0,
+    );
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into();
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
+    Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rotation)
+}
+
+/// A scan's labelled points in the world frame.
+fn scan_in_world(path: &Path, world_from_velo: &Isometry3<f64>) -> Option<PointCloud> {
+    let scan = read_cloud(path, &ReadOptions::default()).ok()?;
+    let mut cloud = PointCloud::from_points(
+        [0.0; 3],
+        (0..scan.len()).map(|i| {
+            let p = world_from_velo * Point3::from(scan.point(i));
+            [p.x, p.y, p.z]
+        }),
+    );
+    cloud.labels = Some(Labels {
+        scheme: LabelScheme::SemanticKitti,
+        ids: scan.labels?.ids,
+    });
+    Some(cloud)
+}
+
+fn bev(c: &mut Criterion) {
+    let seq =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/semantickitti_seq00");
+    let (Ok(calib), Ok(poses)) = (
+        std::fs::read_to_string(seq.join("sequences/00/calib.txt")),
+        std::fs::read_to_string(seq.join("poses_kitti_gt/00.txt")),
+    ) else {
+        eprintln!("skipped: {} is absent", seq.display());
+        return;
+    };
+    let line = |key: &str| {
+        calib
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .unwrap_or_default()
+    };
+    let p0: Vec<f64> = line("P0:")
+        .split_whitespace()
+        .filter_map(|t| t.parse().ok())
+        .collect();
+    let cam_from_velo = isometry(line("Tr:"));
+    let poses: Vec<Isometry3<f64>> = poses.lines().take(2).map(isometry).collect();
+    // KITTI's camera frame is optical (z forward, y down); the map's z is up.
+    let up_from_cam = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&Matrix3::new(
+            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+        ))),
+    );
+    let world_from_velo = |k: usize| up_from_cam * poses[k] * cam_from_velo;
+    let velodyne = seq.join("sequences/00/velodyne");
+    let (Some(map), Some(seen)) = (
+        scan_in_world(&velodyne.join("000000.bin"), &world_from_velo(0)),
+        scan_in_world(&velodyne.join("000001.bin"), &world_from_velo(1)),
+    ) else {
+        eprintln!("skipped: the scans under {} are absent", velodyne.display());
+        return;
+    };
+    let truth = up_from_cam * poses[1];
+    let camera = Camera::pinhole(1241, 376, p0[0], p0[5], p0[2], p0[6]);
+    let view_cfg = ViewConfig {
+        base_spacing_m: 0.2,
+        ..ViewConfig::default()
+    };
+    let dense = RenderConfig {
+        lod_pixels: 0.0,
+        max_splat_px: 12,
+        ..RenderConfig::default()
+    };
+    let mut image = RenderBuffers::default();
+    render(
+        &ScoringView::new(&seen, &view_cfg),
+        &camera,
+        &truth,
+        &dense,
+        &mut image,
+    );
+    let ground = GroundGrid::new(&map, 1.0);
+    let (yaw, pitch, roll) = yaw_pitch_roll(&truth);
+    let p = truth.translation.vector;
+    let height = p.z - ground.height_at([p.x, p.y]).unwrap_or(p.z - 1.7);
+    let lo = [p.x - 35.0, p.y - 35.0];
+    let grid = LabelGrid::from_points(&map, &ground, lo, [p.x + 35.0, p.y + 35.0], 0.1, 2.0);
+    let searcher = Searcher::new(grid, 8);
+    let patch = BevPatch::from_frame(
+        &image.class,
+        &image.depth_m(&dense),
+        &camera,
+        pitch,
+        roll,
+        height,
+        &PatchConfig::default(),
+    );
+    // The prior 5 m and 30° off, as in the real-data test.
+    let wide = SearchWindow {
+        center_xy_m: [p.x + 3.0, p.y - 4.0],
+        half_extent_m: 10.0,
+        yaw_center_rad: yaw + 30f64.to_radians(),
+        yaw_half_range_rad: std::f64::consts::PI,
+        yaw_step_rad: 1f64.to_radians(),
+    };
+    let coarse = SearchWindow {
+        yaw_step_rad: 15f64.to_radians(),
+        ..wide
+    };
+    let tracking = SearchWindow {
+        center_xy_m: [p.x + 0.4, p.y - 0.3],
+        half_extent_m: 1.5,
+        yaw_center_rad: yaw + 2f64.to_radians(),
+        yaw_half_range_rad: 4f64.to_radians(),
+        yaw_step_rad: 1f64.to_radians(),
+    };
+    let mut group = c.benchmark_group("bev");
+    group.sample_size(10);
+    group.bench_function("fast search ±10 m × 360° at 10 cm / 1°", |b| {
+        b.iter(|| searcher.fast(&patch, &wide, None))
+    });
+    group.bench_function(
+        "exhaustive ±10 m × 360° at 50 cm / 15° (baseline)",
+        |b| b.iter(|| searcher.exhaustive(&patch, &coarse, 5)),
+    );
+    group.bench_function(
+        "estimate ±10 m × 360° (both passes, kernel density)",
+        |b| b.iter(|| localize_bev(&searcher, &patch, &wide, &BevConfig::default())),
+    );
+    group.bench_function("tracking window ±1.5 m × ±4° at 10 cm / 1°", |b| {
+        b.iter(|| searcher.fast(&patch, &tracking, None))
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bev);
+criterion_main!(benches);
