@@ -27,14 +27,14 @@ impl fmt::Display for Location {
 /// Every failure of a reader or writer in this crate.
 #[derive(Debug, thiserror::Error)]
 pub enum FormatError {
-    /// The operating system refused a read, write or rename.
-    #[error("{path}: {source}")]
+    /// The operating system refused a read, write or rename. Its message is part of this
+    /// one (not a separate source), so a printed chain says it once.
+    #[error("{path}: {cause}")]
     Io {
         /// The file being read or written.
         path: PathBuf,
         /// What the operating system said.
-        #[source]
-        source: std::io::Error,
+        cause: std::io::Error,
     },
     /// The file's contents are not what its format requires.
     #[error("{path}: at {location}: {message}")]
@@ -61,7 +61,7 @@ impl FormatError {
     pub fn io(path: &Path, source: std::io::Error) -> Self {
         FormatError::Io {
             path: path.to_path_buf(),
-            source,
+            cause: source,
         }
     }
 

@@ -301,28 +301,28 @@ impl Tracker {
                 unconfirmed = true;
             }
         }
-        // 4. Fuse: the matched position; the gyro's yaw blended with the matched one.
+        // 4. Fuse: the matched position; the gyro's yaw blended with the matched one. A miss
+        //    that makes `reloc_after_misses` in a row is `lost`.
+        let missed = |s: Status| {
+            if self.misses + 1 >= cfg.reloc_after_misses {
+                Status::Lost
+            } else {
+                s
+            }
+        };
         let (xy, yaw, status) = match (est.status, predicted) {
             (Status::Ok, Some((_, p_yaw))) if near_prediction => {
                 let d = angle_diff(est.yaw_rad, p_yaw);
                 (est.xy_m, p_yaw + (1.0 - cfg.gyro_weight) * d, Status::Ok)
             }
             (Status::Ok, _) => (est.xy_m, est.yaw_rad, Status::Ok),
-            (s, Some((p_xy, p_yaw))) => {
-                let lost = self.misses + 1 >= cfg.reloc_after_misses;
-                (p_xy, p_yaw, if lost { Status::Lost } else { s })
-            }
+            (s, Some((p_xy, p_yaw))) => (p_xy, p_yaw, missed(s)),
             (s, None) => (est.xy_m, est.yaw_rad, s),
         };
         // An unconfirmed jump is followed (the next frame searches around it and confirms it
         // or moves on) but counts as a miss.
         let status = if unconfirmed && status == Status::Ok {
-            let lost = self.misses + 1 >= cfg.reloc_after_misses;
-            if lost {
-                Status::Lost
-            } else {
-                Status::Ambiguous
-            }
+            missed(Status::Ambiguous)
         } else {
             status
         };
