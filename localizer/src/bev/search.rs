@@ -249,17 +249,17 @@ impl Searcher {
 
     /// The exact score of the turned patch with the camera in cell `o`.
     fn score(&self, p: &SortedPatch, t: &Turned, o: [i64; 2]) -> f64 {
-        let scored = &p.scored;
+        let (scored, offsets) = (&p.scored, t.offsets(p));
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
         let class = &self.grid.class;
         // M_c: the map cells of c under the whole patch; I_c: those under the cells of c.
         let (mut under, mut inter): (SlotCounts, SlotCounts) = ([0; 32], [0; 32]);
         for (g, &(_, start, end)) in p.groups().iter().enumerate() {
             let before = under[g];
-            scored.count(class, base, &t.offsets[start..end], &mut under);
+            scored.count(class, base, &offsets[start..end], &mut under);
             inter[g] = under[g] - before;
         }
-        scored.count(class, base, &t.offsets[p.scored_end()..], &mut under);
+        scored.count(class, base, &offsets[p.scored_end()..], &mut under);
         let total: f64 = scored
             .classes
             .iter()
@@ -277,7 +277,7 @@ impl Searcher {
         if level >= BLOCKS_FROM && level - BLOCKS_FROM < t.blocks.len() {
             return self.block_bound(p, t, level, o);
         }
-        let scored = &p.scored;
+        let (scored, offsets) = (&p.scored, t.offsets(p));
         let pooled = &self.pooled[level];
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
         // Î_c: cells of c whose window holds c. N_c: cells of other classes whose window holds
@@ -286,10 +286,10 @@ impl Searcher {
             ([0; 32], [0; 32], [0; 32]);
         for (g, &(c, start, end)) in p.groups().iter().enumerate() {
             let before = only[g];
-            hits[g] = scored.count_pooled(pooled, base, &t.offsets[start..end], c, &mut only);
+            hits[g] = scored.count_pooled(pooled, base, &offsets[start..end], c, &mut only);
             own[g] = only[g] - before;
         }
-        scored.count_pooled(pooled, base, &t.offsets[p.scored_end()..], 0, &mut only);
+        scored.count_pooled(pooled, base, &offsets[p.scored_end()..], 0, &mut only);
         let total: f64 = scored
             .classes
             .iter()
@@ -543,7 +543,7 @@ impl Searcher {
         let t = self.turned(prepared, yaw);
         match level.checked_sub(BLOCKS_FROM).and_then(|l| t.blocks.get(l)) {
             Some(blocks) => blocks.counts.len(),
-            None => t.offsets.len(),
+            None => prepared.patch.len(),
         }
     }
 

@@ -5,6 +5,8 @@
 //! every turned copy keeps that order. Turning is done in fixed point (positions in 2⁻¹⁴ of a
 //! cell, sines and cosines in 2⁻²⁸), with no float-to-integer conversion per cell.
 
+use std::sync::OnceLock;
+
 use super::count::{sanitize, ScoredClasses, SEARCH_CLASSES};
 use super::patch::BevPatch;
 
@@ -58,6 +60,11 @@ impl SortedPatch {
         SortedPatch { scored, xy, runs }
     }
 
+    /// Cells in the patch.
+    pub fn len(&self) -> usize {
+        self.xy.len()
+    }
+
     /// (class, start, end) of each scored class's cells, in slot order.
     pub fn groups(&self) -> &[(u8, usize, usize)] {
         &self.runs[..self.scored.classes.len().min(self.runs.len())]
@@ -86,8 +93,13 @@ pub(super) struct Blocks {
 /// The patch turned to one yaw.
 pub(super) struct Turned {
     pub yaw_rad: f64,
-    /// Linear offsets (dy · width + dx) of the cells, in the sorted patch's order.
-    pub offsets: Vec<i32>,
+    /// Sine and cosine, 2⁻²⁸.
+    trig: [i64; 2],
+    /// The grid's width, cells.
+    width: usize,
+    /// Linear offsets (dy · width + dx) of the cells, in the sorted patch's order: made when
+    /// first asked for (most yaws of a search are dropped before their fine levels).
+    offsets: OnceLock<Vec<i32>>,
     /// Largest |dx| and |dy|, cells.
     pub reach: [i64; 2],
     /// Per block size asked for, its blocks.
@@ -99,20 +111,14 @@ impl Turned {
     /// `block_sizes` (cells; powers of two, each twice the one before).
     pub fn new(patch: &SortedPatch, yaw_rad: f64, width: usize, block_sizes: &[i32]) -> Turned {
         let (s, c) = yaw_rad.sin_cos();
-        let trig = (1u64 << TRIG_BITS) as f64;
-        let (s, c) = ((s * trig).round() as i64, (c * trig).round() as i64);
-        let (half, shift) = (1i64 << (POS_BITS + TRIG_BITS - 1), POS_BITS + TRIG_BITS);
-        // 1. Each cell's offset: the rotated centre rounded to a cell (halves up).
-        let mut d: Vec<[i32; 2]> = Vec::with_capacity(patch.xy.len());
-        let mut offsets = Vec::with_capacity(patch.xy.len());
+        let scale = (1u64 << TRIG_BITS) as f64;
+        let trig = [(s * scale).round() as i64, (c * scale).round() as i64];
+        // 1. Each cell's offset (dx, dy) from the camera's cell.
+        let d: Vec<[i32; 2]> = patch.xy.iter().map(|&xy| turn(trig, xy)).collect();
         let (mut lo, mut hi) = ([i32::MAX; 2], [i32::MIN; 2]);
-        for &[x, y] in &patch.xy {
-            let dx = ((c * x - s * y + half) >> shift) as i32;
-            let dy = ((s * x + c * y + half) >> shift) as i32;
+        for &[dx, dy] in &d {
             lo = [lo[0].min(dx), lo[1].min(dy)];
             hi = [hi[0].max(dx), hi[1].max(dy)];
-            d.push([dx, dy]);
-            offsets.push(dy * width as i32 + dx);
         }
         let reach = if d.is_empty() {
             [0, 0]
@@ -147,11 +153,38 @@ impl Turned {
         }
         Turned {
             yaw_rad,
-            offsets,
+            trig,
+            width,
+            offsets: OnceLock::new(),
             reach,
             blocks,
         }
     }
+
+    /// The cells' linear offsets (dy · width + dx), in the sorted patch's order.
+    pub fn offsets(&self, patch: &SortedPatch) -> &[i32] {
+        self.offsets.get_or_init(|| {
+            let w = self.width as i32;
+            patch
+                .xy
+                .iter()
+                .map(|&xy| {
+                    let [dx, dy] = turn(self.trig, xy);
+                    dy * w + dx
+                })
+                .collect()
+        })
+    }
+}
+
+/// A cell centre (2⁻¹⁴ cells) turned by `[sin, cos]` (2⁻²⁸), rounded to a cell (halves up).
+#[inline]
+fn turn([s, c]: [i64; 2], [x, y]: [i64; 2]) -> [i32; 2] {
+    let (half, shift) = (1i64 << (POS_BITS + TRIG_BITS - 1), POS_BITS + TRIG_BITS);
+    [
+        ((c * x - s * y + half) >> shift) as i32,
+        ((s * x + c * y + half) >> shift) as i32,
+    ]
 }
 
 /// Reused buffers for gathering blocks.

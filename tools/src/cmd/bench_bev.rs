@@ -6,8 +6,8 @@
 //! at 10 cm / 1° with a 23 m patch; the whole estimate (the search, the plausible poses, the
 //! kernel density); and, as the baseline of the same run, the source system's exhaustive
 //! search at 50 cm / 15° over the same window. `agrees_with_exhaustive` checks the fast search
-//! against exhaustive search at the fine grid; that search is too slow for the full problem, so
-//! it runs on each patch thinned to every 10th cell over ±2 m × 360° at 2°.
+//! against exhaustive search at the fine grid (10 cm, 1°, the whole patch); that search is too
+//! slow for the full window, so both run over ±1 m × 360° around the true position.
 //! `tracking_update_ms` is the median time of one tracking update over 10 s of the walk.
 
 use std::time::Instant;
@@ -88,19 +88,17 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
         let t = Instant::now();
         let baseline = searcher.exhaustive(&patch, &coarse, 5);
         coarse_ms.push(t.elapsed().as_secs_f64() * 1e3);
-        // The agreement check on a thinned patch and a smaller window.
-        let thin = BevPatch {
-            cell_m: patch.cell_m,
-            cells: patch.cells.iter().step_by(10).copied().collect(),
-        };
+        // The agreement check at the fine grid (10 cm, 1°) with the whole patch, over the
+        // ±1 m around the true position that exhaustive search can afford.
+        let truth_xy = q.map_from_camera.translation.vector;
         let small = SearchWindow {
-            half_extent_m: 2.0,
-            yaw_step_rad: 2f64.to_radians(),
+            center_xy_m: [truth_xy.x, truth_xy.y],
+            half_extent_m: 1.0,
             ..window
         };
         let (e_best, f_best) = (
-            searcher.exhaustive(&thin, &small, 1).first().copied(),
-            searcher.fast(&thin, &small, None).matches.first().copied(),
+            searcher.exhaustive(&patch, &small, 1).first().copied(),
+            searcher.fast(&patch, &small, None).matches.first().copied(),
         );
         let same = match (e_best, f_best) {
             (Some(a), Some(b)) => a == b || (a.score - b.score).abs() < 1e-12,
