@@ -21,6 +21,9 @@ pub(super) struct SortedPatch {
     pub scored: ScoredClasses,
     /// Cell centres, 2⁻¹⁴ cells: forward, left.
     xy: Vec<[i64; 2]>,
+    /// The first and last cell of each row (cells of equal `left`): every corner of the
+    /// patch's convex hull is one, so they give its turned extent exactly.
+    extremes: Vec<[i64; 2]>,
     /// (class, start, end) of each class's cells; the scored classes' runs first.
     runs: Vec<(u8, usize, usize)>,
 }
@@ -57,7 +60,21 @@ impl SortedPatch {
                 (cell.y_m as f64 * scale).round() as i64,
             ]);
         }
-        SortedPatch { scored, xy, runs }
+        let mut rows: std::collections::BTreeMap<i64, [i64; 2]> = Default::default();
+        for &[x, y] in &xy {
+            let row = rows.entry(y).or_insert([x, x]);
+            *row = [row[0].min(x), row[1].max(x)];
+        }
+        let extremes = rows
+            .into_iter()
+            .flat_map(|(y, [a, b])| [[a, y], [b, y]])
+            .collect();
+        SortedPatch {
+            scored,
+            xy,
+            extremes,
+            runs,
+        }
     }
 
     /// Cells in the patch.
@@ -113,14 +130,14 @@ impl Turned {
         let (s, c) = yaw_rad.sin_cos();
         let scale = (1u64 << TRIG_BITS) as f64;
         let trig = [(s * scale).round() as i64, (c * scale).round() as i64];
-        // 1. Each cell's offset (dx, dy) from the camera's cell.
-        let d: Vec<[i32; 2]> = patch.xy.iter().map(|&xy| turn(trig, xy)).collect();
+        // 1. The turned extent (rounding keeps order, so the extreme cells give it).
         let (mut lo, mut hi) = ([i32::MAX; 2], [i32::MIN; 2]);
-        for &[dx, dy] in &d {
+        for &xy in &patch.extremes {
+            let [dx, dy] = turn(trig, xy);
             lo = [lo[0].min(dx), lo[1].min(dy)];
             hi = [hi[0].max(dx), hi[1].max(dy)];
         }
-        let reach = if d.is_empty() {
+        let reach = if patch.extremes.is_empty() {
             [0, 0]
         } else {
             [0, 1].map(|k| i64::from(lo[k].abs().max(hi[k].abs())))
@@ -133,7 +150,7 @@ impl Turned {
             match blocks.last() {
                 None => {
                     for &(k, start, end) in patch.groups() {
-                        let items = d[start..end].iter().map(|&xy| (xy, 1));
+                        let items = patch.xy[start..end].iter().map(|&xy| (turn(trig, xy), 1));
                         scratch.gather(items, k, size, [lo, hi], &mut out);
                     }
                 }
