@@ -6,13 +6,10 @@
 //! ±4°); and the whole estimate (both passes and the kernel density). Run: `cd benches &&
 //! cargo bench --bench bev`.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
-use priormap_formats::cloud::Labels;
-use priormap_formats::io::{read_cloud, ReadOptions};
-use priormap_formats::{LabelScheme, PointCloud};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use priormap_localizer::bev::grid::LabelGrid;
 use priormap_localizer::bev::patch::{BevPatch, PatchConfig};
 use priormap_localizer::bev::search::{SearchWindow, Searcher};
@@ -22,38 +19,7 @@ use priormap_localizer::estimate::yaw_pitch_roll;
 use priormap_localizer::ground::GroundGrid;
 use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
-
-/// A row-major 3 × 4 matrix (KITTI's text layout) as an isometry.
-fn isometry(text: &str) -> Isometry3<f64> {
-    let v: Vec<f64> = text
-        .split_whitespace()
-        .filter_map(|t| t.parse().ok())
-        .collect();
-    let m = Matrix4::new(
-        v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], v[10], v[11], 0.0, 0.0, 0.0,
-        1.0,
-    );
-    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into();
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
-    Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rotation)
-}
-
-/// A scan's labelled points in the world frame.
-fn scan_in_world(path: &Path, world_from_velo: &Isometry3<f64>) -> Option<PointCloud> {
-    let scan = read_cloud(path, &ReadOptions::default()).ok()?;
-    let mut cloud = PointCloud::from_points(
-        [0.0; 3],
-        (0..scan.len()).map(|i| {
-            let p = world_from_velo * Point3::from(scan.point(i));
-            [p.x, p.y, p.z]
-        }),
-    );
-    cloud.labels = Some(Labels {
-        scheme: LabelScheme::SemanticKitti,
-        ids: scan.labels?.ids,
-    });
-    Some(cloud)
-}
+use priormap_tests::{isometry_3x4, numbers, scan_in_world};
 
 fn bev(c: &mut Criterion) {
     let seq =
@@ -71,12 +37,13 @@ fn bev(c: &mut Criterion) {
             .find_map(|l| l.strip_prefix(key))
             .unwrap_or_default()
     };
-    let p0: Vec<f64> = line("P0:")
-        .split_whitespace()
-        .filter_map(|t| t.parse().ok())
+    let p0 = numbers(line("P0:"));
+    let cam_from_velo = isometry_3x4(&numbers(line("Tr:")));
+    let poses: Vec<Isometry3<f64>> = poses
+        .lines()
+        .take(2)
+        .map(|l| isometry_3x4(&numbers(l)))
         .collect();
-    let cam_from_velo = isometry(line("Tr:"));
-    let poses: Vec<Isometry3<f64>> = poses.lines().take(2).map(isometry).collect();
     // KITTI's camera frame is optical (z forward, y down); the map's z is up.
     let up_from_cam = Isometry3::from_parts(
         Translation3::identity(),
@@ -86,7 +53,7 @@ fn bev(c: &mut Criterion) {
     );
     let world_from_velo = |k: usize| up_from_cam * poses[k] * cam_from_velo;
     let velodyne = seq.join("sequences/00/velodyne");
-    let (Some(map), Some(seen)) = (
+    let (Ok(map), Ok(seen)) = (
         scan_in_world(&velodyne.join("000000.bin"), &world_from_velo(0)),
         scan_in_world(&velodyne.join("000001.bin"), &world_from_velo(1)),
     ) else {

@@ -1,6 +1,11 @@
 //! Helpers of priormap's end-to-end tests.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
+use priormap_formats::cloud::Labels;
+use priormap_formats::io::{read_cloud, ReadOptions};
+use priormap_formats::{FormatError, LabelScheme, PointCloud};
 
 /// The shared real-data folder (`../shared/data` beside the repository root).
 pub fn shared_data_dir() -> PathBuf {
@@ -25,4 +30,58 @@ pub fn shared_data(relative: &str) -> Option<PathBuf> {
 /// The repository root.
 pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The numbers of a whitespace-separated line (words that are not numbers skipped).
+pub fn numbers(line: &str) -> Vec<f64> {
+    line.split_whitespace()
+        .filter_map(|t| t.parse().ok())
+        .collect()
+}
+
+/// A row-major 3 × 4 matrix (KITTI's pose and calibration layout; at least 12 numbers) as an
+/// isometry.
+pub fn isometry_3x4(values: &[f64]) -> Isometry3<f64> {
+    let v = |i: usize| values.get(i).copied().unwrap_or(0.0);
+    let m = Matrix4::new(
+        v(0),
+        v(1),
+        v(2),
+        v(3),
+        v(4),
+        v(5),
+        v(6),
+        v(7),
+        v(8),
+        v(9),
+        v(10),
+        v(11),
+        0.0,
+        0.0,
+        0.0,
+        1.0,
+    );
+    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into();
+    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
+    Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rotation)
+}
+
+/// A labelled scan's points in the world frame, its SemanticKITTI labels kept.
+pub fn scan_in_world(
+    path: &Path,
+    world_from_velo: &Isometry3<f64>,
+) -> Result<PointCloud, FormatError> {
+    let scan = read_cloud(path, &ReadOptions::default())?;
+    let mut cloud = PointCloud::from_points(
+        [0.0; 3],
+        (0..scan.len()).map(|i| {
+            let p = world_from_velo * Point3::from(scan.point(i));
+            [p.x, p.y, p.z]
+        }),
+    );
+    cloud.labels = scan.labels.map(|l| Labels {
+        scheme: LabelScheme::SemanticKitti,
+        ids: l.ids,
+    });
+    Ok(cloud)
 }

@@ -5,10 +5,7 @@
 //! bird's-eye matching. Two different scans, so the map and the image share no points.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
-use nalgebra::{Isometry3, Matrix3, Matrix4, Point3, Rotation3, Translation3, UnitQuaternion};
-use priormap_formats::cloud::Labels;
-use priormap_formats::io::{read_cloud, ReadOptions};
-use priormap_formats::{LabelScheme, PointCloud};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use priormap_localizer::bev::grid::LabelGrid;
 use priormap_localizer::bev::patch::{BevPatch, PatchConfig};
 use priormap_localizer::bev::search::{SearchWindow, Searcher};
@@ -20,43 +17,7 @@ use priormap_localizer::particles::{localize, ParticleConfig, Prior};
 use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
 use priormap_localizer::score::Segmentation;
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
-use priormap_tests::shared_data;
-
-/// A row-major 3 × 4 matrix of 12 numbers as an isometry.
-fn isometry(values: &[f64]) -> Isometry3<f64> {
-    let m = Matrix4::new(
-        values[0], values[1], values[2], values[3], values[4], values[5], values[6], values[7],
-        values[8], values[9], values[10], values[11], 0.0, 0.0, 0.0, 1.0,
-    );
-    let r: Matrix3<f64> = m.fixed_view::<3, 3>(0, 0).into();
-    let rotation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&r));
-    Isometry3::from_parts(Translation3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]), rotation)
-}
-
-fn numbers(line: &str) -> Vec<f64> {
-    line.split_whitespace()
-        .filter_map(|t| t.parse().ok())
-        .collect()
-}
-
-/// The scan's labelled points in the world frame (KITTI's first camera frame at scan 0, turned
-/// so that z points up: x forward, y left).
-fn scan_in_world(path: &std::path::Path, world_from_velo: &Isometry3<f64>) -> PointCloud {
-    let scan = read_cloud(path, &ReadOptions::default()).unwrap();
-    let labels = scan.labels.clone().unwrap();
-    let mut cloud = PointCloud::from_points(
-        [0.0; 3],
-        (0..scan.len()).map(|i| {
-            let p = world_from_velo * Point3::from(scan.point(i));
-            [p.x, p.y, p.z]
-        }),
-    );
-    cloud.labels = Some(Labels {
-        scheme: LabelScheme::SemanticKitti,
-        ids: labels.ids,
-    });
-    cloud
-}
+use priormap_tests::{isometry_3x4, numbers, scan_in_world, shared_data};
 
 #[test]
 fn a_camera_at_semantickitti_scan_1_is_found_in_the_map_of_scan_0() {
@@ -69,12 +30,12 @@ fn a_camera_at_semantickitti_scan_1_is_found_in_the_map_of_scan_0() {
     let calib = std::fs::read_to_string(seq.join("calib.txt")).unwrap();
     let line = |key: &str| numbers(calib.lines().find(|l| l.starts_with(key)).unwrap());
     let p0 = line("P0:");
-    let cam_from_velo = isometry(&line("Tr:"));
+    let cam_from_velo = isometry_3x4(&line("Tr:"));
     let poses: Vec<Isometry3<f64>> = std::fs::read_to_string(poses)
         .unwrap()
         .lines()
         .take(2)
-        .map(|l| isometry(&numbers(l)))
+        .map(|l| isometry_3x4(&numbers(l)))
         .collect();
     // KITTI's camera frame is optical (z forward, y down); the map's z is up.
     let up_from_cam = Isometry3::from_parts(
@@ -84,8 +45,8 @@ fn a_camera_at_semantickitti_scan_1_is_found_in_the_map_of_scan_0() {
         ))),
     );
     let world_from_velo = |k: usize| up_from_cam * poses[k] * cam_from_velo;
-    let map = scan_in_world(&seq.join("velodyne/000000.bin"), &world_from_velo(0));
-    let seen = scan_in_world(&seq.join("velodyne/000001.bin"), &world_from_velo(1));
+    let map = scan_in_world(&seq.join("velodyne/000000.bin"), &world_from_velo(0)).unwrap();
+    let seen = scan_in_world(&seq.join("velodyne/000001.bin"), &world_from_velo(1)).unwrap();
     let truth = up_from_cam * poses[1];
     // LiDAR rings are sparse: points stand for 20 cm and more of surface.
     let view_cfg = ViewConfig {

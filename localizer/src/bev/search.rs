@@ -251,15 +251,15 @@ impl Searcher {
     fn score(&self, p: &SortedPatch, t: &Turned, o: [i64; 2]) -> f64 {
         let (scored, offsets) = (&p.scored, t.offsets(p));
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
-        let class = &self.grid.class;
         // M_c: the map cells of c under the whole patch; I_c: those under the cells of c.
+        let cells = &self.grid.class[..];
         let (mut under, mut inter): (SlotCounts, SlotCounts) = ([0; 32], [0; 32]);
         for (g, &(_, start, end)) in p.groups().iter().enumerate() {
             let before = under[g];
-            scored.count(class, base, &offsets[start..end], &mut under);
+            scored.count_pooled(cells, base, &offsets[start..end], 0, &mut under);
             inter[g] = under[g] - before;
         }
-        scored.count(class, base, &offsets[p.scored_end()..], &mut under);
+        scored.count_pooled(cells, base, &offsets[p.scored_end()..], 0, &mut under);
         let total: f64 = scored
             .classes
             .iter()
@@ -286,10 +286,10 @@ impl Searcher {
             ([0; 32], [0; 32], [0; 32]);
         for (g, &(c, start, end)) in p.groups().iter().enumerate() {
             let before = only[g];
-            hits[g] = scored.count_pooled(pooled, base, &offsets[start..end], c, &mut only);
+            hits[g] = scored.count_pooled(&pooled[..], base, &offsets[start..end], c, &mut only);
             own[g] = only[g] - before;
         }
-        scored.count_pooled(pooled, base, &offsets[p.scored_end()..], 0, &mut only);
+        scored.count_pooled(&pooled[..], base, &offsets[p.scored_end()..], 0, &mut only);
         let total: f64 = scored
             .classes
             .iter()
@@ -504,15 +504,18 @@ impl Searcher {
                 break;
             }
             let cut = threshold;
-            let split: Vec<(usize, Vec<Node>)> = batch
+            let split: Vec<(usize, [Option<Node>; 4])> = batch
                 .par_iter()
                 .map(|n| {
                     let Some((t, cells)) = prepared.turned[n.yaw].as_ref() else {
-                        return (0, Vec::new());
+                        return (0, [None; 4]);
                     };
                     let half = 1i64 << (n.level - 1);
-                    let (mut bounded, mut out) = (0, Vec::with_capacity(4));
-                    for (dx, dy) in [(0, 0), (half, 0), (0, half), (half, half)] {
+                    let (mut bounded, mut out) = (0, [None; 4]);
+                    for (k, (dx, dy)) in [(0, 0), (half, 0), (0, half), (half, half)]
+                        .into_iter()
+                        .enumerate()
+                    {
                         let c = [n.cell[0] + dx, n.cell[1] + dy];
                         if c[0] > cells.max[0] || c[1] > cells.max[1] {
                             continue;
@@ -521,7 +524,7 @@ impl Searcher {
                         let bound = self.bound(patch, t, n.level - 1, c);
                         bounded += 1;
                         if bound >= cut {
-                            out.push(Node::new(bound, n.level - 1, n.yaw, c));
+                            out[k] = Some(Node::new(bound, n.level - 1, n.yaw, c));
                         }
                     }
                     (bounded, out)
@@ -529,7 +532,7 @@ impl Searcher {
                 .collect();
             for (bounded, out) in split {
                 result.nodes += bounded;
-                children.extend(out);
+                children.extend(out.into_iter().flatten());
             }
         }
         leaves.retain(|a| a.0.score >= threshold);
@@ -582,7 +585,8 @@ impl Node {
     /// order of yaw and cell, so the search runs the same way every time.
     fn key(&self) -> impl Ord {
         (
-            OrderedBound(self.bound),
+            // Bounds are not negative, so their bits order as the numbers do.
+            self.bound.to_bits(),
             std::cmp::Reverse(self.level),
             std::cmp::Reverse(self.yaw),
             std::cmp::Reverse(self.cell[1]),
@@ -605,21 +609,6 @@ impl PartialOrd for Node {
 impl Ord for Node {
     fn cmp(&self, other: &Self) -> std::cmp::Ordering {
         self.key().cmp(&other.key())
-    }
-}
-
-/// A bound ordered by `total_cmp`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct OrderedBound(f64);
-impl Eq for OrderedBound {}
-impl PartialOrd for OrderedBound {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for OrderedBound {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&other.0)
     }
 }
 
