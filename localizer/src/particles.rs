@@ -9,7 +9,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::camera::Camera;
-use crate::estimate::{angle_diff, map_from_camera, Status};
+use crate::estimate::{angle_diff, map_from_camera, yaw_pitch_roll, Status};
 use crate::ground::GroundGrid;
 use crate::render::RenderConfig;
 use crate::score::{Segmentation, CLASS_SLOTS};
@@ -77,7 +77,7 @@ pub struct ParticleConfig {
     /// … scoring within this of the best makes the answer `ambiguous`.
     pub ambiguity_margin: f64,
     /// Particles scoring within this of the best are plausible poses; their spread is the
-    /// covariance.
+    /// covariance. An estimate scoring lower than the best by more than this is `ambiguous`.
     pub plausible_margin: f64,
     /// A plausible spread wider than this (metres, radians of yaw; 1σ) is `ambiguous`.
     pub max_ok_sigma: (f64, f64),
@@ -91,7 +91,8 @@ impl Default for ParticleConfig {
     /// rounds at an eighth of the segmentation's resolution, the last 4 at a quarter; classes
     /// from 0.5% of the scored pixels; at least 5% of the image labelled; the estimate from
     /// the best 20; plausible poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15°
-    /// away scores within 0.02, or the plausible poses spread wider than 30 cm or 3°.
+    /// away scores within 0.02, the plausible poses spread wider than 30 cm or 3°, or the
+    /// estimate itself scores more than 0.03 below the best particle.
     fn default() -> Self {
         ParticleConfig {
             first_round: 2000,
@@ -264,8 +265,29 @@ pub fn localize_with<S: ParticleScorer>(
         }
     }
     scored.sort_by(|a, b| b.score.total_cmp(&a.score));
-    // 4. The estimate and how far to trust it.
-    Ok(summarize(&scored, count, prior, labelled_share, cfg))
+    // 4. The estimate and how far to trust it. The estimate (a mean) must itself score about
+    //    as well as the best particle: where it does not, the best particles straddle more
+    //    than one peak and their mean is no answer.
+    let mut estimate = summarize(&scored, count, prior, labelled_share, cfg);
+    if estimate.status == Status::Ok {
+        let (yaw, pitch, roll) = yaw_pitch_roll(&estimate.map_from_camera);
+        let mean = Particle {
+            position_m: estimate.map_from_camera.translation.vector,
+            angles_rad: [yaw, pitch, roll],
+            score: 0.0,
+        };
+        let checked = score_all(
+            scorer,
+            &fine,
+            vec![mean],
+            cfg,
+            &mut estimate.particles_scored,
+        )?;
+        if checked[0].score < estimate.score - cfg.plausible_margin {
+            estimate.status = Status::Ambiguous;
+        }
+    }
+    Ok(estimate)
 }
 
 /// A scoring resolution: the camera and the segmentation at one scale.

@@ -17,22 +17,41 @@ use crate::scoring_view::ScoringView;
 /// Depth and class buffers of one rendering, reused between particles.
 #[derive(Debug, Clone, Default)]
 pub struct RenderBuffers {
-    /// [`depth_key`] of the nearest point per pixel (`u32::MAX` where empty).
-    pub depth_key: Vec<u32>,
-    /// Class per pixel (`ClassId::UNLABELED` where empty).
+    /// Class per pixel (`ClassId::UNLABELED` where empty), row by row.
     pub class: Vec<u8>,
     /// Points projected by the last rendering.
     pub points_drawn: usize,
+    /// Pixels their splats covered (with overdraw), last rendering.
+    pub splat_pixels: usize,
     /// The chunks the last rendering drew.
     pub runs: Vec<Draw>,
+    /// The z-buffer ([`depth_key`] per pixel, `u32::MAX` where empty) with a margin of
+    /// `margin` pixels around the image, where splats are drawn.
+    padded_keys: Vec<u32>,
+    /// Its row length, pixels.
+    pitch: usize,
+    /// The margin, pixels.
+    margin: usize,
 }
 
 impl RenderBuffers {
+    /// The [`depth_key`] per pixel of the last rendering, row by row (`u32::MAX` where empty).
+    pub fn depth_keys(&self) -> Vec<u32> {
+        let w = self.pitch.saturating_sub(2 * self.margin);
+        let h = self.class.len() / w.max(1);
+        (0..h)
+            .flat_map(|v| {
+                let start = (v + self.margin) * self.pitch + self.margin;
+                self.padded_keys[start..start + w].iter().copied()
+            })
+            .collect()
+    }
+
     /// The depth per pixel of the last rendering with `cfg`, metres (to the key's step,
     /// `max_range_m` / 2²⁴; infinity where empty).
     pub fn depth_m(&self, cfg: &RenderConfig) -> Vec<f32> {
         let step_m = 1.0 / key_scale(cfg);
-        self.depth_key
+        self.depth_keys()
             .iter()
             .map(|&k| {
                 if k == u32::MAX {
@@ -145,12 +164,17 @@ pub fn draw(
     out: &mut RenderBuffers,
 ) {
     let (w, h) = (camera.width as i32, camera.height as i32);
-    let n = (w * h) as usize;
-    out.depth_key.clear();
-    out.depth_key.resize(n, u32::MAX);
-    out.class.clear();
-    out.class.resize(n, ClassId::UNLABELED.0);
-    out.points_drawn = 0;
+    // The z-buffer has a margin as wide as the largest splat on every side, so that a splat
+    // touching the image is drawn whole, without clipping.
+    let max_size = 2 * cfg.max_splat_px.max(0) + 1;
+    let margin = max_size.max(NARROW as i32);
+    let pitch = w + 2 * margin;
+    let (max_size_f, margin_f) = (max_size as f32, margin as f32);
+    let (pitch_f, w_f, h_f) = (pitch as f32, w as f32, h as f32);
+    let (near_m, max_range_m) = (cfg.near_m, cfg.max_range_m);
+    let keys = &mut out.padded_keys;
+    keys.clear();
+    keys.resize((pitch * (h + 2 * margin)) as usize, u32::MAX);
     // The camera axes in the view frame (rows of camera_from_view's rotation).
     let center = map_from_camera.translation.vector - Vector3::from(view.origin);
     let c = [center.x as f32, center.y as f32, center.z as f32];
@@ -168,10 +192,10 @@ pub fn draw(
     let distortion = camera.distortion.map(|d| d as f32);
     let distorted = camera.is_distorted();
     let key_scale = key_scale(cfg);
-    let max_size = 2 * cfg.max_splat_px + 1;
-    let mut drawn = 0;
-    let mut splats = [Splat::default(); BLOCK];
+    let (mut drawn, mut splat_pixels) = (0, 0);
     let (mut depth, mut image_x, mut image_y) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
+    let (mut at, mut width) = ([0i32; BLOCK], [0i32; BLOCK]);
+    let mut steps = [0u32; BLOCK];
     for run in runs {
         let size_scale = cfg.splat_factor * run.spacing_m * fx;
         for block_start in (run.start as usize..run.end as usize).step_by(BLOCK) {
@@ -180,11 +204,9 @@ pub fn draw(
             let (xs, ys, zs) = (
                 &view.x[block.clone()],
                 &view.y[block.clone()],
-                &view.z[block],
+                &view.z[block.clone()],
             );
-            // a. Project a block of points without branches (so it vectorizes): each gets a
-            //    square splat as wide as the point spacing (at least a pixel) centred on its
-            //    pixel, or size 0 when it is out of range or off the image.
+            // a. Project a block of points without branches (so it vectorizes).
             for k in 0..n {
                 let rel = [xs[k] - c[0], ys[k] - c[1], zs[k] - c[2]];
                 depth[k] = dot(&az, &rel);
@@ -197,51 +219,85 @@ pub fn draw(
                     (image_x[k], image_y[k]) = distort_f32(&distortion, image_x[k], image_y[k]);
                 }
             }
-            for (k, s) in splats[..n].iter_mut().enumerate() {
-                let z = depth[k];
-                // (Rounding by casts: `floor` and `ceil` are library calls on baseline x86-64.)
-                let size = ((size_scale * (1.0 / z) + 0.999) as i32).clamp(1, max_size);
-                let u0 = floor_i32(fx * image_x[k] + cx) - (size - 1) / 2;
-                let v0 = floor_i32(fy * image_y[k] + cy) - (size - 1) / 2;
-                let visible = (z > cfg.near_m)
-                    & (z <= cfg.max_range_m)
-                    & (u0 + size > 0)
-                    & (u0 < w)
-                    & (v0 + size > 0)
-                    & (v0 < h);
-                *s = Splat {
-                    z,
-                    u0,
-                    v0,
-                    size: if visible { size } else { 0 },
+            // b. Each point's square splat: as wide as the point spacing (at least a pixel),
+            //    centred on its pixel; width 0 when it is out of range or off the image.
+            let (width, at) = (&mut width[..n], &mut at[..n]);
+            let (zs, steps) = (&depth[..n], &mut steps[..n]);
+            let (xs, ys) = (&image_x[..n], &image_y[..n]);
+            for k in 0..n {
+                let (z, x, y) = (zs[k], xs[k], ys[k]);
+                // (All in floats, so that it vectorizes on baseline x86-64; every value is an
+                // integer below 2²⁴, exact in an f32.)
+                let size_px = size_scale * (1.0 / z);
+                let size = floor_f32(size_px + 0.999).max(1.0).min(max_size_f);
+                let half = floor_f32((size - 1.0) * 0.5);
+                let u0 = pixel_of(fx * x + cx) - half;
+                let v0 = pixel_of(fy * y + cy) - half;
+                let visible = (z > near_m)
+                    & (z <= max_range_m)
+                    & (u0 + size > 0.0)
+                    & (u0 < w_f)
+                    & (v0 + size > 0.0)
+                    & (v0 < h_f);
+                width[k] = if visible { to_i32(size) } else { 0 };
+                // The depth part of the key (as `depth_key`; below 2²⁴, so the cast is exact).
+                steps[k] = (z * key_scale).max(0.0).min(DEPTH_STEPS as f32) as i32 as u32;
+                at[k] = if visible {
+                    to_i32((v0 + margin_f) * pitch_f + u0 + margin_f)
+                } else {
+                    0
                 };
             }
-            // b. Splat the visible ones into the z-buffer, nearest winning.
-            for (s, &class) in splats[..n]
-                .iter()
-                .zip(&view.class[block_start..block_start + n])
-            {
-                if s.size == 0 {
+            // c. Splat the visible ones into the z-buffer, nearest winning.
+            let classes = &view.class[block];
+            for k in 0..n {
+                let size = width[k] as usize;
+                if size == 0 {
                     continue;
                 }
                 drawn += 1;
-                let key = depth_key(s.z, class, key_scale);
-                let (u0, u1) = (s.u0.max(0) as usize, (s.u0 + s.size).min(w) as usize);
-                for pv in s.v0.max(0)..(s.v0 + s.size).min(h) {
-                    let row = (pv * w) as usize;
-                    let keys = &mut out.depth_key[row + u0..row + u1];
-                    let classes = &mut out.class[row + u0..row + u1];
-                    for (d, k) in keys.iter_mut().zip(classes.iter_mut()) {
-                        if key < *d {
-                            *d = key;
-                            *k = class;
+                let key = steps[k] << 8 | classes[k] as u32;
+                let first = at[k] as usize;
+                splat_pixels += size * size;
+                if size <= NARROW {
+                    // Narrow splats (most) as a fixed-width row, the lanes past the splat
+                    // keeping their keys (the margin leaves room for them).
+                    let lanes: [u32; NARROW] =
+                        std::array::from_fn(|j| if j < size { key } else { u32::MAX });
+                    for row in 0..size {
+                        let start = first + row * pitch as usize;
+                        for (d, &lane) in keys[start..start + NARROW].iter_mut().zip(&lanes) {
+                            *d = (*d).min(lane);
                         }
+                    }
+                    continue;
+                }
+                for row in 0..size {
+                    let start = first + row * pitch as usize;
+                    for d in &mut keys[start..start + size] {
+                        *d = (*d).min(key);
                     }
                 }
             }
         }
     }
+    // d. The classes of the image (the low byte of each key) without the margin.
+    out.class.clear();
+    out.class.reserve((w * h) as usize);
+    for v in 0..h {
+        let start = ((v + margin) * pitch + margin) as usize;
+        let row = &keys[start..start + w as usize];
+        out.class.extend(row.iter().map(|&k| {
+            if k == u32::MAX {
+                ClassId::UNLABELED.0
+            } else {
+                k as u8
+            }
+        }));
+    }
+    (out.pitch, out.margin) = (pitch as usize, margin as usize);
     out.points_drawn = drawn;
+    out.splat_pixels = splat_pixels;
 }
 
 /// The visibility key of a point at depth `z_m` (metres, within the range) of `class`: the
@@ -273,23 +329,42 @@ pub fn distort_f32(d: &[f32; 5], x: f32, y: f32) -> (f32, f32) {
     )
 }
 
+/// Splats at most this wide are drawn as fixed-width rows.
+const NARROW: usize = 4;
+
 /// Points projected per block.
 const BLOCK: usize = 256;
 
-/// A projected point: depth, top-left pixel and side of its splat (0: not drawn).
-#[derive(Debug, Clone, Copy, Default)]
-struct Splat {
-    z: f32,
-    u0: i32,
-    v0: i32,
-    size: i32,
+/// Adding this rounds an f32 below 2²² in magnitude to the nearest integer (ties to even):
+/// 1.5 · 2²³, whose bit pattern has no fraction bits left.
+const ROUNDER: f32 = 12_582_912.0;
+
+/// The bit pattern of [`ROUNDER`].
+const ROUNDER_BITS: i32 = 0x4B40_0000;
+
+/// `⌊x⌋` for 0 ≤ x < 2²² (clamped there), without a call to `floor` (a library call on
+/// baseline x86-64, which would keep the loop from vectorizing).
+#[inline]
+fn floor_f32(x: f32) -> f32 {
+    let x = x.clamp(0.0, 4_194_303.0);
+    // Rounded to the nearest integer, then one down where that went up.
+    let nearest = (x + ROUNDER) - ROUNDER;
+    nearest - if nearest > x { 1.0 } else { 0.0 }
 }
 
-/// `⌊x⌋` for |x| < 2²⁰ without a call to `floor`: far outside any image either way.
+/// The pixel of image coordinate `x` (pixel edges at integers): ⌊x⌋ of x shifted by 2²⁰ in
+/// f32, which snaps it to 1/8 pixel first, exactly as the GPU backend computes it (and far
+/// outside any image beyond ±2²⁰).
 #[inline]
-fn floor_i32(x: f32) -> i32 {
-    const SHIFT: i32 = 1 << 20;
-    (x.clamp(-(SHIFT as f32), SHIFT as f32) + SHIFT as f32) as i32 - SHIFT
+fn pixel_of(x: f32) -> f32 {
+    const SHIFT: f32 = 1_048_576.0;
+    floor_f32(x.clamp(-SHIFT, SHIFT) + SHIFT) - SHIFT
+}
+
+/// An integral f32 below 2²¹ in magnitude as an i32, without a saturating cast.
+#[inline]
+fn to_i32(integral: f32) -> i32 {
+    (integral + ROUNDER).to_bits() as i32 - ROUNDER_BITS
 }
 
 /// The frustum's near, far and four side planes in the view frame, inward normals.

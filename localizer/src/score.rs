@@ -118,17 +118,52 @@ pub struct Confusion {
 
 /// Counts intersection and union per class over the scored pixels of `seg`.
 pub fn confusion(seg: &[u8], rendered: &[u8]) -> Confusion {
+    // One count per (segmentation, rendering) pair of classes, in LANES interleaved copies
+    // so that neighbouring pixels (mostly the same pair) do not wait on each other's count.
+    const ROWS: usize = CLASS_SLOTS + 1;
+    let mut pairs = [[0u32; ROWS * CLASS_SLOTS]; LANES];
+    let pair = |s: u8, r: u8| {
+        // Ignored pixels go to the last row; anything but a scored class to column 0.
+        let row = (s as usize).min(CLASS_SLOTS);
+        let col = if (r as usize) < CLASS_SLOTS {
+            r as usize
+        } else {
+            0
+        };
+        row * CLASS_SLOTS + col
+    };
+    let whole = seg.len().min(rendered.len()) / LANES * LANES;
+    for (s, r) in seg[..whole]
+        .chunks_exact(LANES)
+        .zip(rendered[..whole].chunks_exact(LANES))
+    {
+        for lane in 0..LANES {
+            pairs[lane][pair(s[lane], r[lane])] += 1;
+        }
+    }
+    for (&s, &r) in seg[whole..].iter().zip(&rendered[whole..]) {
+        pairs[0][pair(s, r)] += 1;
+    }
+    let count = |row: usize, col: usize| {
+        pairs
+            .iter()
+            .map(|p| p[row * CLASS_SLOTS + col])
+            .sum::<u32>()
+    };
+    let unlabeled = ClassId::UNLABELED.0 as usize;
     let mut inter = [0u32; CLASS_SLOTS];
     let mut seg_n = [0u32; CLASS_SLOTS];
     let mut ren_n = [0u32; CLASS_SLOTS];
-    for (&s, &r) in seg.iter().zip(rendered) {
-        if s == IGNORED {
-            continue;
-        }
-        seg_n[s as usize] += 1;
-        if (r as usize) < CLASS_SLOTS && r != ClassId::UNLABELED.0 {
-            ren_n[r as usize] += 1;
-            inter[s as usize] += u32::from(r == s);
+    for (s, (seg, inter)) in seg_n.iter_mut().zip(&mut inter).enumerate() {
+        for (r, ren) in ren_n.iter_mut().enumerate() {
+            let n = count(s, r);
+            *seg += n;
+            if r != unlabeled {
+                *ren += n;
+                if r == s {
+                    *inter = n;
+                }
+            }
         }
     }
     let union = std::array::from_fn(|c| seg_n[c] + ren_n[c] - inter[c]);
@@ -139,6 +174,9 @@ pub fn confusion(seg: &[u8], rendered: &[u8]) -> Confusion {
         union,
     }
 }
+
+/// Interleaved copies of the counts in [`confusion`].
+const LANES: usize = 4;
 
 impl Confusion {
     /// mIoU over the classes that count (see the module), optionally weighted per class.

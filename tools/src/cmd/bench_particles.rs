@@ -169,13 +169,15 @@ fn stage_times(
     per_query: usize,
 ) -> Value {
     let (mut cull_s, mut draw_s, mut score_s, mut points, mut n) = (0.0, 0.0, 0.0, 0usize, 0);
-    let mut iterated = 0usize;
+    let (mut iterated, mut splat_pixels) = (0usize, 0usize);
     let runs_len = |r: &[priormap_localizer::render::Draw]| {
         r.iter().map(|d| (d.end - d.start) as usize).sum::<usize>()
     };
     let mut buffers = RenderBuffers::default();
+    let mut pixels = 0;
     for q in queries {
         let camera: Camera = q.camera.scaled(scale);
+        pixels = (camera.width * camera.height) as usize;
         let seg: Segmentation = q.segmentation.downsampled(camera.width, camera.height);
         for k in 0..per_query {
             let a = k as f64 * 2.399;
@@ -197,6 +199,7 @@ fn stage_times(
             score_s += (t3 - t2).as_secs_f64();
             points += buffers.points_drawn;
             iterated += runs_len(&buffers.runs);
+            splat_pixels += buffers.splat_pixels;
             n += 1;
         }
     }
@@ -209,5 +212,6 @@ fn stage_times(
         "score_us": us(score_s),
         "particle_us": us(cull_s + draw_s + score_s),
         "points_per_particle": points as f64 / n.max(1) as f64,
+        "overdraw": splat_pixels as f64 / (n.max(1) * pixels.max(1)) as f64,
     })
 }
