@@ -11,11 +11,13 @@
 //! at level h stands for 2^h × 2^h positions; the pooled grid of level h holds, per cell, the
 //! set of classes within the 2^h × 2^h cells from it, so the patch cells of c that find c
 //! there bound I_c from above for every position of the node, and P_c bounds the union from
-//! below: mean_c min(1, Î_c / P_c) bounds the score. At the fine levels the bound also counts
+//! below: mean_c min(1, Î_c / P_c) bounds the score. At levels 0 and 1 the bound also counts
 //! the patch cells of other classes whose whole window is c (they add to the union). From
-//! level 3 up, the patch's cells are counted in blocks, each looked up once in a grid pooled
-//! over the wider window its cells can reach. Nodes are taken best first over all yaws
-//! together; those whose bound is below the best score so far are dropped.
+//! level 3 up, the patch's cells are counted in blocks (squares of the patch's frame), each
+//! looked up once in a grid pooled over the wider window its turned cells can reach. The
+//! bounds that count hits only read a bitmap per class, so their scattered reads stay in
+//! cache. Nodes are taken best first over all yaws together; those whose bound is below the
+//! best score so far are dropped.
 
 use std::collections::BinaryHeap;
 
@@ -91,18 +93,44 @@ pub struct Searcher {
     /// 23) and the one class of all those cells on the grid, or 0 where they differ (bits 24
     /// to 31): one load serves both halves of a bound.
     pooled: Vec<Vec<u32>>,
-    /// Level h from [`BLOCKS_FROM`] (index h − BLOCKS_FROM): the same over windows of 2^h +
-    /// 2^(h − BLOCK_SHRINK) − 1 cells, where a node's block of cells can land.
-    wide: Vec<Vec<u32>>,
+    /// Level h from [`BLOCKS_FROM`] (index h − BLOCKS_FROM), per class: one bit per cell,
+    /// set where the window of [`block_window`] cells (where a node's block of cells can
+    /// land) holds the class.
+    wide: Vec<Vec<Vec<u64>>>,
+    /// Levels from [`UNION_BELOW`] below [`BLOCKS_FROM`] (index h − UNION_BELOW), per class:
+    /// one bit per cell, set where the level's window holds the class (an eighth of the
+    /// memory of `pooled`, so a bound's scattered reads stay in cache).
+    class_bits: Vec<Vec<Vec<u64>>>,
     /// A class counts from this share of the patch's cells.
     pub min_class_share: f64,
 }
+
+/// Below this level, the bounds count the union's other classes too (N_c); from it up they
+/// count hits only (measured: N_c at level 2 changed the nodes searched by under 1%, and
+/// dropping it at level 1 added 1–10%).
+const UNION_BELOW: usize = 2;
 
 /// From this level up, bounds are computed from blocks of cells rather than cell by cell.
 const BLOCKS_FROM: usize = 3;
 /// The blocks of level h are 2^(h − BLOCK_SHRINK) cells wide: smaller blocks cost more to
 /// count and give tighter bounds.
 const BLOCK_SHRINK: usize = 1;
+
+/// The side of level `level`'s blocks, cells.
+fn block_side(level: usize) -> i32 {
+    1 << level.saturating_sub(BLOCK_SHRINK)
+}
+
+/// The cells a block's cells can reach over the 2^level camera cells of a node at
+/// `level`, counted from the block's corner: 2^level + ⌈b·√2⌉ for blocks b cells wide (a
+/// square of side b turned to any yaw spans less than b·√2 cells, so its cells' rounded
+/// positions span at most ⌈b·√2⌉ + 1).
+fn block_window(level: usize) -> usize {
+    let b = block_side(level) as usize;
+    // ⌈b·√2⌉: the least k with k² ≥ 2b².
+    let k = (0..).find(|k: &usize| k * k >= 2 * b * b).unwrap_or(2 * b);
+    (1 << level) + k
+}
 
 /// Pooled cells (see [`Searcher`]) combined with the cells `s` to the east, north and
 /// north-east (those off the grid left out): the window of each grows by `s` cells.
@@ -127,6 +155,29 @@ fn pool(prev: &[u32], w: usize, h: usize, s: usize) -> Vec<u32> {
         }
     }
     next
+}
+
+/// Per class id below [`SEARCH_CLASSES`], a bitmap of the cells of `pooled` (see
+/// [`Searcher`]) holding it (none for class 0, the empty class).
+fn class_bitmaps(pooled: &[u32]) -> Vec<Vec<u64>> {
+    (0..SEARCH_CLASSES)
+        .map(|c| {
+            let mut bits = vec![0u64; pooled.len().div_ceil(64)];
+            if c > 0 {
+                for (i, &v) in pooled.iter().enumerate() {
+                    bits[i >> 6] |= u64::from(v >> c & 1) << (i & 63);
+                }
+            }
+            bits
+        })
+        .collect()
+}
+
+/// Bit `i` of a bitmap, 0 or 1.
+#[inline]
+fn bit_at(bits: &[u64], i: isize) -> u32 {
+    let i = i as usize;
+    (bits[i >> 6] >> (i & 63)) as u32 & 1
 }
 
 /// A match with its yaw index and camera cell, for a deterministic order of equal scores.
@@ -173,18 +224,23 @@ impl Searcher {
         for level in 1..levels {
             pooled.push(pool(&pooled[level - 1], w, h, 1 << (level - 1)));
         }
-        // The windows of the block bounds: 2^h + 2^(h − BLOCK_SHRINK) − 1 cells, from the
-        // largest power-of-two window inside, shifted.
+        // The windows of the block bounds (see `block_window`), from the largest power-of-two
+        // window inside, shifted.
         let wide = (BLOCKS_FROM..levels.saturating_sub(1))
             .map(|level| {
-                let size = (1usize << level) + (1 << level.saturating_sub(BLOCK_SHRINK)) - 1;
+                let size = block_window(level);
                 let k = size.ilog2() as usize;
-                pool(&pooled[k], w, h, size - (1 << k))
+                class_bitmaps(&pool(&pooled[k], w, h, size - (1 << k)))
             })
+            .collect();
+        // Per class, one bit per cell of the pooled levels whose bounds count only hits.
+        let class_bits = (UNION_BELOW..BLOCKS_FROM.min(levels))
+            .map(|level| class_bitmaps(&pooled[level]))
             .collect();
         Searcher {
             grid,
             pooled,
+            class_bits,
             wide,
             min_class_share: 0.01,
         }
@@ -208,23 +264,22 @@ impl Searcher {
             .collect()
     }
 
-    /// `patch` sorted for turning, its classes scored.
-    fn sort(&self, patch: &BevPatch) -> SortedPatch {
+    /// `patch` sorted for turning, its classes scored, its blocks of the coarse levels
+    /// gathered when `blocks`.
+    fn sort(&self, patch: &BevPatch, blocks: bool) -> SortedPatch {
         let scored = ScoredClasses::new(self.scored_classes(patch));
-        SortedPatch::new(patch, self.grid.cell_m, scored)
-    }
-
-    /// `patch` turned to `yaw_rad`, with the blocks of the coarse levels when `blocks`.
-    fn turn(&self, patch: &SortedPatch, yaw_rad: f64, blocks: bool) -> Turned {
         let top = self.pooled.len().saturating_sub(2);
         let sizes: Vec<i32> = if blocks {
-            (BLOCKS_FROM..=top)
-                .map(|level| 1 << (level - BLOCK_SHRINK))
-                .collect()
+            (BLOCKS_FROM..=top).map(block_side).collect()
         } else {
             Vec::new()
         };
-        Turned::new(patch, yaw_rad, self.grid.width, &sizes)
+        SortedPatch::new(patch, self.grid.cell_m, scored, &sizes)
+    }
+
+    /// `patch` turned to `yaw_rad`, with its blocks' corners when `blocks`.
+    fn turn(&self, patch: &SortedPatch, yaw_rad: f64, blocks: bool) -> Turned {
+        Turned::new(patch, yaw_rad, self.grid.width, blocks)
     }
 
     /// The camera cells of `window` whose whole patch lies on the grid.
@@ -274,12 +329,28 @@ impl Searcher {
 
     /// The upper bound of the score over the 2^level × 2^level cells from `o`.
     fn bound(&self, p: &SortedPatch, t: &Turned, level: usize, o: [i64; 2]) -> f64 {
-        if level >= BLOCKS_FROM && level - BLOCKS_FROM < t.blocks.len() {
+        if level >= BLOCKS_FROM && level - BLOCKS_FROM < t.blocks.len().min(p.blocks.len()) {
             return self.block_bound(p, t, level, o);
         }
         let (scored, offsets) = (&p.scored, t.offsets(p));
         let pooled = &self.pooled[level];
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
+        if level >= UNION_BELOW {
+            let total: f64 = p
+                .groups()
+                .iter()
+                .zip(&scored.classes)
+                .map(|(&(c, start, end), &(_, cells))| {
+                    let bits = &self.class_bits[level - UNION_BELOW][c as usize];
+                    let hits: u32 = offsets[start..end]
+                        .iter()
+                        .map(|&off| bit_at(bits, base + off as isize))
+                        .sum();
+                    (f64::from(hits) / cells as f64).min(1.0)
+                })
+                .sum();
+            return total / scored.classes.len().max(1) as f64;
+        }
         // Î_c: cells of c whose window holds c. N_c: cells of other classes whose window holds
         // nothing but c (all cells whose window is c only, less those of c itself).
         let (mut hits, mut own, mut only): (SlotCounts, SlotCounts, SlotCounts) =
@@ -302,13 +373,16 @@ impl Searcher {
         total / scored.classes.len().max(1) as f64
     }
 
-    /// The bound from blocks: a block's cells land within 2^level + 2^(level − BLOCK_SHRINK)
-    /// − 1 cells of its corner plus `o`, so the wide grids say which classes can be there;
-    /// IoU_c ≤ Î_c / P_c (the map cells of c under other classes, which would tighten it,
-    /// are seldom certain in such wide windows).
+    /// The bound from blocks: a block's cells land within [`block_window`] cells of its
+    /// corner plus `o`, so the wide grids say which classes can be there; IoU_c ≤ Î_c / P_c
+    /// (the map cells of c under other classes, which would tighten it, are seldom certain in
+    /// such wide windows).
     fn block_bound(&self, p: &SortedPatch, t: &Turned, level: usize, o: [i64; 2]) -> f64 {
         let wide = &self.wide[level - BLOCKS_FROM];
-        let blocks = &t.blocks[level - BLOCKS_FROM];
+        let (blocks, offsets) = (
+            &p.blocks[level - BLOCKS_FROM],
+            &t.blocks[level - BLOCKS_FROM],
+        );
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
         let total: f64 = p
             .scored
@@ -316,18 +390,11 @@ impl Searcher {
             .iter()
             .zip(&blocks.runs)
             .map(|(&(_, cells), &(class, start, end))| {
-                let bit = 1u32 << class;
-                let hits: u32 = blocks.offsets[start..end]
+                let bits = &wide[class as usize];
+                let hits: u32 = offsets[start..end]
                     .iter()
                     .zip(&blocks.counts[start..end])
-                    .map(|(&off, &count)| {
-                        let v = wide[(base + off as isize) as usize];
-                        if v & bit != 0 {
-                            count
-                        } else {
-                            0
-                        }
-                    })
+                    .map(|(&off, &count)| count * bit_at(bits, base + off as isize))
                     .sum();
                 (f64::from(hits) / cells as f64).min(1.0)
             })
@@ -366,7 +433,7 @@ impl Searcher {
         window: &SearchWindow,
         step_cells: usize,
     ) -> Vec<Match> {
-        let sorted = self.sort(patch);
+        let sorted = self.sort(patch, false);
         if sorted.scored.classes.is_empty() {
             return Vec::new();
         }
@@ -399,7 +466,7 @@ impl Searcher {
     /// The patch turned to every yaw of `window`, ready for [`Searcher::fast_prepared`]
     /// (one preparation serves several searches of the same patch).
     pub fn prepare(&self, patch: &BevPatch, window: &SearchWindow) -> Prepared {
-        let sorted = self.sort(patch);
+        let sorted = self.sort(patch, true);
         let turned = if sorted.scored.classes.is_empty() {
             Vec::new()
         } else {
@@ -543,10 +610,13 @@ impl Searcher {
 
     /// The cells or blocks a bound at `level` visits.
     fn entries(&self, prepared: &Prepared, yaw: usize, level: usize) -> usize {
-        let t = self.turned(prepared, yaw);
-        match level.checked_sub(BLOCKS_FROM).and_then(|l| t.blocks.get(l)) {
-            Some(blocks) => blocks.counts.len(),
-            None => prepared.patch.len(),
+        let (t, p) = (self.turned(prepared, yaw), &prepared.patch);
+        match level
+            .checked_sub(BLOCKS_FROM)
+            .filter(|&l| l < t.blocks.len())
+        {
+            Some(l) => p.blocks[l].counts.len(),
+            None => p.len(),
         }
     }
 

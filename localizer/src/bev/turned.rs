@@ -1,9 +1,12 @@
 //! The patch turned to each yaw of a search: every cell's offset from the camera's cell on the
-//! grid, and the cells gathered into blocks for the coarse levels' bounds.
+//! grid, and the corner of each block of cells for the coarse levels' bounds.
 //!
 //! The patch is sorted by class once per search (the scored classes first, in slot order), so
-//! every turned copy keeps that order. Turning is done in fixed point (positions in 2⁻¹⁴ of a
-//! cell, sines and cosines in 2⁻²⁸), with no float-to-integer conversion per cell.
+//! every turned copy keeps that order. Its cells are gathered into blocks once per search too,
+//! squares of the patch's own frame: turned, a block's cells stay within a box found from the
+//! block's centre and extent alone, so a yaw turns one point per block, not its every cell.
+//! Turning is done in fixed point (positions in 2⁻¹⁴ of a cell, sines and cosines in 2⁻²⁸),
+//! with no float-to-integer conversion per cell.
 
 use std::sync::OnceLock;
 
@@ -15,7 +18,7 @@ const POS_BITS: u32 = 14;
 /// Fractional bits of a sine or cosine.
 const TRIG_BITS: u32 = 28;
 
-/// A patch's cells sorted by class, in fixed point, with its scored classes.
+/// A patch's cells sorted by class, in fixed point, with its scored classes and their blocks.
 pub(super) struct SortedPatch {
     /// The scored classes (their slots are the first runs).
     pub scored: ScoredClasses,
@@ -26,11 +29,19 @@ pub(super) struct SortedPatch {
     extremes: Vec<[i64; 2]>,
     /// (class, start, end) of each class's cells; the scored classes' runs first.
     runs: Vec<(u8, usize, usize)>,
+    /// The scored classes' cells in blocks, per block size asked for.
+    pub blocks: Vec<Blocks>,
 }
 
 impl SortedPatch {
-    /// The cells of `patch` on a grid of `cell_m`, the classes of `scored` counted.
-    pub fn new(patch: &BevPatch, cell_m: f64, scored: ScoredClasses) -> SortedPatch {
+    /// The cells of `patch` on a grid of `cell_m`, the classes of `scored` counted, gathered
+    /// into blocks of each of `block_sizes` cells (powers of two).
+    pub fn new(
+        patch: &BevPatch,
+        cell_m: f64,
+        scored: ScoredClasses,
+        block_sizes: &[i32],
+    ) -> SortedPatch {
         let mut rank = [usize::MAX; SEARCH_CLASSES as usize];
         for (slot, &(c, _)) in scored.classes.iter().enumerate() {
             rank[c as usize] = slot;
@@ -69,12 +80,45 @@ impl SortedPatch {
             .into_iter()
             .flat_map(|(y, [a, b])| [[a, y], [b, y]])
             .collect();
-        SortedPatch {
+        let mut sorted = SortedPatch {
             scored,
             xy,
             extremes,
             runs,
+            blocks: Vec::new(),
+        };
+        sorted.blocks = block_sizes.iter().map(|&b| sorted.gather(b)).collect();
+        sorted
+    }
+
+    /// The scored classes' cells gathered into squares `size` cells wide of the patch's
+    /// frame (from its origin), each with the box of its cells.
+    fn gather(&self, size: i32) -> Blocks {
+        let mut out = Blocks::default();
+        let shift = POS_BITS + size.trailing_zeros();
+        let mut boxes: std::collections::BTreeMap<[i64; 2], ([i64; 2], [i64; 2], u32)> =
+            Default::default();
+        for &(class, start, end) in self.groups() {
+            boxes.clear();
+            for &[x, y] in &self.xy[start..end] {
+                let b = boxes
+                    .entry([y >> shift, x >> shift])
+                    .or_insert(([x, y], [x, y], 0));
+                b.0 = [b.0[0].min(x), b.0[1].min(y)];
+                b.1 = [b.1[0].max(x), b.1[1].max(y)];
+                b.2 += 1;
+            }
+            let first = out.counts.len();
+            for (min, max, count) in boxes.values() {
+                let centre = [(min[0] + max[0]) >> 1, (min[1] + max[1]) >> 1];
+                out.centres.push(centre);
+                out.halves
+                    .push([0, 1].map(|k| (max[k] - centre[k]).max(centre[k] - min[k])));
+                out.counts.push(*count);
+            }
+            out.runs.push((class, first, out.counts.len()));
         }
+        out
     }
 
     /// Cells in the patch.
@@ -93,18 +137,17 @@ impl SortedPatch {
     }
 }
 
-/// The cells of the scored classes gathered into square blocks, aligned to the patch's
-/// lowest offsets (so a block's corner lies on the grid wherever its cells do).
+/// The cells of the scored classes gathered into blocks: squares of the patch's frame.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub(super) struct Blocks {
-    /// Linear offset (dy · width + dx) of each block's corner.
-    pub offsets: Vec<i32>,
     /// Cells in each block.
     pub counts: Vec<u32>,
     /// (class, start, end) of each scored class's blocks, in slot order.
     pub runs: Vec<(u8, usize, usize)>,
-    /// Corner (dx, dy) of each block, cells.
-    corners: Vec<[i32; 2]>,
+    /// Centre of each block's cells, 2⁻¹⁴ cells.
+    centres: Vec<[i64; 2]>,
+    /// Half the side of the box of each block's cells around its centre, 2⁻¹⁴ cells.
+    halves: Vec<[i64; 2]>,
 }
 
 /// The patch turned to one yaw.
@@ -119,14 +162,15 @@ pub(super) struct Turned {
     offsets: OnceLock<Vec<i32>>,
     /// Largest |dx| and |dy|, cells.
     pub reach: [i64; 2],
-    /// Per block size asked for, its blocks.
-    pub blocks: Vec<Blocks>,
+    /// Per block size of the patch, each block's lowest reach: the linear offset
+    /// (dy · width + dx) of the corner of a box holding its turned cells.
+    pub blocks: Vec<Vec<i32>>,
 }
 
 impl Turned {
-    /// `patch` turned to `yaw_rad` on a grid `width` cells wide, with blocks of each of
-    /// `block_sizes` (cells; powers of two, each twice the one before).
-    pub fn new(patch: &SortedPatch, yaw_rad: f64, width: usize, block_sizes: &[i32]) -> Turned {
+    /// `patch` turned to `yaw_rad` on a grid `width` cells wide, with its blocks' corners
+    /// when `blocks`.
+    pub fn new(patch: &SortedPatch, yaw_rad: f64, width: usize, blocks: bool) -> Turned {
         let (s, c) = yaw_rad.sin_cos();
         let scale = (1u64 << TRIG_BITS) as f64;
         let trig = [(s * scale).round() as i64, (c * scale).round() as i64];
@@ -142,32 +186,27 @@ impl Turned {
         } else {
             [0, 1].map(|k| i64::from(lo[k].abs().max(hi[k].abs())))
         };
-        // 2. The blocks of the scored classes, each size gathered from the one below.
-        let mut blocks: Vec<Blocks> = Vec::new();
-        let mut scratch = Scratch::default();
-        for &size in block_sizes {
-            let mut out = Blocks::default();
-            match blocks.last() {
-                None => {
-                    for &(k, start, end) in patch.groups() {
-                        let items = patch.xy[start..end].iter().map(|&xy| (turn(trig, xy), 1));
-                        scratch.gather(items, k, size, [lo, hi], &mut out);
-                    }
-                }
-                Some(below) => {
-                    for &(k, start, end) in &below.runs {
-                        let items = (start..end).map(|i| (below.corners[i], below.counts[i]));
-                        scratch.gather(items, k, size, [lo, hi], &mut out);
-                    }
-                }
-            }
-            out.offsets = out
-                .corners
+        // 2. Each block's corner: its centre turned, less how far its box reaches when
+        //    turned (never below the patch's own lowest cell).
+        let (sa, ca) = (trig[0].abs(), trig[1].abs());
+        let corner = |b: &Blocks| -> Vec<i32> {
+            b.centres
                 .iter()
-                .map(|&[x, y]| y * width as i32 + x)
-                .collect();
-            blocks.push(out);
-        }
+                .zip(&b.halves)
+                .map(|(&[x, y], &[hx, hy])| {
+                    let reach = [hx * ca + hy * sa, hx * sa + hy * ca];
+                    let turned = [trig[1] * x - trig[0] * y, trig[0] * x + trig[1] * y];
+                    let [dx, dy] = [0, 1]
+                        .map(|k| (((turned[k] - reach[k] + HALF) >> SHIFT) as i32).max(lo[k]));
+                    dy * width as i32 + dx
+                })
+                .collect()
+        };
+        let blocks = if blocks {
+            patch.blocks.iter().map(corner).collect()
+        } else {
+            Vec::new()
+        };
         Turned {
             yaw_rad,
             trig,
@@ -197,58 +236,80 @@ impl Turned {
 /// A cell centre (2⁻¹⁴ cells) turned by `[sin, cos]` (2⁻²⁸), rounded to a cell (halves up).
 #[inline]
 fn turn([s, c]: [i64; 2], [x, y]: [i64; 2]) -> [i32; 2] {
-    let (half, shift) = (1i64 << (POS_BITS + TRIG_BITS - 1), POS_BITS + TRIG_BITS);
     [
-        ((c * x - s * y + half) >> shift) as i32,
-        ((s * x + c * y + half) >> shift) as i32,
+        ((c * x - s * y + HALF) >> SHIFT) as i32,
+        ((s * x + c * y + HALF) >> SHIFT) as i32,
     ]
 }
 
-/// Reused buffers for gathering blocks.
-#[derive(Default)]
-struct Scratch {
-    counts: Vec<u32>,
-    touched: Vec<u32>,
-}
+/// Fractional bits of a turned position (2⁻⁴² cells).
+const SHIFT: u32 = POS_BITS + TRIG_BITS;
+/// Half a cell in turned positions: rounding halves up.
+const HALF: i64 = 1 << (SHIFT - 1);
 
-impl Scratch {
-    /// Gathers `items` ((dx, dy), count) of class `class`, all within the bounds `[lo, hi]`
-    /// (cells), into blocks of `size` cells (a power of two) counted from `lo`, appended to
-    /// `out` row by row as one run.
-    fn gather(
-        &mut self,
-        items: impl Iterator<Item = ([i32; 2], u32)>,
-        class: u8,
-        size: i32,
-        [lo, hi]: [[i32; 2]; 2],
-        out: &mut Blocks,
-    ) {
-        let shift = size.trailing_zeros();
-        let n = [
-            ((hi[0] - lo[0]) >> shift) as usize + 1,
-            ((hi[1] - lo[1]) >> shift) as usize + 1,
-        ];
-        if self.counts.len() < n[0] * n[1] {
-            self.counts.resize(n[0] * n[1], 0);
-        }
-        self.touched.clear();
-        for ([dx, dy], count) in items {
-            let i = ((dy - lo[1]) >> shift) as usize * n[0] + ((dx - lo[0]) >> shift) as usize;
-            if self.counts[i] == 0 {
-                self.touched.push(i as u32);
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bev::patch::PatchCell;
+
+    #[test]
+    fn every_cell_of_a_block_lands_within_its_corner_s_reach() {
+        // A wedge of cells of three classes, some off the cell centres.
+        let mut cells = Vec::new();
+        for i in 0..120 {
+            for j in -60..60i32 {
+                if j.unsigned_abs() as i32 > i {
+                    continue;
+                }
+                let class = 1 + ((i / 7 + j.rem_euclid(5)) % 3) as u8;
+                let jitter = ((i * 31 + j * 17).rem_euclid(9) as f32 - 4.0) * 0.004;
+                cells.push(PatchCell {
+                    x_m: i as f32 * 0.1 + jitter,
+                    y_m: j as f32 * 0.1 - jitter,
+                    class,
+                });
             }
-            self.counts[i] += count;
         }
-        self.touched.sort_unstable();
-        let start = out.counts.len();
-        for &i in &self.touched {
-            let i = i as usize;
-            out.corners.push([
-                lo[0] + (i % n[0]) as i32 * size,
-                lo[1] + (i / n[0]) as i32 * size,
-            ]);
-            out.counts.push(std::mem::take(&mut self.counts[i]));
+        let patch = BevPatch { cell_m: 0.1, cells };
+        let counts: Vec<(u8, usize)> = (1..=3u8)
+            .map(|c| (c, patch.cells.iter().filter(|p| p.class == c).count()))
+            .collect();
+        let sizes = [2, 4, 8, 16, 32];
+        let sorted = SortedPatch::new(&patch, 0.1, ScoredClasses::new(counts), &sizes);
+        let width = 1000i32;
+        for yaw_deg in (0..360).step_by(7) {
+            let t = Turned::new(
+                &sorted,
+                f64::from(yaw_deg).to_radians(),
+                width as usize,
+                true,
+            );
+            for (level, &b) in sizes.iter().enumerate() {
+                let reach = (0..).find(|k: &i32| k * k >= 2 * b * b).unwrap_or(2 * b);
+                let shift = POS_BITS + b.trailing_zeros();
+                for (g, &(_, start, end)) in sorted.groups().iter().enumerate() {
+                    // The run's blocks, in the order they were gathered (by key).
+                    let mut keys: Vec<[i64; 2]> = sorted.xy[start..end]
+                        .iter()
+                        .map(|&[x, y]| [y >> shift, x >> shift])
+                        .collect();
+                    keys.sort_unstable();
+                    keys.dedup();
+                    let run = sorted.blocks[level].runs[g];
+                    assert_eq!(run.2 - run.1, keys.len());
+                    for &[x, y] in &sorted.xy[start..end] {
+                        let k = keys.binary_search(&[y >> shift, x >> shift]).unwrap_or(0);
+                        let off = t.blocks[level][run.1 + k];
+                        let dy = (off + width / 2).div_euclid(width);
+                        let dx = off - dy * width;
+                        let [cx, cy] = turn(t.trig, [x, y]);
+                        assert!(
+                            (0..=reach).contains(&(cx - dx)) && (0..=reach).contains(&(cy - dy)),
+                            "yaw {yaw_deg}°, blocks of {b}: cell at ({cx}, {cy}), corner ({dx}, {dy})"
+                        );
+                    }
+                }
+            }
         }
-        out.runs.push((class, start, out.counts.len()));
     }
 }

@@ -3,7 +3,8 @@
 //! The map's label grid comes from the scene's truth mesh sampled with labels; each query is a
 //! simulated frame (segmentation with 10% mistakes, true depth, pedestrians and cars) with a
 //! prior 5 m and 30° off. Timed per query: the fast search (branch and bound) over ±10 m × 360°
-//! at 10 cm / 1° with a 23 m patch; the whole estimate (the search, the plausible poses, the
+//! at 10 cm / 1° with a 23 m patch (of which `fast_search_prepare_ms` turns the patch to every
+//! yaw); the whole estimate (the search, the plausible poses, the
 //! kernel density); and, as the baseline of the same run, the source system's exhaustive
 //! search at 50 cm / 15° over the same window. `agrees_with_exhaustive` checks the fast search
 //! against exhaustive search at the fine grid (10 cm, 1°, the whole patch); that search is too
@@ -52,6 +53,7 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
     let mut rows = Vec::new();
     let (mut fast_ms, mut estimate_ms, mut coarse_ms, mut agree) =
         (Vec::new(), Vec::new(), Vec::new(), true);
+    let mut prepare_all_ms = Vec::new();
     for q in queries(&scene, count.max(1), &QueryConfig::default()) {
         let patch = BevPatch::from_frame(
             &q.labels,
@@ -76,8 +78,11 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
             continue;
         }
         let t = Instant::now();
-        let fast = searcher.fast(&patch, &window, None);
+        let prepared = searcher.prepare(&patch, &window);
+        let prepare_ms = t.elapsed().as_secs_f64() * 1e3;
+        let fast = searcher.fast_prepared(&prepared, None);
         fast_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        prepare_all_ms.push(prepare_ms);
         let t = Instant::now();
         let est = localize_bev(&searcher, &patch, &window, &bev);
         estimate_ms.push(t.elapsed().as_secs_f64() * 1e3);
@@ -122,6 +127,8 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
             "yaw_error_deg": yaw_err(est.yaw_rad),
             "score": est.score,
             "nodes": fast.nodes,
+            "fast_search_ms": fast_ms.last(),
+            "prepare_ms": prepare_ms,
             "baseline_error_m": baseline.first().map(|b| err(b.xy_m)),
             "baseline_yaw_error_deg": baseline.first().map(|b| yaw_err(b.yaw_rad)),
             "agrees_with_exhaustive": same,
@@ -132,6 +139,7 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
         v.sort_by(f64::total_cmp);
         v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
     };
+    let prepare_ms = median(&mut prepare_all_ms);
     let (f, es, c) = (
         median(&mut fast_ms),
         median(&mut estimate_ms),
@@ -145,6 +153,7 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
         "threads": rayon::current_num_threads(),
         "window": "±10 m × 360° at 10 cm / 1°, 23 m patch",
         "fast_search_ms": f,
+        "fast_search_prepare_ms": prepare_ms,
         "estimate_ms": es,
         "exhaustive_coarse_ms": c,
         "speedup_vs_exhaustive_coarse": c / f.max(1e-9),
