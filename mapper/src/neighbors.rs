@@ -60,6 +60,9 @@ pub struct LocalShape {
     pub normal: Vector3<f64>,
     /// Eigenvalues, smallest first, m².
     pub eigenvalues: [f64; 3],
+    /// The unit eigenvectors as columns, in the order of `eigenvalues` (the first is
+    /// `normal`).
+    pub axes: Matrix3<f64>,
 }
 
 /// The shape of every point's `k` nearest neighbours (at least 3 are needed; fewer give an
@@ -74,29 +77,33 @@ pub fn local_shapes(nn: &Neighbors, k: usize) -> Vec<LocalShape> {
                     covariance: Matrix3::identity() * 1e-4,
                     normal: Vector3::z(),
                     eigenvalues: [1e-4; 3],
+                    axes: Matrix3::from_columns(&[Vector3::z(), Vector3::x(), Vector3::y()]),
                 };
             }
-            let pts: Vec<Vector3<f64>> = near
+            let at = |i: usize| {
+                let q = nn.points[i];
+                Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64)
+            };
+            let n = near.len() as f64;
+            let mean = near.iter().map(|&(i, _)| at(i)).sum::<Vector3<f64>>() / n;
+            let cov = near
                 .iter()
                 .map(|&(i, _)| {
-                    let q = nn.points[i];
-                    Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64)
+                    let d = at(i) - mean;
+                    d * d.transpose()
                 })
-                .collect();
-            let mean = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
-            let cov = pts
-                .iter()
-                .map(|q| (q - mean) * (q - mean).transpose())
                 .sum::<Matrix3<f64>>()
-                / pts.len() as f64;
+                / n;
             let eig = SymmetricEigen::new(cov);
             let mut order = [0usize, 1, 2];
             order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-            let normal = eig.eigenvectors.column(order[0]).into_owned();
+            let axes =
+                Matrix3::from_columns(&order.map(|i| eig.eigenvectors.column(i).into_owned()));
             LocalShape {
                 covariance: cov,
-                normal,
+                normal: axes.column(0).into_owned(),
                 eigenvalues: order.map(|i| eig.eigenvalues[i].max(0.0)),
+                axes,
             }
         })
         .collect()

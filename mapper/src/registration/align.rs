@@ -51,11 +51,7 @@ fn prepare_level(cloud: &PointCloud, voxel_m: f64, neighbors: usize) -> Level {
         .map(|s| {
             // GICP's plane regularization: the normal direction gets a small variance, the
             // two in-plane directions unit variance.
-            let eig = nalgebra::SymmetricEigen::new(s.covariance);
-            let mut order = [0usize, 1, 2];
-            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-            let v = Matrix3::from_columns(&order.map(|i| eig.eigenvectors.column(i).into_owned()));
-            v * Matrix3::from_diagonal(&Vector3::new(1e-3, 1.0, 1.0)) * v.transpose()
+            s.axes * Matrix3::from_diagonal(&Vector3::new(1e-3, 1.0, 1.0)) * s.axes.transpose()
         })
         .collect();
     Level {

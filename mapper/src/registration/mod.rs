@@ -74,13 +74,14 @@ impl Default for RegistrationConfig {
 
 impl RegistrationConfig {
     /// The defaults of each method, tuned on the real Velodyne pair: 10 cm voxels and 10
-    /// neighbours; GICP with correspondences out to 2 m then 1 m and no robust kernel (the
-    /// settings of small_gicp's reference); the ICPs shrink to 30 cm with a 2 cm Huber kernel.
-    /// All start with point-to-plane on 1 m voxels (correspondences 4 m, then 2 m); ICP also
+    /// neighbours; GICP with correspondences out to 1 m and no robust kernel (the settings of
+    /// small_gicp's reference; the coarse level has already brought the clouds that close);
+    /// the ICPs shrink to 30 cm with a 2 cm Huber kernel. All start with point-to-plane on
+    /// 1 m voxels (correspondences 4 m, then 2 m); ICP also
     /// on 40 cm voxels. The error is symmetric (both clouds' nearest neighbours).
     pub fn for_method(method: Method) -> RegistrationConfig {
         let (neighbors, schedule, huber_m, iterations) = match method {
-            Method::Gicp => (10, vec![2.0, 1.0], f64::INFINITY, 30),
+            Method::Gicp => (10, vec![1.0], f64::INFINITY, 30),
             Method::PointToPlane => (10, vec![2.0, 1.0, 0.3], 0.02, 30),
             // Point-to-point converges linearly: more, smaller steps.
             Method::Icp => (10, vec![2.0, 1.0, 0.3], 0.02, 100),
