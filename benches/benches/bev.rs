@@ -9,7 +9,6 @@
 use std::path::PathBuf;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use priormap_localizer::bev::grid::LabelGrid;
 use priormap_localizer::bev::patch::{BevPatch, PatchConfig};
 use priormap_localizer::bev::search::{SearchWindow, Searcher};
@@ -19,49 +18,24 @@ use priormap_localizer::estimate::yaw_pitch_roll;
 use priormap_localizer::ground::GroundGrid;
 use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
-use priormap_tests::{isometry_3x4, numbers, scan_in_world};
+use priormap_tests::{kitti_pair, KittiPair};
 
 fn bev(c: &mut Criterion) {
-    let seq =
+    let root =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/semantickitti_seq00");
-    let (Ok(calib), Ok(poses)) = (
-        std::fs::read_to_string(seq.join("sequences/00/calib.txt")),
-        std::fs::read_to_string(seq.join("poses_kitti_gt/00.txt")),
-    ) else {
-        eprintln!("skipped: {} is absent", seq.display());
-        return;
+    let KittiPair {
+        map,
+        seen,
+        world_from_camera: truth,
+        fx_fy_cx_cy: [fx, fy, cx, cy],
+    } = match kitti_pair(&root) {
+        Ok(pair) => pair,
+        Err(e) => {
+            eprintln!("skipped: {e}");
+            return;
+        }
     };
-    let line = |key: &str| {
-        calib
-            .lines()
-            .find_map(|l| l.strip_prefix(key))
-            .unwrap_or_default()
-    };
-    let p0 = numbers(line("P0:"));
-    let cam_from_velo = isometry_3x4(&numbers(line("Tr:")));
-    let poses: Vec<Isometry3<f64>> = poses
-        .lines()
-        .take(2)
-        .map(|l| isometry_3x4(&numbers(l)))
-        .collect();
-    // KITTI's camera frame is optical (z forward, y down); the map's z is up.
-    let up_from_cam = Isometry3::from_parts(
-        Translation3::identity(),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&Matrix3::new(
-            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
-        ))),
-    );
-    let world_from_velo = |k: usize| up_from_cam * poses[k] * cam_from_velo;
-    let velodyne = seq.join("sequences/00/velodyne");
-    let (Ok(map), Ok(seen)) = (
-        scan_in_world(&velodyne.join("000000.bin"), &world_from_velo(0)),
-        scan_in_world(&velodyne.join("000001.bin"), &world_from_velo(1)),
-    ) else {
-        eprintln!("skipped: the scans under {} are absent", velodyne.display());
-        return;
-    };
-    let truth = up_from_cam * poses[1];
-    let camera = Camera::pinhole(1241, 376, p0[0], p0[5], p0[2], p0[6]);
+    let camera = Camera::pinhole(1241, 376, fx, fy, cx, cy);
     let view_cfg = ViewConfig {
         base_spacing_m: 0.2,
         ..ViewConfig::default()

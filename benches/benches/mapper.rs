@@ -10,7 +10,9 @@ use priormap_formats::io::{read_cloud, ReadOptions};
 use priormap_formats::PointCloud;
 use priormap_mapper::neighbors::{local_shapes, Neighbors};
 use priormap_mapper::preprocess::voxel_downsample;
-use priormap_mapper::registration::{align_global, register, GlobalConfig, Method, RegistrationConfig};
+use priormap_mapper::registration::{
+    align_global, register, GlobalConfig, Method, RegistrationConfig,
+};
 
 fn pair() -> Option<(PointCloud, PointCloud)> {
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/small_gicp/data");
@@ -28,17 +30,24 @@ fn mapper(c: &mut Criterion) {
     let Some((source, target)) = pair() else {
         return;
     };
-    c.bench_function("voxel_downsample 0.1 m", |b| b.iter(|| voxel_downsample(&source, 0.1)));
+    c.bench_function("voxel_downsample 0.1 m", |b| {
+        b.iter(|| voxel_downsample(&source, 0.1))
+    });
     let down = voxel_downsample(&source, 0.1);
     c.bench_function("normals k=10 (0.1 m voxels)", |b| {
         b.iter(|| local_shapes(&Neighbors::new(down.xyz.clone()), 10))
     });
     let guess = Isometry3::identity();
-    for (name, method) in [("icp", Method::Icp), ("plane", Method::PointToPlane), ("gicp", Method::Gicp)] {
+    for (name, method) in [
+        ("icp", Method::Icp),
+        ("plane", Method::PointToPlane),
+        ("gicp", Method::Gicp),
+    ] {
         let cfg = RegistrationConfig::for_method(method);
-        c.bench_function(&format!("register {name} (0.1 m, preprocessing included)"), |b| {
-            b.iter(|| register(&source, &target, &guess, &cfg))
-        });
+        c.bench_function(
+            &format!("register {name} (0.1 m, preprocessing included)"),
+            |b| b.iter(|| register(&source, &target, &guess, &cfg)),
+        );
     }
     let gicp = RegistrationConfig {
         voxel_size_m: 0.25,

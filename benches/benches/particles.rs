@@ -21,18 +21,40 @@ fn particles(c: &mut Criterion) {
         eprintln!("skipped: {} is absent", path.display());
         return;
     };
-    let view = ScoringView::new(&scan, &ViewConfig { base_spacing_m: 0.2, ..ViewConfig::default() });
+    let view = ScoringView::new(
+        &scan,
+        &ViewConfig {
+            base_spacing_m: 0.2,
+            ..ViewConfig::default()
+        },
+    );
     let camera = Camera::pinhole(1241, 376, 718.856, 718.856, 607.19, 185.22);
     // The LiDAR frame has x forward and z up; the camera sits 1.7 m above the ground it sees.
     let pose = map_from_camera(&Vector3::new(0.3, 0.0, -0.1), 0.0, 0.05, 0.0);
     let mut buffers = RenderBuffers::default();
-    let exact = RenderConfig { lod_pixels: 0.0, ..RenderConfig::default() };
+    let exact = RenderConfig {
+        lod_pixels: 0.0,
+        ..RenderConfig::default()
+    };
     render(&view, &camera, &pose, &exact, &mut buffers);
-    let seg = Segmentation::new(camera.width, camera.height, buffers.class.clone()).unwrap_or_else(|| unreachable!());
+    let seg = Segmentation::new(camera.width, camera.height, buffers.class.clone())
+        .unwrap_or_else(|| unreachable!());
     for (name, scale, cfg) in [
-        ("particle 1/8 resolution, level of detail", 0.125, RenderConfig::default()),
-        ("particle 1/4 resolution, level of detail", 0.25, RenderConfig::default()),
-        ("particle full resolution, every point (baseline)", 1.0, exact),
+        (
+            "particle 1/8 resolution, level of detail",
+            0.125,
+            RenderConfig::default(),
+        ),
+        (
+            "particle 1/4 resolution, level of detail",
+            0.25,
+            RenderConfig::default(),
+        ),
+        (
+            "particle full resolution, every point (baseline)",
+            1.0,
+            exact,
+        ),
     ] {
         let small = camera.scaled(scale);
         let small_seg = seg.downsampled(small.width, small.height);

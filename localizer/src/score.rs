@@ -226,6 +226,39 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_interleaved_counts_equal_a_plain_count() {
+        // Runs of equal pairs (as in images), ignored pixels, empty renderings, and a length
+        // that is not a multiple of the interleaving.
+        let n = 1003;
+        let seg: Vec<u8> = (0..n)
+            .map(|i| match (i / 7) % 5 {
+                0 => IGNORED,
+                k => k as u8,
+            })
+            .collect();
+        let rendered: Vec<u8> = (0..n).map(|i| ((i / 11) % 4) as u8).collect();
+        let c = confusion(&seg, &rendered);
+        let (mut inter, mut seg_n, mut ren_n) =
+            ([0u32; CLASS_SLOTS], [0; CLASS_SLOTS], [0; CLASS_SLOTS]);
+        for (&s, &r) in seg.iter().zip(&rendered) {
+            if s == IGNORED {
+                continue;
+            }
+            seg_n[s as usize] += 1;
+            if r != ClassId::UNLABELED.0 {
+                ren_n[r as usize] += 1;
+                inter[s as usize] += u32::from(r == s);
+            }
+        }
+        assert_eq!(c.intersection, inter);
+        assert_eq!(c.scored, seg_n.iter().sum::<u32>());
+        for k in 0..CLASS_SLOTS {
+            assert_eq!(c.present[k], seg_n[k] + ren_n[k]);
+            assert_eq!(c.union[k], seg_n[k] + ren_n[k] - inter[k]);
+        }
+    }
+
+    #[test]
     fn dynamic_and_unlabeled_pixels_do_not_count() {
         let (road, car) = (ClassId::ROAD.0, ClassId::CAR.0);
         let seg = Segmentation::new(4, 1, vec![road, car, 0, road]).unwrap();

@@ -85,3 +85,61 @@ pub fn scan_in_world(
     });
     Ok(cloud)
 }
+
+/// SemanticKITTI sequence 00's first two scans as the real-data tests and benches use them.
+pub struct KittiPair {
+    /// Scan 000000 in the world frame (z up), its labels kept.
+    pub map: PointCloud,
+    /// Scan 000001 in the world frame.
+    pub seen: PointCloud,
+    /// Camera 0 (optical frame: z forward, y down) at scan 000001, in the world frame.
+    pub world_from_camera: Isometry3<f64>,
+    /// Camera 0's intrinsics from `P0`: fx, fy, cx, cy (pixels; its images are 1241 × 376).
+    pub fx_fy_cx_cy: [f64; 4],
+}
+
+/// Reads [`KittiPair`] from `root` (the `semantickitti_seq00` folder): its calibration,
+/// true poses and first two scans; an error names the file and what it lacked.
+pub fn kitti_pair(root: &Path) -> Result<KittiPair, String> {
+    let read = |path: PathBuf| {
+        std::fs::read_to_string(&path).map_err(|e| format!("{}: {e}", path.display()))
+    };
+    let calib_path = root.join("sequences/00/calib.txt");
+    let calib = read(calib_path.clone())?;
+    let line = |key: &str| {
+        let values = calib
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .map(numbers)
+            .filter(|v| v.len() >= 12);
+        values.ok_or_else(|| format!("{}: no {key} line of 12 numbers", calib_path.display()))
+    };
+    let p0 = line("P0:")?;
+    let cam_from_velo = isometry_3x4(&line("Tr:")?);
+    let poses_path = root.join("poses_kitti_gt/00.txt");
+    let poses: Vec<Isometry3<f64>> = read(poses_path.clone())?
+        .lines()
+        .take(2)
+        .map(|l| isometry_3x4(&numbers(l)))
+        .collect();
+    if poses.len() < 2 {
+        return Err(format!("{}: fewer than two poses", poses_path.display()));
+    }
+    // KITTI's camera frame is optical (z forward, y down); the world's z is up.
+    let up_from_cam = Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&Matrix3::new(
+            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+        ))),
+    );
+    let scan = |k: usize| {
+        let path = root.join(format!("sequences/00/velodyne/{k:06}.bin"));
+        scan_in_world(&path, &(up_from_cam * poses[k] * cam_from_velo)).map_err(|e| e.to_string())
+    };
+    Ok(KittiPair {
+        map: scan(0)?,
+        seen: scan(1)?,
+        world_from_camera: up_from_cam * poses[1],
+        fx_fy_cx_cy: [p0[0], p0[5], p0[2], p0[6]],
+    })
+}

@@ -5,7 +5,6 @@
 //! bird's-eye matching. Two different scans, so the map and the image share no points.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
 use priormap_localizer::bev::grid::LabelGrid;
 use priormap_localizer::bev::patch::{BevPatch, PatchConfig};
 use priormap_localizer::bev::search::{SearchWindow, Searcher};
@@ -17,37 +16,19 @@ use priormap_localizer::particles::{localize, ParticleConfig, Prior};
 use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
 use priormap_localizer::score::Segmentation;
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
-use priormap_tests::{isometry_3x4, numbers, scan_in_world, shared_data};
+use priormap_tests::{kitti_pair, shared_data, KittiPair};
 
 #[test]
 fn a_camera_at_semantickitti_scan_1_is_found_in_the_map_of_scan_0() {
-    let Some(seq) = shared_data("semantickitti_seq00/sequences/00") else {
+    let Some(root) = shared_data("semantickitti_seq00") else {
         return;
     };
-    let Some(poses) = shared_data("semantickitti_seq00/poses_kitti_gt/00.txt") else {
-        return;
-    };
-    let calib = std::fs::read_to_string(seq.join("calib.txt")).unwrap();
-    let line = |key: &str| numbers(calib.lines().find(|l| l.starts_with(key)).unwrap());
-    let p0 = line("P0:");
-    let cam_from_velo = isometry_3x4(&line("Tr:"));
-    let poses: Vec<Isometry3<f64>> = std::fs::read_to_string(poses)
-        .unwrap()
-        .lines()
-        .take(2)
-        .map(|l| isometry_3x4(&numbers(l)))
-        .collect();
-    // KITTI's camera frame is optical (z forward, y down); the map's z is up.
-    let up_from_cam = Isometry3::from_parts(
-        Translation3::identity(),
-        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix(&Matrix3::new(
-            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
-        ))),
-    );
-    let world_from_velo = |k: usize| up_from_cam * poses[k] * cam_from_velo;
-    let map = scan_in_world(&seq.join("velodyne/000000.bin"), &world_from_velo(0)).unwrap();
-    let seen = scan_in_world(&seq.join("velodyne/000001.bin"), &world_from_velo(1)).unwrap();
-    let truth = up_from_cam * poses[1];
+    let KittiPair {
+        map,
+        seen,
+        world_from_camera: truth,
+        fx_fy_cx_cy: [fx, fy, cx, cy],
+    } = kitti_pair(&root).expect("SemanticKITTI 00 readable");
     // LiDAR rings are sparse: points stand for 20 cm and more of surface.
     let view_cfg = ViewConfig {
         base_spacing_m: 0.2,
@@ -56,7 +37,7 @@ fn a_camera_at_semantickitti_scan_1_is_found_in_the_map_of_scan_0() {
     let view = ScoringView::new(&map, &view_cfg);
     let ground = GroundGrid::new(&map, 1.0);
     // The virtual camera: KITTI's P0 at full size, 1241 × 376.
-    let camera = Camera::pinhole(1241, 376, p0[0], p0[5], p0[2], p0[6]);
+    let camera = Camera::pinhole(1241, 376, fx, fy, cx, cy);
     let mut image = RenderBuffers::default();
     let seen_view = ScoringView::new(&seen, &view_cfg);
     let dense = RenderConfig {

@@ -298,7 +298,9 @@ mod tests {
                     let run = sorted.blocks[level].runs[g];
                     assert_eq!(run.2 - run.1, keys.len());
                     for &[x, y] in &sorted.xy[start..end] {
-                        let k = keys.binary_search(&[y >> shift, x >> shift]).unwrap_or(0);
+                        let Ok(k) = keys.binary_search(&[y >> shift, x >> shift]) else {
+                            panic!("a cell outside every block of its class");
+                        };
                         let off = t.blocks[level][run.1 + k];
                         let dy = (off + width / 2).div_euclid(width);
                         let dx = off - dy * width;
