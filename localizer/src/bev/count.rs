@@ -4,8 +4,7 @@
 //! cell adds a one-hot word from a table to a register instead: 8-bit lanes, one per scored
 //! class, emptied into 32-bit totals every 255 cells.
 
-/// Class ids the search tells apart (the taxonomy has 23): each has a bit in a pooled cell,
-/// whose top byte holds one class id.
+/// Class ids the search tells apart (the taxonomy has 23): each has a bit in a pooled cell.
 pub const SEARCH_CLASSES: u8 = 24;
 /// The class bits of a pooled cell.
 pub(super) const CLASS_BITS: u32 = (1 << SEARCH_CLASSES) - 1;
@@ -57,71 +56,35 @@ impl ScoredClasses {
         }
     }
 
-    /// For pooled cells `pooled[base + off]`: the slot of the class in each one's top byte
-    /// added to `out`, and how many hold `class` in their bit set (0 counts none).
+    /// For grid cells `classes[base + off]`: the slot of each one's class added to `out`.
     #[inline]
-    pub fn count_pooled<P: Pooled + ?Sized>(
-        &self,
-        pooled: &P,
-        base: isize,
-        offs: &[i32],
-        class: u8,
-        out: &mut SlotCounts,
-    ) -> u32 {
+    pub fn count(&self, classes: &[u8], base: isize, offs: &[i32], out: &mut SlotCounts) {
         match self.words {
-            1 => self.count_pooled_words::<1, P>(pooled, base, offs, class, out),
-            2 => self.count_pooled_words::<2, P>(pooled, base, offs, class, out),
-            3 => self.count_pooled_words::<3, P>(pooled, base, offs, class, out),
-            _ => self.count_pooled_words::<4, P>(pooled, base, offs, class, out),
+            1 => self.count_words::<1>(classes, base, offs, out),
+            2 => self.count_words::<2>(classes, base, offs, out),
+            3 => self.count_words::<3>(classes, base, offs, out),
+            _ => self.count_words::<4>(classes, base, offs, out),
         }
     }
 
     #[inline]
-    fn count_pooled_words<const N: usize, P: Pooled + ?Sized>(
+    fn count_words<const N: usize>(
         &self,
-        pooled: &P,
+        classes: &[u8],
         base: isize,
         offs: &[i32],
-        class: u8,
         out: &mut SlotCounts,
-    ) -> u32 {
-        let bit = if class == 0 { 0 } else { 1u32 << class };
-        let mut hits = 0;
+    ) {
         for chunk in offs.chunks(FLUSH) {
             let mut acc = [0u64; N];
             for &off in chunk {
-                let v = pooled.at((base + off as isize) as usize);
-                hits += u32::from(v & bit != 0);
-                let row = &self.table[(v >> 24) as usize];
+                let row = &self.table[classes[(base + off as isize) as usize] as usize];
                 for w in 0..N {
                     acc[w] += row[w];
                 }
             }
             empty_lanes(&acc, out);
         }
-        hits
-    }
-}
-
-/// Cells the counting kernel reads: pooled cells, or a grid's classes (a class alone is a
-/// pooled cell with that class in its top byte and no class bits: a quarter of the memory
-/// traffic where only the classes are counted, as in exact scores).
-pub(super) trait Pooled {
-    /// Cell `i` as a pooled cell.
-    fn at(&self, i: usize) -> u32;
-}
-
-impl Pooled for [u32] {
-    #[inline]
-    fn at(&self, i: usize) -> u32 {
-        self[i]
-    }
-}
-
-impl Pooled for [u8] {
-    #[inline]
-    fn at(&self, i: usize) -> u32 {
-        u32::from(self[i]) << 24
     }
 }
 
@@ -147,13 +110,8 @@ mod tests {
         let offs: Vec<i32> = (0..1500).map(|i| i * 3 % 1990).collect();
         let classes: Vec<(u8, usize)> = (1..20u8).step_by(2).map(|c| (c, 1)).collect();
         let scored = ScoredClasses::new(classes.clone());
-        // Pooled cells: the class's bit and the class in the top byte.
-        let pooled: Vec<u32> = values
-            .iter()
-            .map(|&v| 1 << v | u32::from(v) << 24)
-            .collect();
         let mut lanes = [0u32; 32];
-        let hits = scored.count_pooled(&pooled[..], 5, &offs, 3, &mut lanes);
+        scored.count(&values, 5, &offs, &mut lanes);
         for (slot, &(c, _)) in classes.iter().enumerate() {
             let expected = offs
                 .iter()
@@ -162,14 +120,5 @@ mod tests {
             assert_eq!(lanes[slot] as usize, expected, "class {c}");
         }
         assert!(lanes[classes.len()..].iter().all(|&n| n == 0));
-        let expected = offs
-            .iter()
-            .filter(|&&o| values[(5 + o) as usize] == 3)
-            .count();
-        assert_eq!(hits as usize, expected);
-        // The classes alone count the same.
-        let mut again = [0u32; 32];
-        scored.count_pooled(&values[..], 5, &offs, 0, &mut again);
-        assert_eq!(again, lanes);
     }
 }

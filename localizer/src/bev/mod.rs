@@ -5,13 +5,14 @@
 //!
 //! - [`grid`]: label grids (the map's raster), the shared cell vote and class priority.
 //! - [`patch`]: the camera's patch from segmentation, depth and gravity.
-//! - [`search`]: exhaustive search and branch and bound over max-pooled grids (`count`: its
-//!   counting kernels).
+//! - [`search`]: exhaustive search and branch and bound over max-pooled grids (`quads`: four
+//!   siblings bounded in one pass; `count`: the exact score's counting kernel).
 //! - [`track`]: tracking across frames (gyro prediction, complementary filter, relocalization).
 
 mod count;
 pub mod grid;
 pub mod patch;
+mod quads;
 pub mod search;
 pub mod track;
 mod turned;

@@ -8,24 +8,25 @@
 //! Two searches give the same optimum: [`Searcher::exhaustive`] scores every pose of a grid
 //! (the source system's method, and the reference); [`Searcher::fast`] is branch and bound
 //! over max-pooled grids in the style of Cartographer's fast correlative scan matcher. A node
-//! at level h stands for 2^h × 2^h positions; the pooled grid of level h holds, per cell, the
-//! set of classes within the 2^h × 2^h cells from it, so the patch cells of c that find c
-//! there bound I_c from above for every position of the node, and P_c bounds the union from
-//! below: mean_c min(1, Î_c / P_c) bounds the score. At levels 0 and 1 the bound also counts
-//! the patch cells of other classes whose whole window is c (they add to the union). From
+//! at level h stands for 2^h × 2^h positions; the pooled grid of level h says, per cell and
+//! class, whether the class lies within the 2^h × 2^h cells from it, so the patch cells of c
+//! that find c there bound I_c from above for every position of the node, and IoU_c ≤ I_c /
+//! P_c: mean_c min(1, Î_c / P_c) bounds the score. A node's four children are bounded in one
+//! pass ([`Quads`]: one read per patch cell says which of the four find its class). From
 //! level 3 up, the patch's cells are counted in blocks (squares of the patch's frame), each
-//! looked up once in a grid pooled over the wider window its turned cells can reach. The
-//! bounds that count hits only read a bitmap per class, so their scattered reads stay in
-//! cache. Nodes are taken best first over all yaws together; those whose bound is below the
-//! best score so far are dropped.
+//! looked up once in a grid pooled over the wider window its turned cells can reach. Leaves
+//! are screened the same way (their hits at level 0) before their exact score. Nodes are
+//! taken best first over all yaws together; those whose bound is below the best score so far
+//! are dropped.
 
 use std::collections::BinaryHeap;
 
 use rayon::prelude::*;
 
-use super::count::{sanitize, ScoredClasses, SlotCounts, CLASS_BITS, SEARCH_CLASSES};
+use super::count::{sanitize, ScoredClasses, SlotCounts, SEARCH_CLASSES};
 use super::grid::LabelGrid;
 use super::patch::BevPatch;
+use super::quads::Quads;
 use super::turned::{SortedPatch, Turned};
 
 /// The poses searched: positions within a square around a centre, yaws within a range.
@@ -86,29 +87,16 @@ pub struct Match {
     pub score: f64,
 }
 
-/// A grid prepared for searching: the labels and their max-pooled levels.
+/// A grid prepared for searching: the labels and the quads of their max-pooled levels.
 pub struct Searcher {
     grid: LabelGrid,
-    /// Level h: per cell, the bit set of classes within 2^h × 2^h cells from it (bits 0 to
-    /// 23) and the one class of all those cells on the grid, or 0 where they differ (bits 24
-    /// to 31): one load serves both halves of a bound.
-    pooled: Vec<Vec<u32>>,
-    /// Level h from [`BLOCKS_FROM`] (index h − BLOCKS_FROM), per class: one bit per cell,
-    /// set where the window of [`block_window`] cells (where a node's block of cells can
-    /// land) holds the class.
-    wide: Vec<Vec<Vec<u64>>>,
-    /// Levels from [`UNION_BELOW`] below [`BLOCKS_FROM`] (index h − UNION_BELOW), per class:
-    /// one bit per cell, set where the level's window holds the class (an eighth of the
-    /// memory of `pooled`, so a bound's scattered reads stay in cache).
-    class_bits: Vec<Vec<Vec<u64>>>,
+    /// Level h (0 to the top): the quads of siblings 2^h cells apart, from the level's
+    /// window below [`BLOCKS_FROM`] and from the window of [`block_window`] cells (where a
+    /// node's block of cells can land) from it up.
+    quads: Vec<Quads>,
     /// A class counts from this share of the patch's cells.
     pub min_class_share: f64,
 }
-
-/// Below this level, the bounds count the union's other classes too (N_c); from it up they
-/// count hits only (measured: N_c at level 2 changed the nodes searched by under 1%, and
-/// dropping it at level 1 added 1–10%).
-const UNION_BELOW: usize = 2;
 
 /// From this level up, bounds are computed from blocks of cells rather than cell by cell.
 const BLOCKS_FROM: usize = 3;
@@ -132,52 +120,23 @@ fn block_window(level: usize) -> usize {
     (1 << level) + k
 }
 
-/// Pooled cells (see [`Searcher`]) combined with the cells `s` to the east, north and
-/// north-east (those off the grid left out): the window of each grows by `s` cells.
+/// Pooled cells (bit c set where the window holds class c) combined with the cells `s` to
+/// the east, north and north-east (those off the grid left out): the window of each grows
+/// by `s` cells.
 fn pool(prev: &[u32], w: usize, h: usize, s: usize) -> Vec<u32> {
-    if s == 0 {
-        return prev.to_vec();
-    }
     let mut next = prev.to_vec();
     for y in 0..h {
         for x in 0..w {
-            let a = prev[y * w + x];
-            let (mut bits, mut same) = (a & CLASS_BITS, true);
+            let mut bits = prev[y * w + x];
             for (xx, yy) in [(x + s, y), (x, y + s), (x + s, y + s)] {
                 if xx < w && yy < h {
-                    let b = prev[yy * w + xx];
-                    bits |= b & CLASS_BITS;
-                    same &= b >> 24 == a >> 24;
+                    bits |= prev[yy * w + xx];
                 }
             }
-            let only = if same { a & !CLASS_BITS } else { 0 };
-            next[y * w + x] = bits | only;
+            next[y * w + x] = bits;
         }
     }
     next
-}
-
-/// Per class id below [`SEARCH_CLASSES`], a bitmap of the cells of `pooled` (see
-/// [`Searcher`]) holding it (none for class 0, the empty class).
-fn class_bitmaps(pooled: &[u32]) -> Vec<Vec<u64>> {
-    (0..SEARCH_CLASSES)
-        .map(|c| {
-            let mut bits = vec![0u64; pooled.len().div_ceil(64)];
-            if c > 0 {
-                for (i, &v) in pooled.iter().enumerate() {
-                    bits[i >> 6] |= u64::from(v >> c & 1) << (i & 63);
-                }
-            }
-            bits
-        })
-        .collect()
-}
-
-/// Bit `i` of a bitmap, 0 or 1.
-#[inline]
-fn bit_at(bits: &[u64], i: isize) -> u32 {
-    let i = i as usize;
-    (bits[i >> 6] >> (i & 63)) as u32 & 1
 }
 
 /// A match with its yaw index and camera cell, for a deterministic order of equal scores.
@@ -201,47 +160,33 @@ struct Cells {
 
 impl Searcher {
     /// Pools `grid` for a search of `levels` levels (the coarsest node 2^(levels−1) cells
-    /// wide; one more pooled level serves the coarse bounds). Class ids from
-    /// 24 up (the taxonomy has 23) count as empty, in the grid and in patches.
+    /// wide). Class ids from 24 up (the taxonomy has 23) count as empty, in the grid and in
+    /// patches.
     pub fn new(mut grid: LabelGrid, levels: usize) -> Searcher {
-        let levels = levels.max(1) + 1;
+        let levels = levels.max(1);
         let (w, h) = (grid.width, grid.height);
         for c in &mut grid.class {
             *c = sanitize(*c);
         }
-        let first: Vec<u32> = grid
-            .class
-            .iter()
-            .map(|&c| {
-                if c == 0 {
-                    0
-                } else {
-                    1u32 << c | u32::from(c) << 24
-                }
-            })
-            .collect();
-        let mut pooled = vec![first];
-        for level in 1..levels {
-            pooled.push(pool(&pooled[level - 1], w, h, 1 << (level - 1)));
-        }
-        // The windows of the block bounds (see `block_window`), from the largest power-of-two
-        // window inside, shifted.
-        let wide = (BLOCKS_FROM..levels.saturating_sub(1))
-            .map(|level| {
+        let mut pooled: Vec<u32> = grid.class.iter().map(|&c| (1u32 << c) & !1).collect();
+        let mut quads = Vec::with_capacity(levels);
+        for level in 0..levels {
+            if level > 0 {
+                pooled = pool(&pooled, w, h, 1 << (level - 1));
+            }
+            let half = 1 << level;
+            if level < BLOCKS_FROM {
+                quads.push(Quads::new(&pooled, w, h, half));
+            } else {
+                // The block bounds' window, from the largest power-of-two window inside.
                 let size = block_window(level);
-                let k = size.ilog2() as usize;
-                class_bitmaps(&pool(&pooled[k], w, h, size - (1 << k)))
-            })
-            .collect();
-        // Per class, one bit per cell of the pooled levels whose bounds count only hits.
-        let class_bits = (UNION_BELOW..BLOCKS_FROM.min(levels))
-            .map(|level| class_bitmaps(&pooled[level]))
-            .collect();
+                let wide = pool(&pooled, w, h, size - (1 << level));
+                quads.push(Quads::new(&wide, w, h, half));
+            }
+        }
         Searcher {
             grid,
-            pooled,
-            class_bits,
-            wide,
+            quads,
             min_class_share: 0.01,
         }
     }
@@ -268,7 +213,7 @@ impl Searcher {
     /// gathered when `blocks`.
     fn sort(&self, patch: &BevPatch, blocks: bool) -> SortedPatch {
         let scored = ScoredClasses::new(self.scored_classes(patch));
-        let top = self.pooled.len().saturating_sub(2);
+        let top = self.quads.len() - 1;
         let sizes: Vec<i32> = if blocks {
             (BLOCKS_FROM..=top).map(block_side).collect()
         } else {
@@ -311,10 +256,10 @@ impl Searcher {
         let (mut under, mut inter): (SlotCounts, SlotCounts) = ([0; 32], [0; 32]);
         for (g, &(_, start, end)) in p.groups().iter().enumerate() {
             let before = under[g];
-            scored.count_pooled(cells, base, &offsets[start..end], 0, &mut under);
+            scored.count(cells, base, &offsets[start..end], &mut under);
             inter[g] = under[g] - before;
         }
-        scored.count_pooled(cells, base, &offsets[p.scored_end()..], 0, &mut under);
+        scored.count(cells, base, &offsets[p.scored_end()..], &mut under);
         let total: f64 = scored
             .classes
             .iter()
@@ -327,79 +272,41 @@ impl Searcher {
         total / scored.classes.len().max(1) as f64
     }
 
-    /// The upper bound of the score over the 2^level × 2^level cells from `o`.
-    fn bound(&self, p: &SortedPatch, t: &Turned, level: usize, o: [i64; 2]) -> f64 {
-        if level >= BLOCKS_FROM && level - BLOCKS_FROM < t.blocks.len().min(p.blocks.len()) {
-            return self.block_bound(p, t, level, o);
-        }
-        let (scored, offsets) = (&p.scored, t.offsets(p));
-        let pooled = &self.pooled[level];
+    /// The bounds, counting hits only (IoU_c ≤ Î_c / P_c), of the four nodes of `level` from
+    /// `o` and 2^level cells east, north and north-east of it (siblings, when `o` is the
+    /// first child of a node). From [`BLOCKS_FROM`] up the patch is counted in blocks: a
+    /// block's cells land within [`block_window`] cells of its corner plus the node's cell,
+    /// so the quads of the wide windows say which classes can be there (the map cells of c
+    /// under other classes, which would tighten the bound, are seldom certain in such wide
+    /// windows).
+    fn sibling_bounds(&self, p: &SortedPatch, t: &Turned, level: usize, o: [i64; 2]) -> [f64; 4] {
+        let quads = &self.quads[level];
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
-        if level >= UNION_BELOW {
-            let total: f64 = p
-                .groups()
-                .iter()
-                .zip(&scored.classes)
-                .map(|(&(c, start, end), &(_, cells))| {
-                    let bits = &self.class_bits[level - UNION_BELOW][c as usize];
-                    let hits: u32 = offsets[start..end]
-                        .iter()
-                        .map(|&off| bit_at(bits, base + off as isize))
-                        .sum();
-                    (f64::from(hits) / cells as f64).min(1.0)
-                })
-                .sum();
-            return total / scored.classes.len().max(1) as f64;
+        let blocks = level
+            .checked_sub(BLOCKS_FROM)
+            .filter(|&l| l < t.blocks.len().min(p.blocks.len()));
+        let mut total = [0.0f64; 4];
+        for (g, &(class, cells)) in p.scored.classes.iter().enumerate() {
+            let Some(q) = quads.of(class) else {
+                continue;
+            };
+            let hits = match blocks {
+                Some(l) => {
+                    let (b, corners) = (&p.blocks[l], &t.blocks[l]);
+                    let (_, start, end) = b.runs[g];
+                    Quads::hits(q, base, &corners[start..end], Some(&b.counts[start..end]))
+                }
+                None => {
+                    let (_, start, end) = p.groups()[g];
+                    Quads::hits(q, base, &t.offsets(p)[start..end], None)
+                }
+            };
+            for k in 0..4 {
+                total[k] += (f64::from(hits[k]) / cells as f64).min(1.0);
+            }
         }
-        // Î_c: cells of c whose window holds c. N_c: cells of other classes whose window holds
-        // nothing but c (all cells whose window is c only, less those of c itself).
-        let (mut hits, mut own, mut only): (SlotCounts, SlotCounts, SlotCounts) =
-            ([0; 32], [0; 32], [0; 32]);
-        for (g, &(c, start, end)) in p.groups().iter().enumerate() {
-            let before = only[g];
-            hits[g] = scored.count_pooled(&pooled[..], base, &offsets[start..end], c, &mut only);
-            own[g] = only[g] - before;
-        }
-        scored.count_pooled(&pooled[..], base, &offsets[p.scored_end()..], 0, &mut only);
-        let total: f64 = scored
-            .classes
-            .iter()
-            .enumerate()
-            .map(|(g, &(_, p))| {
-                let extra = (only[g] - own[g]) as f64;
-                (hits[g] as f64 / (p as f64 + extra)).min(1.0)
-            })
-            .sum();
-        total / scored.classes.len().max(1) as f64
-    }
-
-    /// The bound from blocks: a block's cells land within [`block_window`] cells of its
-    /// corner plus `o`, so the wide grids say which classes can be there; IoU_c ≤ Î_c / P_c
-    /// (the map cells of c under other classes, which would tighten it, are seldom certain in
-    /// such wide windows).
-    fn block_bound(&self, p: &SortedPatch, t: &Turned, level: usize, o: [i64; 2]) -> f64 {
-        let wide = &self.wide[level - BLOCKS_FROM];
-        let (blocks, offsets) = (
-            &p.blocks[level - BLOCKS_FROM],
-            &t.blocks[level - BLOCKS_FROM],
-        );
-        let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
-        let total: f64 = p
-            .scored
-            .classes
-            .iter()
-            .zip(&blocks.runs)
-            .map(|(&(_, cells), &(class, start, end))| {
-                let bits = &wide[class as usize];
-                let hits: u32 = offsets[start..end]
-                    .iter()
-                    .zip(&blocks.counts[start..end])
-                    .map(|(&off, &count)| count * bit_at(bits, base + off as isize))
-                    .sum();
-                (f64::from(hits) / cells as f64).min(1.0)
-            })
-            .sum();
-        total / p.scored.classes.len().max(1) as f64
+        let n = p.scored.classes.len().max(1) as f64;
+        total.map(|t| t / n)
     }
 
     fn yaws(window: &SearchWindow) -> Vec<f64> {
@@ -510,7 +417,7 @@ impl Searcher {
         if patch.scored.classes.is_empty() {
             return result;
         }
-        let top = self.pooled.len() - 2;
+        let top = self.quads.len() - 1;
         // With `keep_from`, the threshold stays there; else it is the best score so far.
         let mut threshold = keep_from.map_or(0.0, |k| k.max(0.0));
         let raise = keep_from.is_none();
@@ -526,7 +433,7 @@ impl Searcher {
                     let size = 1usize << top;
                     for oy in (cells.min[1]..=cells.max[1]).step_by(size) {
                         for ox in (cells.min[0]..=cells.max[0]).step_by(size) {
-                            let bound = self.bound(patch, t, top, [ox, oy]);
+                            let bound = self.sibling_bounds(patch, t, top, [ox, oy])[0];
                             out.push(Node::new(bound, top, k, [ox, oy]));
                         }
                     }
@@ -561,7 +468,7 @@ impl Searcher {
             while work < WORK_PER_THREAD * threads {
                 match heap.peek() {
                     Some(n) if n.bound >= threshold => {
-                        work += 4 * self.entries(prepared, n.yaw, n.level - 1);
+                        work += self.entries(prepared, n.yaw, n.level - 1);
                         batch.extend(heap.pop());
                     }
                     _ => break,
@@ -577,7 +484,8 @@ impl Searcher {
                     let Some((t, cells)) = prepared.turned[n.yaw].as_ref() else {
                         return (0, [None; 4]);
                     };
-                    let half = 1i64 << (n.level - 1);
+                    let (level, half) = (n.level - 1, 1i64 << (n.level - 1));
+                    let siblings = self.sibling_bounds(patch, t, level, n.cell);
                     let (mut bounded, mut out) = (0, [None; 4]);
                     for (k, (dx, dy)) in [(0, 0), (half, 0), (0, half), (half, half)]
                         .into_iter()
@@ -587,8 +495,13 @@ impl Searcher {
                         if c[0] > cells.max[0] || c[1] > cells.max[1] {
                             continue;
                         }
-                        // A leaf's bound is its score (level 0 pools nothing).
-                        let bound = self.bound(patch, t, n.level - 1, c);
+                        // A leaf's bound is its exact score, computed where its hits
+                        // (IoU_c ≤ I_c / P_c) leave it within reach of the best.
+                        let bound = if level == 0 && siblings[k] >= cut {
+                            self.score(patch, t, c)
+                        } else {
+                            siblings[k]
+                        };
                         bounded += 1;
                         if bound >= cut {
                             out[k] = Some(Node::new(bound, n.level - 1, n.yaw, c));
