@@ -62,9 +62,9 @@ impl Quads {
         match weights {
             None => {
                 for &off in offs {
-                    let row = &ONES[quad_at(q, base + off as isize)];
+                    let row = &MASKS[quad_at(q, base + off as isize)];
                     for k in 0..4 {
-                        acc[k] += row[k];
+                        acc[k] += row[k] & 1;
                     }
                 }
             }
@@ -87,21 +87,6 @@ fn quad_at(q: &[u8], i: isize) -> usize {
     let i = i as usize;
     usize::from(q[i >> 1] >> ((i & 1) << 2) & 15)
 }
-
-/// Per quad, its four bits as 0 or 1.
-const ONES: [[u32; 4]; 16] = {
-    let mut t = [[0u32; 4]; 16];
-    let mut n = 0;
-    while n < 16 {
-        let mut k = 0;
-        while k < 4 {
-            t[n][k] = (n as u32 >> k) & 1;
-            k += 1;
-        }
-        n += 1;
-    }
-    t
-};
 
 /// Per quad, its four bits as masks (0 or all ones).
 const MASKS: [[u32; 4]; 16] = {
