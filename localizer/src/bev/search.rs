@@ -284,7 +284,7 @@ impl Searcher {
         let base = (o[1] * self.grid.width as i64 + o[0]) as isize;
         let blocks = level
             .checked_sub(BLOCKS_FROM)
-            .filter(|&l| l < t.blocks.len().min(p.blocks.len()));
+            .filter(|&l| l < t.block_levels().min(p.blocks.len()));
         let mut total = [0.0f64; 4];
         for (g, &(class, cells)) in p.scored.classes.iter().enumerate() {
             let Some(q) = quads.of(class) else {
@@ -292,7 +292,7 @@ impl Searcher {
             };
             let hits = match blocks {
                 Some(l) => {
-                    let (b, corners) = (&p.blocks[l], &t.blocks[l]);
+                    let (b, corners) = (&p.blocks[l], t.corners(p, l));
                     let (_, start, end) = b.runs[g];
                     Quads::hits(q, base, &corners[start..end], Some(&b.counts[start..end]))
                 }
@@ -526,7 +526,7 @@ impl Searcher {
         let (t, p) = (self.turned(prepared, yaw), &prepared.patch);
         match level
             .checked_sub(BLOCKS_FROM)
-            .filter(|&l| l < t.blocks.len())
+            .filter(|&l| l < t.block_levels())
         {
             Some(l) => p.blocks[l].counts.len(),
             None => p.len(),

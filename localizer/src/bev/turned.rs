@@ -162,19 +162,22 @@ pub(super) struct Turned {
     offsets: OnceLock<Vec<i32>>,
     /// Largest |dx| and |dy|, cells.
     pub reach: [i64; 2],
+    /// Lowest dx and dy of a turned cell, cells.
+    lo: [i32; 2],
     /// Per block size of the patch, each block's lowest reach: the linear offset
-    /// (dy · width + dx) of the corner of a box holding its turned cells.
-    pub blocks: Vec<Vec<i32>>,
+    /// (dy · width + dx) of the corner of a box holding its turned cells; made when first
+    /// asked for (most yaws are dropped before the finer levels).
+    blocks: Vec<OnceLock<Vec<i32>>>,
 }
 
 impl Turned {
-    /// `patch` turned to `yaw_rad` on a grid `width` cells wide, with its blocks' corners
-    /// when `blocks`.
+    /// `patch` turned to `yaw_rad` on a grid `width` cells wide; its blocks' corners are
+    /// made when first asked for, when `blocks`.
     pub fn new(patch: &SortedPatch, yaw_rad: f64, width: usize, blocks: bool) -> Turned {
         let (s, c) = yaw_rad.sin_cos();
         let scale = (1u64 << TRIG_BITS) as f64;
         let trig = [(s * scale).round() as i64, (c * scale).round() as i64];
-        // 1. The turned extent (rounding keeps order, so the extreme cells give it).
+        // The turned extent (rounding keeps order, so the extreme cells give it).
         let (mut lo, mut hi) = ([i32::MAX; 2], [i32::MIN; 2]);
         for &xy in &patch.extremes {
             let [dx, dy] = turn(trig, xy);
@@ -186,10 +189,31 @@ impl Turned {
         } else {
             [0, 1].map(|k| i64::from(lo[k].abs().max(hi[k].abs())))
         };
-        // 2. Each block's corner: its centre turned, less how far its box reaches when
-        //    turned (never below the patch's own lowest cell).
-        let (sa, ca) = (trig[0].abs(), trig[1].abs());
-        let corner = |b: &Blocks| -> Vec<i32> {
+        let blocks = if blocks { patch.blocks.len() } else { 0 };
+        Turned {
+            yaw_rad,
+            trig,
+            width,
+            offsets: OnceLock::new(),
+            reach,
+            lo,
+            blocks: (0..blocks).map(|_| OnceLock::new()).collect(),
+        }
+    }
+
+    /// Block sizes with corners.
+    pub fn block_levels(&self) -> usize {
+        self.blocks.len()
+    }
+
+    /// The corners of the blocks of size index `level` of `patch` (see `blocks`).
+    pub fn corners(&self, patch: &SortedPatch, level: usize) -> &[i32] {
+        self.blocks[level].get_or_init(|| {
+            // Each block's corner: its centre turned, less how far its box reaches when
+            // turned (never below the patch's own lowest cell).
+            let (trig, lo, width) = (self.trig, self.lo, self.width as i32);
+            let (sa, ca) = (trig[0].abs(), trig[1].abs());
+            let b = &patch.blocks[level];
             b.centres
                 .iter()
                 .zip(&b.halves)
@@ -198,23 +222,10 @@ impl Turned {
                     let turned = [trig[1] * x - trig[0] * y, trig[0] * x + trig[1] * y];
                     let [dx, dy] = [0, 1]
                         .map(|k| (((turned[k] - reach[k] + HALF) >> SHIFT) as i32).max(lo[k]));
-                    dy * width as i32 + dx
+                    dy * width + dx
                 })
                 .collect()
-        };
-        let blocks = if blocks {
-            patch.blocks.iter().map(corner).collect()
-        } else {
-            Vec::new()
-        };
-        Turned {
-            yaw_rad,
-            trig,
-            width,
-            offsets: OnceLock::new(),
-            reach,
-            blocks,
-        }
+        })
     }
 
     /// The cells' linear offsets (dy · width + dx), in the sorted patch's order.
@@ -301,7 +312,7 @@ mod tests {
                         let Ok(k) = keys.binary_search(&[y >> shift, x >> shift]) else {
                             panic!("a cell outside every block of its class");
                         };
-                        let off = t.blocks[level][run.1 + k];
+                        let off = t.corners(&sorted, level)[run.1 + k];
                         let dy = (off + width / 2).div_euclid(width);
                         let dx = off - dy * width;
                         let [cx, cy] = turn(t.trig, [x, y]);
