@@ -543,7 +543,7 @@ impl Searcher {
 }
 
 /// Cells or blocks visited per thread in one step of the best-first search.
-const WORK_PER_THREAD: usize = 200_000;
+const WORK_PER_THREAD: usize = 400_000;
 
 /// A node of the search: 2^level × 2^level camera cells from `cell`, at yaw index `yaw`.
 #[derive(Debug, Clone, Copy)]
