@@ -22,7 +22,9 @@ use priormap_formats::{ClassId, FormatError, LabelScheme, PointCloud};
 use crate::geometry::to_f64;
 use crate::odometry::{deskew, Odometry, OdometryConfig};
 use crate::pose_graph::{isotropic_information, optimize, Edge};
-use crate::registration::{prepare, register_prepared, Method, Prepared, RegistrationConfig};
+use crate::registration::{
+    prepare, register_prepared, Method, Prepared, RegistrationConfig, Symmetry,
+};
 
 /// How a map is built. Lengths in metres.
 #[derive(Debug, Clone)]
@@ -70,7 +72,7 @@ impl Default for BuildConfig {
     fn default() -> Self {
         let mut loop_registration = RegistrationConfig::for_method(Method::Gicp);
         loop_registration.voxel_size_m = 0.2;
-        loop_registration.symmetric = false;
+        loop_registration.symmetry = Symmetry::None;
         // The last stage's 30 cm window makes the overlap and RMSE speak of true matches.
         loop_registration.correspondence_schedule_m = vec![2.0, 1.0, 0.3];
         BuildConfig {
@@ -90,7 +92,7 @@ impl Default for BuildConfig {
                 voxel_size_m: 0.2,
                 correspondence_schedule_m: vec![0.5, 0.2],
                 coarse_levels: Vec::new(),
-                symmetric: false,
+                symmetry: Symmetry::None,
                 ..RegistrationConfig::for_method(Method::PointToPlane)
             },
             odometry_sigma: (0.02, 0.1f64.to_radians()),

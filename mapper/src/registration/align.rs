@@ -4,7 +4,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix6, Point3, Translation3, Vec
 use priormap_formats::PointCloud;
 use rayon::prelude::*;
 
-use super::{Method, RegistrationConfig, RegistrationResult};
+use super::{Method, RegistrationConfig, RegistrationResult, Symmetry};
 use crate::geometry::skew;
 use crate::neighbors::{local_shapes, Neighbors};
 use crate::preprocess::voxel_downsample;
@@ -110,12 +110,14 @@ pub fn register_prepared(
             method: cfg.coarse_method,
             ..cfg.clone()
         };
-        let r = register_level(s, d, &t, &coarse, schedule, f64::INFINITY);
+        let both_ways = cfg.symmetry != Symmetry::None;
+        let r = register_level(s, d, &t, &coarse, schedule, f64::INFINITY, both_ways);
         iterations += r.iterations;
         if r.converged {
             t = r.target_from_source;
         }
     }
+    let both_ways = cfg.symmetry == Symmetry::AllLevels;
     let (Some(s), Some(d)) = (source.levels.last(), target.levels.last()) else {
         return register_level(
             &empty_level(),
@@ -124,9 +126,11 @@ pub fn register_prepared(
             cfg,
             &cfg.correspondence_schedule_m,
             cfg.huber_m,
+            both_ways,
         );
     };
-    let mut result = register_level(s, d, &t, cfg, &cfg.correspondence_schedule_m, cfg.huber_m);
+    let schedule = &cfg.correspondence_schedule_m;
+    let mut result = register_level(s, d, &t, cfg, schedule, cfg.huber_m, both_ways);
     result.iterations += iterations;
     result
 }
@@ -141,7 +145,8 @@ fn empty_level() -> Level {
     }
 }
 
-/// One level's Gauss–Newton stages.
+/// One level's Gauss–Newton stages; `both_ways` adds each target point's nearest source
+/// point to the error.
 fn register_level(
     source: &Level,
     target: &Level,
@@ -149,6 +154,7 @@ fn register_level(
     cfg: &RegistrationConfig,
     schedule: &[f64],
     final_huber_m: f64,
+    both_ways: bool,
 ) -> RegistrationResult {
     // Work between the clouds' own origins so the numbers stay small at UTM scale.
     let to_rel = |t: &Isometry3<f64>| {
@@ -188,7 +194,7 @@ fn register_level(
                 huber_m,
             };
             let forward = accumulate_forward(source, target, &pass);
-            let total = if cfg.symmetric {
+            let total = if both_ways {
                 forward.add(&accumulate_backward(source, target, &pass))
             } else {
                 forward

@@ -54,10 +54,9 @@ pub struct RegistrationConfig {
     /// The error the coarse levels minimize (point-to-plane by default: on coarse voxels it
     /// has the widest basin of the three).
     pub coarse_method: Method,
-    /// Whether each iteration also pairs every target point with its nearest source point, so
-    /// registering A to B and B to A minimize the same error (on by default: one-way errors
-    /// can have their minima a degree apart on scans of unequal coverage).
-    pub symmetric: bool,
+    /// Which levels also pair every target point with its nearest source point in each
+    /// iteration, so registering A to B and B to A minimize the same error.
+    pub symmetry: Symmetry,
     /// Most Gauss–Newton iterations in each stage.
     pub max_iterations_per_stage: usize,
     /// A stage has converged when an update moves less than this, metres.
@@ -78,7 +77,8 @@ impl RegistrationConfig {
     /// small_gicp's reference; the coarse level has already brought the clouds that close);
     /// the ICPs shrink to 30 cm with a 2 cm Huber kernel. All start with point-to-plane on
     /// 1 m voxels (correspondences 4 m, then 2 m); ICP also
-    /// on 40 cm voxels. The error is symmetric (both clouds' nearest neighbours).
+    /// on 40 cm voxels. The coarse levels' error is symmetric (both clouds' nearest
+    /// neighbours), and so is the fine level's for the ICPs ([`Symmetry`]).
     pub fn for_method(method: Method) -> RegistrationConfig {
         let (neighbors, schedule, huber_m, iterations) = match method {
             Method::Gicp => (10, vec![1.0], f64::INFINITY, 30),
@@ -98,12 +98,33 @@ impl RegistrationConfig {
                 vec![(1.0, vec![4.0, 2.0])]
             },
             coarse_method: Method::PointToPlane,
-            symmetric: true,
+            symmetry: if method == Method::Gicp {
+                Symmetry::CoarseLevels
+            } else {
+                Symmetry::AllLevels
+            },
             max_iterations_per_stage: iterations,
             translation_tolerance_m: 1e-4,
             rotation_tolerance_rad: 1e-5,
         }
     }
+}
+
+/// Which levels of a registration pair both ways ([`RegistrationConfig::symmetry`]).
+///
+/// One-way errors can have their minima a degree apart on scans of unequal coverage, which
+/// the coarse levels must not fall into. GICP's fine level needs no second pairing: its
+/// error already weighs both clouds' local covariances, and one way it lands where
+/// small_gicp does (within 0.7 cm / 0.06° of the Velodyne pair's reference from 40 starts
+/// both ways) in about 20% less time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Symmetry {
+    /// Every level pairs source to target only.
+    None,
+    /// The coarse levels pair both ways, the fine level one way.
+    CoarseLevels,
+    /// Every level pairs both ways.
+    AllLevels,
 }
 
 /// What a registration found.
