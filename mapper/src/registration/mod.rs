@@ -116,7 +116,7 @@ impl RegistrationConfig {
 /// the coarse levels must not fall into. GICP's fine level needs no second pairing: its
 /// error already weighs both clouds' local covariances, and one way it lands where
 /// small_gicp does (within 0.7 cm / 0.06° of the Velodyne pair's reference from 40 starts
-/// both ways) in about 20% less time.
+/// both ways) with one nearest-neighbour search per point instead of two.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Symmetry {
     /// Every level pairs source to target only.
