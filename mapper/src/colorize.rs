@@ -1,6 +1,8 @@
 //! Stereo-to-LiDAR co-registration and colourization: the stereo rig's cloud is aligned to
-//! the LiDAR map (global alignment when no guess is given, then GICP from coarse to fine),
-//! and each map point takes the colour of the nearest stereo point.
+//! the LiDAR map (global alignment when the rigs did not start together, then coloured ICP:
+//! geometry from coarse to fine, and the stereo colours against the LiDAR intensity, which
+//! pins what a flat street's geometry leaves loose), and each map point takes the colour of
+//! the nearest stereo point.
 
 use nalgebra::{Isometry3, Point3};
 use priormap_formats::PointCloud;
@@ -12,22 +14,26 @@ use crate::registration::{
 };
 
 /// Aligns `stereo` (its own frame) to `lidar` (map frame): `target_from_source` is
-/// `map_from_stereo`. Without a guess the rigs are taken to have started together (identity:
-/// the map is in the first scan's frame, a stereo camera's fused cloud in its first view's);
-/// when that does not fit, global alignment finds a guess among the rotations that keep z
-/// within 15° of up (both rigs record level clouds).
+/// `map_from_stereo`. `cfg` is the refinement's ([`Method::Colored`] for stereo colour
+/// against LiDAR intensity; it falls back to point-to-plane where either cloud has neither).
+///
+/// The refinement starts from `start`, where the stereo frame is believed to lie in the map
+/// (the first LiDAR scan's pose when the rigs started together: a stereo camera's fused cloud
+/// is in its first view's frame). When that does not fit (RMSE over 10 cm or under half the
+/// stereo cloud matched), global alignment finds a start among the rotations that keep z
+/// within 15° of up (both rigs record level clouds). `None` when neither fits: no colours are
+/// better than colours from the wrong place.
+///
+/// [`Method::Colored`]: crate::registration::Method::Colored
 pub fn coregister(
     stereo: &PointCloud,
     lidar: &PointCloud,
-    guess: Option<Isometry3<f64>>,
+    start: &Isometry3<f64>,
     cfg: &RegistrationConfig,
 ) -> Option<RegistrationResult> {
     // Stereo depth noise grows with range²: far, scattered points only mislead.
     let stereo = &crate::preprocess::remove_statistical_outliers(stereo, 20, 1.0);
-    if let Some(guess) = guess {
-        return Some(refine(stereo, lidar, &guess, cfg));
-    }
-    let together = refine(stereo, lidar, &Isometry3::identity(), cfg);
+    let together = refine(stereo, lidar, start, cfg);
     if fits(&together, stereo, cfg) {
         return Some(together);
     }
@@ -36,7 +42,8 @@ pub fn coregister(
         ..GlobalConfig::default()
     };
     let guess = align_global(stereo, lidar, &global)?.target_from_source;
-    Some(refine(stereo, lidar, &guess, cfg))
+    let found = refine(stereo, lidar, &guess, cfg);
+    fits(&found, stereo, cfg).then_some(found)
 }
 
 /// Whether a co-registration matched most of the stereo cloud closely.
@@ -45,7 +52,7 @@ fn fits(r: &RegistrationResult, stereo: &PointCloud, cfg: &RegistrationConfig) -
     r.converged && r.rmse_m <= 0.1 && r.inliers as f64 >= 0.5 * thinned as f64
 }
 
-/// GICP from `guess` against the part of the map the stereo cloud covers.
+/// Registration from `guess` against the part of the map the stereo cloud covers.
 fn refine(
     stereo: &PointCloud,
     lidar: &PointCloud,

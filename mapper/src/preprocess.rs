@@ -8,8 +8,9 @@ use rayon::prelude::*;
 
 use crate::neighbors::{local_shapes, Neighbors};
 
-/// One point per occupied voxel of `voxel_m`: the centroid of the voxel's points, carrying
-/// the other fields of the voxel's first point. Output order follows first occurrence.
+/// One point per occupied voxel of `voxel_m`: the centroid of the voxel's points, with their
+/// mean intensity and mean colour, carrying the other fields (labels, rings, stamps, normals)
+/// of the voxel's first point. Output order follows first occurrence.
 pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
     if voxel_m <= 0.0 || cloud.is_empty() {
         return cloud.clone();
@@ -17,7 +18,8 @@ pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
     let inv = 1.0 / voxel_m;
     let mut slot: HashMap<[i64; 3], usize> = HashMap::with_capacity(cloud.len() / 4);
     let mut firsts: Vec<usize> = Vec::new();
-    let mut sums: Vec<([f64; 3], u32)> = Vec::new();
+    // Per voxel: sums of x, y, z, intensity, r, g, b, and the point count.
+    let mut sums: Vec<([f64; 7], u32)> = Vec::new();
     for (i, p) in cloud.xyz.iter().enumerate() {
         // Voxels on the offsets, shifted by the origin's own voxel phase, so the grid is the
         // same for any choice of origin.
@@ -25,17 +27,33 @@ pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
         let key = world.map(|v| (v * inv).floor() as i64);
         let s = *slot.entry(key).or_insert_with(|| {
             firsts.push(i);
-            sums.push(([0.0; 3], 0));
+            sums.push(([0.0; 7], 0));
             firsts.len() - 1
         });
-        for (sum, v) in sums[s].0.iter_mut().zip(p) {
-            *sum += *v as f64;
+        let sum = &mut sums[s];
+        for (acc, v) in sum.0.iter_mut().zip(p) {
+            *acc += *v as f64;
         }
-        sums[s].1 += 1;
+        if let Some(intensity) = &cloud.intensity {
+            sum.0[3] += intensity[i] as f64;
+        }
+        if let Some(rgb) = &cloud.rgb {
+            for (acc, c) in sum.0[4..].iter_mut().zip(rgb[i]) {
+                *acc += c as f64;
+            }
+        }
+        sum.1 += 1;
     }
     let mut out = cloud.select(&firsts);
-    for (o, (sum, n)) in out.xyz.iter_mut().zip(&sums) {
-        *o = sum.map(|v| (v / *n as f64) as f32);
+    for (k, (sum, n)) in sums.iter().enumerate() {
+        let n = *n as f64;
+        out.xyz[k] = std::array::from_fn(|a| (sum[a] / n) as f32);
+        if let Some(intensity) = out.intensity.as_mut() {
+            intensity[k] = (sum[3] / n) as f32;
+        }
+        if let Some(rgb) = out.rgb.as_mut() {
+            rgb[k] = std::array::from_fn(|a| (sum[4 + a] / n).round() as u8);
+        }
     }
     out
 }
@@ -163,6 +181,18 @@ mod tests {
             (p[0] - 0.2).abs() < 1e-6 && (p[1] - 0.2).abs() < 1e-6,
             "{p:?}"
         );
+        // Intensity and colour are the voxel's means: x runs 0..0.4 m in the first voxel.
+        let mut c = grid(20, 0.1);
+        c.intensity = Some(c.xyz.iter().map(|p| p[0]).collect());
+        c.rgb = Some(
+            c.xyz
+                .iter()
+                .map(|p| [(p[0] * 100.0).round() as u8, 7, 0])
+                .collect(),
+        );
+        let d = voxel_downsample(&c, 0.5);
+        assert!((d.intensity.as_ref().unwrap()[0] - 0.2).abs() < 1e-6);
+        assert_eq!(d.rgb.as_ref().unwrap()[0], [20, 7, 0]);
     }
 
     #[test]

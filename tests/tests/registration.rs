@@ -87,7 +87,12 @@ fn every_method_recovers_the_velodyne_pair_from_perturbed_guesses_both_ways() {
     // within 2 cm and 0.2° of the reference and of every other method's answer.
     let mut report = Vec::new();
     let mut answers: Vec<(Method, Isometry3<f64>)> = Vec::new();
-    for method in [Method::PointToPlane, Method::Icp, Method::Gicp] {
+    for method in [
+        Method::PointToPlane,
+        Method::Icp,
+        Method::Gicp,
+        Method::Colored,
+    ] {
         let cfg = RegistrationConfig::for_method(method);
         let (ps, pt) = (prepare(&source, &cfg), prepare(&target, &cfg));
         let mut worst = (0.0f64, 0.0f64);

@@ -1,5 +1,6 @@
 //! `priormap build`, end to end on a simulated hand-held LiDAR walk: the built trajectory
-//! against the true poses (ATE after SE(3) alignment) and the map against the true mesh.
+//! against the true poses (ATE after SE(3) alignment), the map against the true mesh, and the
+//! stereo cloud's recovered offset against the one it was recorded with.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 mod support;
@@ -18,7 +19,7 @@ fn priormap(args: &[&str]) -> String {
 }
 
 #[test]
-fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh() {
+fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh_with_its_stereo() {
     let dir = tempfile::tempdir().unwrap();
     let d = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
     priormap(&["simulate", "scene", "--out", &d("scene")]);
@@ -49,6 +50,10 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh() {
         &d("walk/gps.csv"),
         "--origin",
         "40.4446,-79.9427,270",
+        "--stereo",
+        &d("walk/stereo.ply"),
+        "--stereo-transform-out",
+        &d("map_from_stereo.txt"),
         "--json",
     ]);
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
@@ -106,6 +111,27 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh() {
         "ATE rmse {rmse:.4} m, max {max:.4} m"
     );
 
+    // The stereo rig's cloud lands where it was recorded: its true place in the scene (the
+    // first scan's true pose times the rig offset) in the frame of the map the trajectory's
+    // best alignment places.
+    let world_from_stereo = truth[0].map_from_body * read_rows(&d("walk/map_from_stereo.txt"));
+    let map_from_stereo = read_rows(&d("map_from_stereo.txt"));
+    let off = (align * map_from_stereo).inverse() * world_from_stereo;
+    let (off_m, off_deg) = (
+        off.translation.vector.norm(),
+        off.rotation.angle().to_degrees(),
+    );
+    println!(
+        "stereo offset recovered within {:.1} cm and {off_deg:.3}° (rmse {:.3} m, {} points coloured)",
+        off_m * 100.0,
+        summary["stereo_rmse_m"],
+        summary["points_coloured"]
+    );
+    assert!(
+        off_m <= 0.03 && off_deg <= 0.3,
+        "stereo offset {off_m:.4} m, {off_deg:.3}°"
+    );
+
     // The map reads back with the walk's points, georeferenced, and lies on the true
     // surfaces where it was placed.
     let map = Map::open(&dir.path().join("map")).unwrap();
@@ -147,6 +173,18 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh() {
         median <= 0.06,
         "median distance to the true mesh, georeferenced {median:.4} m"
     );
+}
+
+/// A row-major 4×4 rigid transform, as `priormap build --stereo-transform-out` and the
+/// simulator write it.
+fn read_rows(path: &str) -> nalgebra::Isometry3<f64> {
+    let v: Vec<f64> = std::fs::read_to_string(path)
+        .unwrap()
+        .split_whitespace()
+        .map(|s| s.parse().unwrap())
+        .collect();
+    let rows: [[f64; 4]; 4] = std::array::from_fn(|r| std::array::from_fn(|c| v[4 * r + c]));
+    priormap_formats::transform::from_rows(&rows).unwrap()
 }
 
 /// Sweeps of the walk the build test uses.

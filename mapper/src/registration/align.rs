@@ -4,6 +4,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix3x6, Matrix6, Point3, Translation3, Vec
 use priormap_formats::PointCloud;
 use rayon::prelude::*;
 
+use super::shade::{gradients, shades, ShadeMap, ShadeMoments};
 use super::{Method, RegistrationConfig, RegistrationResult, Symmetry};
 use crate::geometry::skew;
 use crate::neighbors::{local_shapes, Neighbors};
@@ -28,24 +29,39 @@ pub struct Level {
     pub normals: Vec<Vector3<f64>>,
     /// Plane-regularized covariances (GICP).
     pub covariances: Vec<Matrix3<f64>>,
+    /// Normalized shades (coloured ICP's fine level; empty otherwise or without colour).
+    pub shades: Vec<f64>,
+    /// The shades' gradients along the surface, per metre (as `shades`).
+    pub shade_gradients: Vec<Vector3<f64>>,
 }
 
 /// Downsamples `cloud` for every level and computes normals and covariances.
 pub fn prepare(cloud: &PointCloud, cfg: &RegistrationConfig) -> Prepared {
     let mut voxels: Vec<f64> = cfg.coarse_levels.iter().map(|l| l.0).collect();
     voxels.push(cfg.voxel_size_m);
+    let fine = voxels.len() - 1;
     Prepared {
         levels: voxels
             .into_iter()
-            .map(|v| prepare_level(cloud, v, cfg.neighbors))
+            .enumerate()
+            .map(|(k, v)| {
+                let shaded = k == fine && cfg.method == Method::Colored;
+                prepare_level(cloud, v, cfg.neighbors, shaded)
+            })
             .collect(),
     }
 }
 
-fn prepare_level(cloud: &PointCloud, voxel_m: f64, neighbors: usize) -> Level {
+fn prepare_level(cloud: &PointCloud, voxel_m: f64, neighbors: usize, shaded: bool) -> Level {
     let down = voxel_downsample(cloud, voxel_m);
     let nn = Neighbors::new(down.xyz.clone());
     let shapes = local_shapes(&nn, neighbors);
+    let shades = shaded.then(|| shades(&down)).flatten().unwrap_or_default();
+    let shade_gradients = if shades.is_empty() {
+        Vec::new()
+    } else {
+        gradients(&nn, &shapes, &shades, neighbors)
+    };
     let covariances = shapes
         .iter()
         .map(|s| {
@@ -64,6 +80,8 @@ fn prepare_level(cloud: &PointCloud, voxel_m: f64, neighbors: usize) -> Level {
         normals: shapes.iter().map(|s| s.normal).collect(),
         covariances,
         neighbors: nn,
+        shades,
+        shade_gradients,
     }
 }
 
@@ -83,6 +101,8 @@ struct Sums {
     b: Vector6<f64>,
     squared_m2: f64,
     inliers: usize,
+    /// The (source shade, target shade where it lands) pairs, for the next [`ShadeMap`].
+    shade_pairs: ShadeMoments,
 }
 
 /// Registers prepared clouds: the coarse levels (plain least squares), then the fine one.
@@ -142,6 +162,8 @@ fn empty_level() -> Level {
         neighbors: Neighbors::new(Vec::new()),
         normals: Vec::new(),
         covariances: Vec::new(),
+        shades: Vec::new(),
+        shade_gradients: Vec::new(),
     }
 }
 
@@ -172,6 +194,12 @@ fn register_level(
     let mut converged = false;
     let mut last = Sums::default();
     let stages = schedule.len();
+    // Coloured ICP's photometric term waits for a fit of the shade map, made from the
+    // correspondences of each iteration for the next.
+    let shaded = cfg.method == Method::Colored
+        && !source.shades.is_empty()
+        && !target.shade_gradients.is_empty();
+    let mut shade_map: Option<ShadeMap> = None;
     for (stage, &max_d) in schedule.iter().enumerate() {
         converged = false;
         // The robust kernel tightens only in the last stage, so the coarse stages can still
@@ -192,6 +220,9 @@ fn register_level(
                 method: cfg.method,
                 max_d2: (max_d * max_d) as f32,
                 huber_m,
+                shaded,
+                shade_map: shade_map.filter(|_| shaded),
+                photometric_weight: cfg.photometric_weight,
             };
             let forward = accumulate_forward(source, target, &pass);
             let total = if both_ways {
@@ -200,6 +231,9 @@ fn register_level(
                 forward
             };
             last = total.clone();
+            if shaded {
+                shade_map = total.shade_pairs.fit();
+            }
             if total.inliers < 6 {
                 break;
             }
@@ -240,6 +274,11 @@ struct Pass<'a> {
     method: Method,
     max_d2: f32,
     huber_m: f64,
+    /// Whether the levels have shades: the pairs' shades are summed for the shade map.
+    shaded: bool,
+    /// The source-to-target shade map, once fitted: the photometric term is added.
+    shade_map: Option<ShadeMap>,
+    photometric_weight: f64,
 }
 
 impl Sums {
@@ -248,6 +287,7 @@ impl Sums {
         self.b += o.b;
         self.squared_m2 += o.squared_m2;
         self.inliers += o.inliers;
+        self.shade_pairs = self.shade_pairs.merged(&o.shade_pairs);
         self
     }
 }
@@ -329,7 +369,7 @@ fn linearize(
     jac.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-skew(q)));
     let (h, b, e) = match pass.method {
         Method::Icp => (jac.transpose() * jac, jac.transpose() * d, d.norm()),
-        Method::PointToPlane => {
+        Method::PointToPlane | Method::Colored => {
             let n = target.normals[j];
             let jn = n.transpose() * jac;
             let r = n.dot(&d);
@@ -357,4 +397,32 @@ fn linearize(
     s.b += b * w;
     s.squared_m2 += d.norm_squared();
     s.inliers += 1;
+    if pass.shaded {
+        add_photometric(s, pass, source.shades[i], target, j, &d, &jac);
+    }
+}
+
+/// Coloured ICP's photometric term for the pair: the target surface's shade where the source
+/// point lands (its shade plus the gradient along the offset) against the source point's
+/// shade under the shade map. Huber-weighted at one standard deviation of shade.
+fn add_photometric(
+    s: &mut Sums,
+    pass: &Pass,
+    source_shade: f64,
+    target: &Level,
+    j: usize,
+    d: &Vector3<f64>,
+    jac: &Matrix3x6<f64>,
+) {
+    let gradient = target.shade_gradients[j];
+    let landed = target.shades[j] + gradient.dot(d);
+    s.shade_pairs.add(source_shade, landed);
+    let Some(map) = pass.shade_map else {
+        return;
+    };
+    let r = landed - (map.gain * source_shade + map.offset);
+    let jg = gradient.transpose() * jac;
+    let w = pass.photometric_weight * if r.abs() <= 1.0 { 1.0 } else { 1.0 / r.abs() };
+    s.h += jg.transpose() * jg * w;
+    s.b += jg.transpose() * r * w;
 }

@@ -4,6 +4,7 @@
 
 mod align;
 mod global;
+pub mod shade;
 
 pub use align::{prepare, register, register_prepared, Level, Prepared};
 pub use global::{
@@ -21,6 +22,12 @@ pub enum Method {
     PointToPlane,
     /// Generalized ICP: Mahalanobis distances under both clouds' local covariances.
     Gicp,
+    /// Coloured ICP: distances along the target's normals plus the difference between each
+    /// source point's shade and the target surface's shade where it lands ([`shade`]), for
+    /// clouds whose geometry alone leaves a direction loose (a flat street whose zebra
+    /// stripes and tactile plates show only in colour or intensity). Clouds without colour
+    /// or intensity register as point-to-plane.
+    Colored,
 }
 
 impl Method {
@@ -30,6 +37,7 @@ impl Method {
             "icp" => Method::Icp,
             "plane" => Method::PointToPlane,
             "gicp" => Method::Gicp,
+            "colored" => Method::Colored,
             _ => return None,
         })
     }
@@ -48,6 +56,10 @@ pub struct RegistrationConfig {
     pub correspondence_schedule_m: Vec<f64>,
     /// Huber kernel width, metres (infinity: plain least squares).
     pub huber_m: f64,
+    /// Weight of the photometric error against the geometric one ([`Method::Colored`]), per
+    /// squared normalized shade (a shade's standard deviation over its cloud is 1) against
+    /// per squared metre.
+    pub photometric_weight: f64,
     /// Coarse levels run first, each as (voxel size, correspondence schedule), metres: a
     /// coarse cloud smooths the error so a far guess does not stop in a local minimum.
     pub coarse_levels: Vec<(f64, Vec<f64>)>,
@@ -78,10 +90,14 @@ impl RegistrationConfig {
     /// the ICPs shrink to 30 cm with a 2 cm Huber kernel. All start with point-to-plane on
     /// 1 m voxels (correspondences 4 m, then 2 m); ICP also
     /// on 40 cm voxels. The coarse levels' error is symmetric (both clouds' nearest
-    /// neighbours), and so is the fine level's for the ICPs ([`Symmetry`]).
+    /// neighbours), and so is the fine level's for the ICPs ([`Symmetry`]). Coloured ICP
+    /// shrinks to 30 cm like the ICPs, its fine level one way (the shade gradients are the
+    /// target's), with a 5 cm Huber kernel and the photometric error weighted 10⁻² m² per
+    /// squared shade: one standard deviation of shade counts as 10 cm off the plane.
     pub fn for_method(method: Method) -> RegistrationConfig {
         let (neighbors, schedule, huber_m, iterations) = match method {
             Method::Gicp => (10, vec![1.0], f64::INFINITY, 30),
+            Method::Colored => (10, vec![1.0, 0.5, 0.3], 0.05, 50),
             Method::PointToPlane => (10, vec![2.0, 1.0, 0.3], 0.02, 30),
             // Point-to-point converges linearly: more, smaller steps.
             Method::Icp => (10, vec![2.0, 1.0, 0.3], 0.02, 100),
@@ -92,16 +108,16 @@ impl RegistrationConfig {
             neighbors,
             correspondence_schedule_m: schedule,
             huber_m,
+            photometric_weight: 1e-2,
             coarse_levels: if method == Method::Icp {
                 vec![(1.0, vec![4.0, 2.0]), (0.4, vec![1.5, 0.8])]
             } else {
                 vec![(1.0, vec![4.0, 2.0])]
             },
             coarse_method: Method::PointToPlane,
-            symmetry: if method == Method::Gicp {
-                Symmetry::CoarseLevels
-            } else {
-                Symmetry::AllLevels
+            symmetry: match method {
+                Method::Gicp | Method::Colored => Symmetry::CoarseLevels,
+                Method::Icp | Method::PointToPlane => Symmetry::AllLevels,
             },
             max_iterations_per_stage: iterations,
             translation_tolerance_m: 1e-4,

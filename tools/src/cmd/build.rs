@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{bail, Context, Result};
+use nalgebra::Isometry3;
 use priormap_formats::georef::{Georef, Wgs84};
 use priormap_formats::gps::read_fixes;
 use priormap_formats::io::{read_cloud, ReadOptions};
@@ -132,10 +133,16 @@ pub fn run(args: Args) -> Result<()> {
     let mut stereo_report = None;
     if let Some(path) = &args.stereo {
         let stereo = read_cloud(path, &ReadOptions::default())?;
-        let reg = RegistrationConfig::for_method(Method::Gicp);
-        let Some(r) = coregister(&stereo, &cloud, None, &reg) else {
+        let reg = RegistrationConfig::for_method(Method::Colored);
+        // The rigs started together: the stereo frame lies about where the first scan's does.
+        let start = summary
+            .poses
+            .first()
+            .map_or_else(Isometry3::identity, |p| p.map_from_body);
+        let Some(r) = coregister(&stereo, &cloud, &start, &reg) else {
             bail!(
-                "{}: could not align the stereo cloud to the LiDAR map (too few features)",
+                "{}: could not align the stereo cloud to the LiDAR map (neither from where the \
+                 LiDAR started nor from global alignment did most of it match within 10 cm)",
                 path.display()
             );
         };

@@ -26,7 +26,8 @@ pub struct Args {
     /// Find the initial guess by global alignment (FPFH features and RANSAC) instead.
     #[arg(long, conflicts_with = "guess")]
     pub global: bool,
-    /// The error to minimize: icp (point-to-point), plane (point-to-plane) or gicp.
+    /// The error to minimize: icp (point-to-point), plane (point-to-plane), gicp, or colored
+    /// (point-to-plane plus colour or intensity: for a stereo cloud against a LiDAR map).
     #[arg(long, default_value = "gicp")]
     pub method: String,
     /// Voxel size of the fine level, metres (default: the method's own).
@@ -81,7 +82,7 @@ fn parse_guess(text: &str) -> Result<Isometry3<f64>> {
 pub fn run(args: Args) -> Result<()> {
     let Some(method) = Method::from_name(&args.method) else {
         bail!(
-            "unknown --method {:?}; expected icp, plane or gicp",
+            "unknown --method {:?}; expected icp, plane, gicp or colored",
             args.method
         )
     };

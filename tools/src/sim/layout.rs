@@ -41,6 +41,27 @@ pub enum Material {
 }
 
 impl Material {
+    /// Colour a camera sees in daylight, sRGB: what a stereo rig's cloud is coloured with.
+    /// Bright paint and plates on dark asphalt, as on a real street (the LiDAR's
+    /// reflectivity orders the ground materials the same way).
+    pub fn albedo(self) -> [u8; 3] {
+        match self {
+            Material::Asphalt => [58, 58, 62],
+            Material::Paint => [232, 232, 226],
+            Material::Concrete => [160, 156, 148],
+            Material::Granite => [172, 170, 166],
+            Material::Tactile => [230, 190, 40],
+            Material::Brick => [150, 84, 62],
+            Material::Metal => [120, 124, 128],
+            Material::Foliage => [70, 110, 45],
+            Material::Bark => [84, 62, 44],
+            Material::Water => [40, 52, 60],
+            Material::Wood => [140, 104, 70],
+            Material::Cloth => [90, 70, 110],
+            Material::CarPaint => [150, 30, 30],
+        }
+    }
+
     /// Diffuse LiDAR reflectivity, 0..1 (KITTI-like intensity at normal incidence).
     pub fn reflectivity(self) -> f32 {
         match self {

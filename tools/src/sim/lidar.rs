@@ -315,8 +315,9 @@ fn rtk_fixes(
 }
 
 /// The stereo rig's cloud: depth from viewpoints every 2 m of the walk's first `duration_s`,
-/// noise growing with range², coloured by class, range up to 15 m, in the stereo frame
-/// (placed in the scene by `world_from_stereo`).
+/// noise growing with range², range up to 15 m, in the stereo frame (placed in the scene by
+/// `world_from_stereo`). Each point has the colour of its material with camera noise (σ 3
+/// of 255 per channel) and its true class as label.
 pub fn stereo_cloud(
     scene: &Scene,
     caster: &Caster,
@@ -360,19 +361,23 @@ pub fn stereo_cloud(
                     (p.y / 0.05).floor() as i64,
                     (p.z / 0.05).floor() as i64,
                 );
-                let class = scene.mesh.class[hit.triangle];
-                grid.entry(key).or_insert((p, class));
+                let triangle = hit.triangle;
+                let noise = [0; 3].map(|_| 3.0 * gauss(&mut rng));
+                grid.entry(key).or_insert((p, triangle, noise));
             }
         }
     }
     let mut cloud = PointCloud::default();
     let mut rgb = Vec::new();
     let mut ids = Vec::new();
-    for (_, (p, class)) in grid {
+    for (_, (p, triangle, noise)) in grid {
         let q = stereo_from_map * Point3::from(p);
         cloud.xyz.push([q.x as f32, q.y as f32, q.z as f32]);
-        rgb.push(class.info().map_or([128, 128, 128], |c| c.rgb));
-        ids.push(class.0 as u32);
+        let albedo = scene.mesh.material[triangle].albedo();
+        rgb.push(std::array::from_fn(|k| {
+            (albedo[k] as f64 + noise[k]).round().clamp(0.0, 255.0) as u8
+        }));
+        ids.push(scene.mesh.class[triangle].0 as u32);
     }
     cloud.rgb = Some(rgb);
     cloud.labels = Some(Labels {
