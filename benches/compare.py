@@ -13,7 +13,8 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT.parent / "shared/data/small_gicp/data"
-PRIORMAP = ROOT / "target/release/priormap"
+# PRIORMAP_BIN names another build to compare (an older commit's, say).
+PRIORMAP = Path(os.environ.get("PRIORMAP_BIN", ROOT / "target/release/priormap"))
 
 
 def angle_deg(m):

@@ -16,7 +16,7 @@ def read_pcd(p):
     a=np.frombuffer(b[i:],dtype=dt)
     return np.stack([a['x'],a['y'],a['z']],1).astype(np.float64), a['t']
 walk=sys.argv[1]
-PRIORMAP=os.path.join(os.path.dirname(os.path.abspath(__file__)),"..","target","release","priormap")
+PRIORMAP=os.environ.get("PRIORMAP_BIN") or os.path.join(os.path.dirname(os.path.abspath(__file__)),"..","target","release","priormap")
 def ate(P, Q):
     mp,mq=P.mean(0),Q.mean(0); H=(P-mp).T@(Q-mq); U,S,Vt=np.linalg.svd(H); D=np.eye(3); D[2,2]=np.sign(np.linalg.det(Vt.T@U.T)); R=Vt.T@D@U.T
     e=np.linalg.norm((R@P.T).T+(mq-R@mp)-Q,axis=1)

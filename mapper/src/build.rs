@@ -14,10 +14,12 @@
 
 use std::collections::HashMap;
 
+use foldhash::fast::FixedState;
 use nalgebra::{Isometry3, Point3, Vector3};
 use priormap_formats::cloud::Labels;
 use priormap_formats::trajectory::StampedPose;
 use priormap_formats::{ClassId, FormatError, LabelScheme, PointCloud};
+use rayon::prelude::*;
 
 use crate::geometry::to_f64;
 use crate::odometry::{deskew, Odometry, OdometryConfig};
@@ -333,26 +335,51 @@ fn merge(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<PointCloud, FormatError> {
     let mut grid = VoxelGrid::new(voxel_m);
-    for i in 0..count {
-        let scan = read(i)?;
-        let points = deskewed(&scan, track, i, cfg);
-        let classes = scan.classes();
-        for (k, p) in points.iter().enumerate() {
-            let range = p.norm();
-            if !(cfg.odometry.min_range_m..=cfg.odometry.max_range_m).contains(&range) {
-                continue;
+    // Scans are read and moved a batch at a time in parallel, then added in walking order
+    // (the same grid whatever the thread timing).
+    const BATCH: usize = 8;
+    for first in (0..count).step_by(BATCH) {
+        let moved: Vec<Vec<Sample>> = (first..(first + BATCH).min(count))
+            .into_par_iter()
+            .map(|i| Ok(map_samples(&read(i)?, track, i, cfg)))
+            .collect::<Result<_, FormatError>>()?;
+        for (k, samples) in moved.iter().enumerate() {
+            for (p, intensity, class) in samples {
+                grid.add(p, *intensity, *class);
             }
-            let class = classes.as_ref().map(|c| c[k]);
-            if class.is_some_and(|c| c.is_dynamic()) {
-                continue;
-            }
-            let world = track[i].1 * Point3::from(*p);
-            let intensity = scan.intensity.as_ref().map(|v| v[k]);
-            grid.add(&world.coords, intensity, class);
+            progress(first + k + 1, count);
         }
-        progress(i + 1, count);
     }
     Ok(grid.into_cloud())
+}
+
+/// A map point of one scan: position (map frame, metres), intensity, class.
+type Sample = (Vector3<f64>, Option<f32>, Option<ClassId>);
+
+/// Scan `i` deskewed and moved by its pose, without dynamic classes and out-of-range returns.
+fn map_samples(
+    scan: &PointCloud,
+    track: &[(i64, Isometry3<f64>)],
+    i: usize,
+    cfg: &BuildConfig,
+) -> Vec<Sample> {
+    let points = deskewed(scan, track, i, cfg);
+    let classes = scan.classes();
+    let range_m = cfg.odometry.min_range_m..=cfg.odometry.max_range_m;
+    points
+        .iter()
+        .enumerate()
+        .filter(|(k, p)| {
+            range_m.contains(&p.norm()) && !classes.as_ref().is_some_and(|c| c[*k].is_dynamic())
+        })
+        .map(|(k, p)| {
+            (
+                (track[i].1 * Point3::from(*p)).coords,
+                scan.intensity.as_ref().map(|v| v[k]),
+                classes.as_ref().map(|c| c[k]),
+            )
+        })
+        .collect()
 }
 
 /// The motion over scan `i`'s sweep: towards the next scan (back from the previous one for
@@ -390,7 +417,7 @@ fn sensor_cloud(points: &[Vector3<f64>]) -> PointCloud {
 /// Boyer–Moore vote, exact whenever one class holds most of a voxel's points).
 struct VoxelGrid {
     inv_m: f64,
-    voxels: HashMap<[i64; 3], Cell>,
+    voxels: HashMap<[i64; 3], Cell, FixedState>,
 }
 
 struct Cell {
@@ -406,7 +433,7 @@ impl VoxelGrid {
     fn new(voxel_m: f64) -> VoxelGrid {
         VoxelGrid {
             inv_m: 1.0 / voxel_m,
-            voxels: HashMap::new(),
+            voxels: HashMap::default(),
         }
     }
 

@@ -4,8 +4,10 @@
 use std::num::NonZero;
 
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
-use nalgebra::{Matrix3, SymmetricEigen, Vector3};
+use nalgebra::{Matrix3, Vector3};
 use rayon::prelude::*;
+
+use crate::geometry::symmetric_eigen3;
 
 /// A k-d tree over points (metres, in one frame).
 pub struct Neighbors {
@@ -94,15 +96,11 @@ pub fn local_shapes(nn: &Neighbors, k: usize) -> Vec<LocalShape> {
                 })
                 .sum::<Matrix3<f64>>()
                 / n;
-            let eig = SymmetricEigen::new(cov);
-            let mut order = [0usize, 1, 2];
-            order.sort_by(|&a, &b| eig.eigenvalues[a].total_cmp(&eig.eigenvalues[b]));
-            let axes =
-                Matrix3::from_columns(&order.map(|i| eig.eigenvectors.column(i).into_owned()));
+            let (eigenvalues, axes) = symmetric_eigen3(&cov);
             LocalShape {
                 covariance: cov,
                 normal: axes.column(0).into_owned(),
-                eigenvalues: order.map(|i| eig.eigenvalues[i].max(0.0)),
+                eigenvalues: eigenvalues.map(|v| v.max(0.0)),
                 axes,
             }
         })

@@ -3,6 +3,8 @@
 
 use std::collections::HashMap;
 
+use foldhash::fast::FixedState;
+
 use priormap_formats::{Aabb, PointCloud};
 use rayon::prelude::*;
 
@@ -16,7 +18,8 @@ pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
         return cloud.clone();
     }
     let inv = 1.0 / voxel_m;
-    let mut slot: HashMap<[i64; 3], usize> = HashMap::with_capacity(cloud.len() / 4);
+    let mut slot: HashMap<[i64; 3], usize, FixedState> =
+        HashMap::with_capacity_and_hasher(cloud.len() / 4, FixedState::default());
     let mut firsts: Vec<usize> = Vec::new();
     // Per voxel: sums of x, y, z, intensity, r, g, b, and the point count.
     let mut sums: Vec<([f64; 7], u32)> = Vec::new();

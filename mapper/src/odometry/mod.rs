@@ -567,8 +567,10 @@ impl LocalTarget {
                 .iter()
                 .map(|p| (p - mean) * (p - mean).transpose())
                 .sum();
-            let eig = cov.symmetric_eigen();
-            eig.eigenvectors.column(eig.eigenvalues.imin()).into_owned()
+            crate::geometry::symmetric_eigen3(&cov)
+                .1
+                .column(0)
+                .into_owned()
         })
     }
 }

@@ -2,9 +2,9 @@
 //! (KISS-ICP's structure). Nearest-neighbour queries look at the 27 voxels around a point, so
 //! they are exact up to one voxel of distance.
 
-use std::collections::hash_map::DefaultHasher;
 use std::collections::HashMap;
-use std::hash::BuildHasherDefault;
+
+use foldhash::fast::FixedState;
 
 use nalgebra::Vector3;
 
@@ -13,7 +13,7 @@ pub struct VoxelMap {
     voxel_size_m: f64,
     max_points_per_voxel: usize,
     /// A fixed hasher: the same scans give the same iteration order, so the same map.
-    voxels: HashMap<[i32; 3], Vec<Vector3<f64>>, BuildHasherDefault<DefaultHasher>>,
+    voxels: HashMap<[i32; 3], Vec<Vector3<f64>>, FixedState>,
 }
 
 impl VoxelMap {

@@ -195,6 +195,7 @@ pub fn run(args: Args) -> Result<()> {
             "optimize_s": optimize_s,
             "merge_s": merge_s,
             "scans_per_s": paths.len() as f64 / odometry_s.max(1e-9),
+            "peak_rss_mb": crate::memory::peak_rss_bytes() as f64 / 1e6,
         });
         if let Some(a) = &anchor_report {
             v["gps"] = json!({
@@ -214,7 +215,8 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         eprintln!(
             "built {} from {} scans: {} points in {} tiles; {} keyframes, {} loop closures; \
-             odometry {:.1} s ({:.1} scans/s), pose graph {:.2} s, merge {:.1} s",
+             odometry {:.1} s ({:.1} scans/s), pose graph {:.2} s, merge {:.1} s; peak \
+             memory {:.0} MB",
             args.out.display(),
             paths.len(),
             cloud.len(),
@@ -224,7 +226,8 @@ pub fn run(args: Args) -> Result<()> {
             odometry_s,
             paths.len() as f64 / odometry_s.max(1e-9),
             optimize_s,
-            merge_s
+            merge_s,
+            crate::memory::peak_rss_bytes() as f64 / 1e6
         );
         if let Some(a) = &anchor_report {
             eprintln!(

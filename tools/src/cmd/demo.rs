@@ -74,6 +74,7 @@ pub fn run(args: Args) -> Result<()> {
             out: p("walk"),
             keep_every: 1,
             max_scans: MAPPING_SCANS,
+            laps: 1,
             seed: 1,
         }))
     })?;

@@ -146,6 +146,9 @@ pub struct LidarArgs {
     /// Stop after this many scans (0: the whole walk).
     #[arg(long, default_value_t = 0)]
     pub max_scans: usize,
+    /// Walk the loop round the junction this many times (the same streets, more scans).
+    #[arg(long, default_value_t = 1)]
+    pub laps: usize,
     /// Seed of the sensor noise.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -388,6 +391,7 @@ fn lidar_walk(args: LidarArgs) -> Result<()> {
     let cfg = LidarConfig {
         keep_every: args.keep_every,
         max_scans: args.max_scans,
+        laps: args.laps,
         seed: args.seed,
         ..Default::default()
     };

@@ -43,6 +43,8 @@ pub struct LidarConfig {
     pub speed_m_s: f64,
     /// At most this many scans (0: the whole walk).
     pub max_scans: usize,
+    /// Times round the loop (the walk ends where it starts, so laps cover the same streets).
+    pub laps: usize,
     /// Seed of the noise.
     pub seed: u64,
 }
@@ -60,6 +62,7 @@ impl Default for LidarConfig {
             keep_every: 10,
             speed_m_s: 1.2,
             max_scans: 0,
+            laps: 1,
             seed: 1,
         }
     }
@@ -88,17 +91,19 @@ pub fn crossing_loop(scene: &Scene) -> Vec<([f64; 2], [f64; 2])> {
     out
 }
 
-/// The mapping walk: a loop around the junction on the sidewalks, across every crosswalk,
-/// turning at the corners.
-pub fn mapping_walk(scene: &Scene, speed_m_s: f64) -> Walk {
+/// The mapping walk: `laps` loops around the junction on the sidewalks, across every
+/// crosswalk, turning at the corners.
+pub fn mapping_walk(scene: &Scene, speed_m_s: f64, laps: usize) -> Walk {
     let c = scene.plan.half_road_m + scene.params.sidewalk_width_m / 2.0;
     let crossings = crossing_loop(scene);
     let mut legs = Vec::new();
-    for (k, &(_, to)) in crossings.iter().enumerate() {
-        legs.push(Leg::To(to));
-        let next = crossings[(k + 1) % crossings.len()].0;
-        legs.push(Leg::To([to[0].signum() * c, to[1].signum() * c]));
-        legs.push(Leg::To(next));
+    for _ in 0..laps.max(1) {
+        for (k, &(_, to)) in crossings.iter().enumerate() {
+            legs.push(Leg::To(to));
+            let next = crossings[(k + 1) % crossings.len()].0;
+            legs.push(Leg::To([to[0].signum() * c, to[1].signum() * c]));
+            legs.push(Leg::To(next));
+        }
     }
     let [x, y] = crossings.first().map_or([c, c], |k| k.0);
     Walk::new(
@@ -218,7 +223,7 @@ pub fn record_walk(
     on_scan: &mut dyn FnMut(usize, usize),
 ) -> Result<WalkSummary> {
     let caster = Caster::new(&scene.mesh);
-    let walk = mapping_walk(scene, cfg.speed_m_s);
+    let walk = mapping_walk(scene, cfg.speed_m_s, cfg.laps);
     let sweeps = (walk.duration_s() * cfg.rate_hz).floor() as usize;
     let mut kept: Vec<usize> = (0..sweeps).step_by(cfg.keep_every.max(1)).collect();
     if cfg.max_scans > 0 {

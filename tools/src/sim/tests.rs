@@ -135,7 +135,7 @@ fn lidar_ranges_match_the_mesh_within_the_stated_noise() {
 fn paint_is_brighter_than_asphalt_for_the_lidar() {
     let scene = Scene::new(SceneParams::preset("plain").unwrap());
     let caster = Caster::new(&scene.mesh);
-    let walk = mapping_walk(&scene, 1.2);
+    let walk = mapping_walk(&scene, 1.2, 1);
     let cloud = sweep(&scene, &caster, &walk, &LidarConfig::default(), 3.0, 9);
     let classes = cloud.classes().unwrap();
     let intensity = cloud.intensity.as_ref().unwrap();
