@@ -344,8 +344,8 @@ fn merge(
             .map(|i| Ok(map_samples(&read(i)?, track, i, cfg)))
             .collect::<Result<_, FormatError>>()?;
         for (k, samples) in moved.iter().enumerate() {
-            for (p, intensity, class) in samples {
-                grid.add(p, *intensity, *class);
+            for s in samples {
+                grid.add(&s.point_m, s.intensity, s.class);
             }
             progress(first + k + 1, count);
         }
@@ -353,8 +353,13 @@ fn merge(
     Ok(grid.into_cloud())
 }
 
-/// A map point of one scan: position (map frame, metres), intensity, class.
-type Sample = (Vector3<f64>, Option<f32>, Option<ClassId>);
+/// A map point of one scan.
+struct Sample {
+    /// Position in the map frame, metres.
+    point_m: Vector3<f64>,
+    intensity: Option<f32>,
+    class: Option<ClassId>,
+}
 
 /// Scan `i` deskewed and moved by its pose, without dynamic classes and out-of-range returns.
 fn map_samples(
@@ -372,12 +377,10 @@ fn map_samples(
         .filter(|(k, p)| {
             range_m.contains(&p.norm()) && !classes.as_ref().is_some_and(|c| c[*k].is_dynamic())
         })
-        .map(|(k, p)| {
-            (
-                (track[i].1 * Point3::from(*p)).coords,
-                scan.intensity.as_ref().map(|v| v[k]),
-                classes.as_ref().map(|c| c[k]),
-            )
+        .map(|(k, p)| Sample {
+            point_m: (track[i].1 * Point3::from(*p)).coords,
+            intensity: scan.intensity.as_ref().map(|v| v[k]),
+            class: classes.as_ref().map(|c| c[k]),
         })
         .collect()
 }

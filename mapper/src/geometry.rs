@@ -17,8 +17,8 @@ pub(crate) fn to_f64(p: &[f32; 3]) -> Vector3<f64> {
 ///
 /// The eigenvalues come from the trigonometric solution of the characteristic cubic. The
 /// eigenvector of the eigenvalue farthest from the other two is the cross product of two rows
-/// of `m − λI`; the other two solve the 2×2 problem in the plane normal to it. Several times
-/// faster than the iterative solver, and as exact for the covariances of point neighbourhoods.
+/// of `m − λI`; the other two solve the 2×2 problem in the plane normal to it. No iterations, and as
+/// exact as nalgebra's iterative solver for the covariances of point neighbourhoods.
 pub(crate) fn symmetric_eigen3(m: &Matrix3<f64>) -> ([f64; 3], Matrix3<f64>) {
     let mean = m.trace() / 3.0;
     let off = m[(0, 1)].powi(2) + m[(0, 2)].powi(2) + m[(1, 2)].powi(2);

@@ -4,7 +4,6 @@
 use std::collections::HashMap;
 
 use foldhash::fast::FixedState;
-
 use priormap_formats::{Aabb, PointCloud};
 use rayon::prelude::*;
 

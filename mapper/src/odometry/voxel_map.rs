@@ -5,7 +5,6 @@
 use std::collections::HashMap;
 
 use foldhash::fast::FixedState;
-
 use nalgebra::Vector3;
 
 /// Points of the map frame (metres), a bounded number per voxel.

@@ -221,7 +221,7 @@ fn register_level(
                 max_d2: (max_d * max_d) as f32,
                 huber_m,
                 shaded,
-                shade_map: shade_map.filter(|_| shaded),
+                shade_map,
                 photometric_weight: cfg.photometric_weight,
             };
             let forward = accumulate_forward(source, target, &pass);
