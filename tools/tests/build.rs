@@ -11,32 +11,34 @@ use nalgebra::{Point3, Vector3};
 use priormap_formats::Aabb;
 
 use priormap_formats::map::Map;
-use priormap_formats::trajectory::read_tum;
+use priormap_formats::trajectory::{read_tum, StampedPose};
 use priormap_mapper::registration::kabsch;
 
 fn priormap(args: &[&str]) -> String {
     String::from_utf8_lossy(&support::priormap(args).stdout).into_owned()
 }
 
+/// Simulates the scene into `dir/scene` and a LiDAR walk through it into `dir/walk`, with
+/// `args` for `simulate lidar-walk`.
+fn simulate_walk(dir: &std::path::Path, args: &[&str]) {
+    let d = |p: &str| dir.join(p).to_str().unwrap().to_string();
+    priormap(&["simulate", "scene", "--out", &d("scene")]);
+    let (scene, walk) = (d("scene"), d("walk"));
+    let mut all = vec!["simulate", "lidar-walk", "--scene", &scene, "--out", &walk];
+    all.extend_from_slice(args);
+    priormap(&all);
+}
+
 #[test]
 fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh_with_its_stereo() {
     let dir = tempfile::tempdir().unwrap();
     let d = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
-    priormap(&["simulate", "scene", "--out", &d("scene")]);
     // Every 10 Hz sweep of the first 26 s: the sidewalk, the turns on the spot at the first
     // corner (69°/s, starting and stopping within a sweep), the crossing and the far kerb.
-    priormap(&[
-        "simulate",
-        "lidar-walk",
-        "--scene",
-        &d("scene"),
-        "--out",
-        &d("walk"),
-        "--keep-every",
-        "1",
-        "--max-scans",
-        &SCANS.to_string(),
-    ]);
+    simulate_walk(
+        dir.path(),
+        &["--keep-every", "1", "--max-scans", &SCANS.to_string()],
+    );
     let summary = priormap(&[
         "build",
         &d("walk/scans"),
@@ -88,21 +90,7 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh_with_
         "georeferenced ATE {unaligned_rmse:.4} m"
     );
     // ATE: positions after the best rigid alignment of the estimate onto the truth.
-    let align = kabsch(est.iter().zip(&truth).map(|(e, t)| {
-        (
-            e.map_from_body.translation.vector,
-            t.map_from_body.translation.vector,
-        )
-    }))
-    .unwrap();
-    let errors: Vec<f64> = est
-        .iter()
-        .zip(&truth)
-        .map(|(e, t)| {
-            ((align * e.map_from_body).translation.vector - t.map_from_body.translation.vector)
-                .norm()
-        })
-        .collect();
+    let (align, errors) = aligned_errors(&est, &truth);
     let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
     let max = errors.iter().copied().fold(0.0, f64::max);
     println!("ATE rmse {rmse:.4} m, max {max:.4} m over {SCANS} scans");
@@ -172,6 +160,64 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh_with_
     assert!(
         median <= 0.06,
         "median distance to the true mesh, georeferenced {median:.4} m"
+    );
+}
+
+/// The position errors of `est` against `truth` after the best rigid alignment of the one onto
+/// the other (metres), and that alignment.
+fn aligned_errors(
+    est: &[StampedPose],
+    truth: &[StampedPose],
+) -> (nalgebra::Isometry3<f64>, Vec<f64>) {
+    let align = kabsch(est.iter().zip(truth).map(|(e, t)| {
+        (
+            e.map_from_body.translation.vector,
+            t.map_from_body.translation.vector,
+        )
+    }))
+    .unwrap();
+    let errors = est
+        .iter()
+        .zip(truth)
+        .map(|(e, t)| {
+            ((align * e.map_from_body).translation.vector - t.map_from_body.translation.vector)
+                .norm()
+        })
+        .collect();
+    (align, errors)
+}
+
+#[test]
+fn a_walk_kept_once_a_second_builds_through_its_turns_on_the_spot() {
+    // The simulator's default keeps one sweep a second: the walker moves 1.2 m and turns up
+    // to 69° between scans, and the scans stop and turn at the first corner. The motion
+    // model alone loses such a walk; the odometry's recovery must find it again each time.
+    let dir = tempfile::tempdir().unwrap();
+    let d = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
+    simulate_walk(dir.path(), &["--max-scans", "40"]);
+    priormap(&[
+        "build",
+        &d("walk/scans"),
+        "--out",
+        &d("map"),
+        "--poses-out",
+        &d("est.tum"),
+        "--refine-rounds",
+        "0",
+    ]);
+    let truth = read_tum(&dir.path().join("walk/poses.tum")).unwrap();
+    let est = read_tum(&dir.path().join("est.tum")).unwrap();
+    assert_eq!(truth.len(), est.len());
+    let (_, errors) = aligned_errors(&est, &truth);
+    let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+    let max = errors.iter().copied().fold(0.0, f64::max);
+    println!(
+        "1 Hz walk: ATE rmse {rmse:.4} m, max {max:.4} m over {} scans",
+        est.len()
+    );
+    assert!(
+        rmse <= 0.08 && max < 0.15,
+        "ATE rmse {rmse:.4} m, max {max:.4} m"
     );
 }
 

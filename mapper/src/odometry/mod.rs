@@ -6,6 +6,7 @@
 
 mod continuous;
 mod deskew;
+mod recovery;
 mod voxel_map;
 
 pub use deskew::{deskew, scale_motion};
@@ -53,7 +54,7 @@ pub struct OdometryConfig {
 impl Default for OdometryConfig {
     /// 30 cm local-map voxels of 6 points; ranges 0.8 to 100 m; kernel 1 m until measured
     /// and never wider, motion below 10 cm ignored; 50 iterations to 0.1 mm; restarts below
-    /// a 40% fit; deskewing on.
+    /// a 70% fit; deskewing on.
     fn default() -> Self {
         OdometryConfig {
             voxel_size_m: 0.3,
@@ -64,7 +65,7 @@ impl Default for OdometryConfig {
             min_motion_m: 0.1,
             max_iterations: 50,
             tolerance: 1e-4,
-            min_fit: 0.4,
+            min_fit: 0.7,
             deskew: true,
         }
     }
@@ -176,10 +177,10 @@ impl Odometry {
         let reference_ns = stamps.map_or(stamp_ns, |s| s[0]);
         let end_ns = stamps.map_or(reference_ns, |s| s.iter().copied().max().unwrap_or(s[0]));
         let span_ns = end_ns - reference_ns;
-        // The sweep continues the last one: estimate its first and last pose together.
+        // A sweep after the last one (directly or after a gap): estimate its first and last
+        // pose together.
         let continues = self.last_sweep.as_ref().is_some_and(|last| {
-            let gap_ns = reference_ns - last.end_ns;
-            sweep_motion.is_none() && span_ns > 0 && (0..=span_ns / 2).contains(&gap_ns)
+            sweep_motion.is_none() && span_ns > 0 && reference_ns >= last.end_ns
         });
         // Each point with its time as a fraction of the sweep; the frame that joins the map.
         let fraction = |t: i64| {
@@ -261,7 +262,7 @@ impl Odometry {
             .collect()
     }
 
-    /// Registers a sweep that continues the last one: both its poses, each point at its time.
+    /// Registers a sweep after the last one: both its poses, each point at its time.
     /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
     fn register_continuous(
         &self,
@@ -308,20 +309,38 @@ impl Odometry {
         let fit_m = self.cfg.voxel_size_m;
         let first = run(predicted, 3.0 * sigma, sigma / 3.0);
         let mut best = (sweep_fit(&target, &source, &first.0, fit_m), first);
-        // A poor fit: the sweep stopped or turned harder than the model says; try the end
-        // standing still and turned either way.
+        // A poor fit: the walker stopped or turned harder than the model says. Guesses turn
+        // the last sweep's end heading at a constant rate, standing still or moving as
+        // predicted; the best-fitting few are registered.
         if best.0 < self.cfg.min_fit {
             let wide = (3.0 * sigma).max(2.0);
-            for yaw_deg in [0.0, 7.0, -7.0, 14.0, -14.0] {
-                let turn = Isometry3::rotation(Vector3::z() * f64::to_radians(yaw_deg));
-                let guess = SweepPoses {
-                    begin,
-                    end: begin * turn,
-                };
+            let since_s = |ns: i64| (ns - last.end_ns) as f64 * 1e-9;
+            let (begin_s, end_s) = (since_s(reference_ns), since_s(reference_ns + span_ns));
+            let heading = last.poses.end;
+            let mut guesses = Vec::new();
+            for yaw in recovery::end_yaws_rad(end_s) {
+                let begin_yaw = yaw * begin_s / end_s.max(f64::EPSILON);
+                guesses.push(SweepPoses {
+                    begin: recovery::turned(&heading, begin_yaw),
+                    end: recovery::turned(&heading, yaw),
+                });
+                guesses.push(SweepPoses {
+                    begin: recovery::turned(
+                        &recovery::moved_to(&heading, &predicted.begin),
+                        begin_yaw,
+                    ),
+                    end: recovery::turned(&recovery::moved_to(&heading, &predicted.end), yaw),
+                });
+            }
+            let sample = recovery::sample(&source);
+            for guess in recovery::best(guesses, |g| sweep_fit(&target, &sample, g, fit_m)) {
                 let r = run(guess, wide, wide / 9.0);
                 let f = sweep_fit(&target, &source, &r.0, fit_m);
                 if f > best.0 + 0.1 {
                     best = (f, r);
+                }
+                if best.0 >= self.cfg.min_fit {
+                    break;
                 }
             }
         }
@@ -379,20 +398,29 @@ impl Odometry {
             let fit_m = self.cfg.voxel_size_m;
             let first = self.icp(&target, &source, &prediction, 3.0 * sigma, sigma / 3.0);
             let mut best = (fit(&target, &source, &first.0, fit_m), first);
-            // A poor fit means the motion model broke (a stop, a turn on the spot): try
-            // standing still and turning either way from the last pose and the prediction.
+            // A poor fit means the motion model broke (a stop, a turn on the spot): guesses
+            // turn the last heading, standing still or moving as predicted; the
+            // best-fitting few are registered.
             if best.0 < self.cfg.min_fit {
                 let wide = (3.0 * sigma).max(2.0);
-                for start in [last, prediction] {
-                    for yaw_deg in [0.0, 12.0, -12.0, 24.0, -24.0] {
-                        let guess =
-                            start * Isometry3::rotation(Vector3::z() * f64::to_radians(yaw_deg));
-                        let r = self.icp(&target, &source, &guess, wide, wide / 9.0);
-                        let f = fit(&target, &source, &r.0, fit_m);
-                        // Only a clearly better fit replaces the model's answer.
-                        if f > best.0 + 0.1 {
-                            best = (f, r);
-                        }
+                let mut guesses = Vec::new();
+                for yaw in recovery::end_yaws_rad(elapsed_ns as f64 * 1e-9) {
+                    guesses.push(recovery::turned(&last, yaw));
+                    guesses.push(recovery::turned(
+                        &recovery::moved_to(&last, &prediction),
+                        yaw,
+                    ));
+                }
+                let sample = recovery::sample(&source);
+                for guess in recovery::best(guesses, |g| fit(&target, &sample, g, fit_m)) {
+                    let r = self.icp(&target, &source, &guess, wide, wide / 9.0);
+                    let f = fit(&target, &source, &r.0, fit_m);
+                    // Only a clearly better fit replaces the model's answer.
+                    if f > best.0 + 0.1 {
+                        best = (f, r);
+                    }
+                    if best.0 >= self.cfg.min_fit {
+                        break;
                     }
                 }
             }
