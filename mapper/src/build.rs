@@ -6,8 +6,8 @@
 //!    that revisits a place seen long before is registered to that place's keyframe (GICP),
 //!    a loop closure;
 //! 2. the pose graph of odometry and loop-closure edges is optimized ([`crate::pose_graph`]);
-//! 3. optional refinement rounds: each scan registered point-to-plane to the map all scans
-//!    make (off by default: it has not beaten odometry alone on the simulated walks);
+//! 3. refinement rounds (two by default): each scan registered point-to-plane to the map all
+//!    scans make;
 //! 4. merge: every scan deskewed with the final motion, moved by its pose and averaged into a
 //!    voxel grid (centroid, mean intensity, majority class), ready to be written as map
 //!    format v1 tiles ([`crate::tiling::write_map`]).
@@ -417,41 +417,49 @@ fn sensor_cloud(points: &[Vector3<f64>]) -> PointCloud {
 }
 
 /// A running average per voxel: centroid, mean intensity, and the majority class (by the
-/// Boyer–Moore vote, exact whenever one class holds most of a voxel's points).
+/// Boyer–Moore vote, exact whenever one class holds most of a voxel's points). 44 bytes a
+/// voxel: the key, and positions summed as `f32` offsets from the voxel's corner (exact to
+/// well under a millimetre).
 struct VoxelGrid {
-    inv_m: f64,
-    voxels: HashMap<[i64; 3], Cell, FixedState>,
+    voxel_m: f64,
+    voxels: HashMap<[i32; 3], Cell, FixedState>,
 }
 
 struct Cell {
-    sum: [f64; 3],
+    offset_sum_m: [f32; 3],
     count: u32,
     intensity_sum: f32,
     intensity_count: u32,
     class: Option<ClassId>,
-    votes: i32,
+    votes: u32,
 }
 
 impl VoxelGrid {
     fn new(voxel_m: f64) -> VoxelGrid {
         VoxelGrid {
-            inv_m: 1.0 / voxel_m,
+            voxel_m,
             voxels: HashMap::default(),
         }
     }
 
+    fn corner_m(&self, key: &[i32; 3]) -> [f64; 3] {
+        key.map(|k| k as f64 * self.voxel_m)
+    }
+
     fn add(&mut self, p: &Vector3<f64>, intensity: Option<f32>, class: Option<ClassId>) {
-        let key = [p.x, p.y, p.z].map(|v| (v * self.inv_m).floor() as i64);
+        // Saturating casts: a wild coordinate lands in an edge voxel, it cannot wrap.
+        let key = [p.x, p.y, p.z].map(|v| (v / self.voxel_m).floor() as i32);
+        let corner = self.corner_m(&key);
         let c = self.voxels.entry(key).or_insert(Cell {
-            sum: [0.0; 3],
+            offset_sum_m: [0.0; 3],
             count: 0,
             intensity_sum: 0.0,
             intensity_count: 0,
             class: None,
             votes: 0,
         });
-        for (s, v) in c.sum.iter_mut().zip([p.x, p.y, p.z]) {
-            *s += v;
+        for ((s, v), o) in c.offset_sum_m.iter_mut().zip([p.x, p.y, p.z]).zip(corner) {
+            *s += (v - o) as f32;
         }
         c.count += 1;
         if let Some(i) = intensity {
@@ -470,40 +478,74 @@ impl VoxelGrid {
         }
     }
 
-    /// The voxels as a cloud about the first voxel's corner, in key order (deterministic).
+    /// The voxels as a cloud about the whole metres below the lowest voxel corner, in the grid's own order (the
+    /// fixed hasher makes it the same for the same points added in the same order). The grid
+    /// is freed as the cloud is filled.
     fn into_cloud(self) -> PointCloud {
-        let mut cells: Vec<([i64; 3], Cell)> = self.voxels.into_iter().collect();
-        cells.sort_unstable_by_key(|c| c.0);
-        let origin = cells
-            .first()
-            .map_or([0.0; 3], |c| c.0.map(|k| (k as f64 / self.inv_m).floor()));
+        let origin = self
+            .voxels
+            .keys()
+            .copied()
+            .reduce(|a, b| std::array::from_fn(|k| a[k].min(b[k])))
+            .map_or([0.0; 3], |k| self.corner_m(&k).map(f64::floor));
+        let with_intensity = self.voxels.values().any(|c| c.intensity_count > 0);
+        let with_class = self.voxels.values().any(|c| c.class.is_some());
+        let n = self.voxels.len();
         let mut cloud = PointCloud {
             origin,
-            xyz: cells
-                .iter()
-                .map(|(_, c)| {
-                    std::array::from_fn(|k| (c.sum[k] / c.count as f64 - origin[k]) as f32)
-                })
-                .collect(),
+            xyz: Vec::with_capacity(n),
+            intensity: with_intensity.then(|| Vec::with_capacity(n)),
+            labels: with_class.then(|| Labels {
+                scheme: LabelScheme::Priormap,
+                ids: Vec::with_capacity(n),
+            }),
             ..Default::default()
         };
-        if cells.iter().any(|(_, c)| c.intensity_count > 0) {
-            cloud.intensity = Some(
-                cells
-                    .iter()
-                    .map(|(_, c)| c.intensity_sum / c.intensity_count.max(1) as f32)
-                    .collect(),
-            );
-        }
-        if cells.iter().any(|(_, c)| c.class.is_some()) {
-            cloud.labels = Some(Labels {
-                scheme: LabelScheme::Priormap,
-                ids: cells
-                    .iter()
-                    .map(|(_, c)| c.class.map_or(0, |k| k.0 as u32))
-                    .collect(),
-            });
+        let voxel_m = self.voxel_m;
+        for (key, c) in self.voxels {
+            let corner = key.map(|k| k as f64 * voxel_m);
+            cloud.xyz.push(std::array::from_fn(|k| {
+                (corner[k] - origin[k] + c.offset_sum_m[k] as f64 / c.count as f64) as f32
+            }));
+            if let Some(v) = cloud.intensity.as_mut() {
+                v.push(c.intensity_sum / c.intensity_count.max(1) as f32);
+            }
+            if let Some(l) = cloud.labels.as_mut() {
+                l.ids.push(c.class.map_or(0, |k| k.0 as u32));
+            }
         }
         cloud
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_voxel_keeps_the_centroid_mean_intensity_and_majority_class() {
+        let mut grid = VoxelGrid::new(0.05);
+        let (road, curb) = (Some(ClassId(1)), Some(ClassId(2)));
+        // Far from the origin, where an f64 sum of f32-rounded positions would lose the
+        // millimetres.
+        let base = Vector3::new(12_345.6, -7_654.3, 21.0);
+        for (k, class) in [road, curb, road].into_iter().enumerate() {
+            let p = base + Vector3::new(0.001 * k as f64, 0.002, 0.003 * k as f64);
+            grid.add(&p, Some(10.0 * k as f32), class);
+        }
+        grid.add(&(base + Vector3::new(1.0, 0.0, 0.0)), None, curb);
+        let cloud = grid.into_cloud();
+        assert_eq!(cloud.len(), 2);
+        assert!(cloud.origin.iter().all(|o| o.fract() == 0.0));
+        let classes = cloud.classes().unwrap();
+        let i = (0..2).find(|&i| classes[i] == ClassId(1)).unwrap();
+        let centroid = Vector3::from(cloud.point(i));
+        let expected = base + Vector3::new(0.001, 0.002, 0.003);
+        assert!(
+            (centroid - expected).norm() < 1e-4,
+            "{centroid} vs {expected}"
+        );
+        assert_eq!(cloud.intensity.as_ref().unwrap()[i], 10.0);
+        assert_eq!(classes[1 - i], ClassId(2));
     }
 }

@@ -24,13 +24,16 @@ pub fn write_map(
     on_tile: &mut dyn FnMut(usize, usize),
 ) -> Result<(Map, usize), FormatError> {
     let seg = ground::segment(cloud, &GroundConfig::default());
-    let tiles = tiles_with_rasters(cloud, &seg, &[], tile_size_m, &RasterConfig::default());
     let mut writer = MapWriter::create(dir, name, georef, tile_size_m)?;
-    for (done, tile) in tiles.iter().enumerate() {
-        writer.put_tile(tile)?;
-        on_tile(done + 1, tiles.len());
+    // One tile at a time, written as it is made: the tiles never all lie in memory at once.
+    let cfg = RasterConfig::default();
+    let tiles = TileMaker::new(cloud, &seg, &[], tile_size_m, &cfg);
+    let total = tiles.members.len();
+    for (done, (id, indices)) in tiles.members.iter().enumerate() {
+        writer.put_tile(&tiles.make(*id, indices))?;
+        on_tile(done + 1, total);
     }
-    Ok((writer.commit()?, tiles.len()))
+    Ok((writer.commit()?, total))
 }
 
 /// Splits `cloud` (positions in the map frame, metres) into tiles of `tile_size_m`, sorted by
@@ -61,27 +64,65 @@ pub fn tiles_with_rasters(
     tile_size_m: f64,
     cfg: &RasterConfig,
 ) -> Vec<Tile> {
-    let index = AreaIndex::new(areas);
-    // Labels read as map classes once, not once per tile.
-    let classes = cloud.classes();
-    tile_members(cloud, tile_size_m)
-        .into_iter()
-        .map(|(id, indices)| {
-            let mut tile = tile_of(cloud, id, &indices, tile_size_m);
-            let min_xy_m = [id.x as f64 * tile_size_m, id.y as f64 * tile_size_m];
-            tile.rasters = square_rasters(
-                cloud,
-                classes.as_deref(),
-                &indices,
-                seg,
-                &index,
-                min_xy_m,
-                tile_size_m,
-                cfg,
-            );
-            tile
-        })
+    let tiles = TileMaker::new(cloud, seg, areas, tile_size_m, cfg);
+    tiles
+        .members
+        .iter()
+        .map(|(id, indices)| tiles.make(*id, indices))
         .collect()
+}
+
+/// What each tile with rasters is made from: the cloud split by tile, its classes, the ground
+/// and the annotation areas.
+struct TileMaker<'a> {
+    cloud: &'a PointCloud,
+    /// Labels read as map classes once, not once per tile.
+    classes: Option<Vec<priormap_formats::ClassId>>,
+    members: BTreeMap<TileId, Vec<usize>>,
+    seg: &'a GroundSegmentation,
+    index: AreaIndex<'a>,
+    tile_size_m: f64,
+    cfg: &'a RasterConfig,
+}
+
+impl<'a> TileMaker<'a> {
+    fn new(
+        cloud: &'a PointCloud,
+        seg: &'a GroundSegmentation,
+        areas: &'a [Area],
+        tile_size_m: f64,
+        cfg: &'a RasterConfig,
+    ) -> TileMaker<'a> {
+        TileMaker {
+            cloud,
+            classes: cloud.classes(),
+            members: tile_members(cloud, tile_size_m),
+            seg,
+            index: AreaIndex::new(areas),
+            tile_size_m,
+            cfg,
+        }
+    }
+
+    /// Tile `id` of the points `indices`, with its rasters.
+    fn make(&self, id: TileId, indices: &[usize]) -> Tile {
+        let mut tile = tile_of(self.cloud, id, indices, self.tile_size_m);
+        let min_xy_m = [
+            id.x as f64 * self.tile_size_m,
+            id.y as f64 * self.tile_size_m,
+        ];
+        tile.rasters = square_rasters(
+            self.cloud,
+            self.classes.as_deref(),
+            indices,
+            self.seg,
+            &self.index,
+            min_xy_m,
+            self.tile_size_m,
+            self.cfg,
+        );
+        tile
+    }
 }
 
 /// The indices of the points of each tile, by tile id.

@@ -309,10 +309,10 @@ impl Odometry {
         let fit_m = self.cfg.voxel_size_m;
         let first = run(predicted, 3.0 * sigma, sigma / 3.0);
         let mut best = (sweep_fit(&target, &source, &first.0, fit_m), first);
-        // A poor fit: the walker stopped or turned harder than the model says. Guesses turn
-        // the last sweep's end heading at a constant rate, standing still or moving as
-        // predicted; the best-fitting few are registered.
-        if best.0 < self.cfg.min_fit {
+        // A poor fit, or none reached: the walker stopped or turned harder than the model
+        // says. Guesses turn the last sweep's end heading at a constant rate, standing still
+        // or moving as predicted; the best-fitting few are registered.
+        if best.0 < self.cfg.min_fit || best.1 .1 >= self.cfg.max_iterations {
             let wide = (3.0 * sigma).max(2.0);
             let since_s = |ns: i64| (ns - last.end_ns) as f64 * 1e-9;
             let (begin_s, end_s) = (since_s(reference_ns), since_s(reference_ns + span_ns));
@@ -338,9 +338,9 @@ impl Odometry {
                 let f = sweep_fit(&target, &source, &r.0, fit_m);
                 if f > best.0 + 0.1 {
                     best = (f, r);
-                }
-                if best.0 >= self.cfg.min_fit {
-                    break;
+                    if f >= self.cfg.min_fit {
+                        break;
+                    }
                 }
             }
         }
@@ -398,10 +398,10 @@ impl Odometry {
             let fit_m = self.cfg.voxel_size_m;
             let first = self.icp(&target, &source, &prediction, 3.0 * sigma, sigma / 3.0);
             let mut best = (fit(&target, &source, &first.0, fit_m), first);
-            // A poor fit means the motion model broke (a stop, a turn on the spot): guesses
-            // turn the last heading, standing still or moving as predicted; the
-            // best-fitting few are registered.
-            if best.0 < self.cfg.min_fit {
+            // A poor fit, or none reached, means the motion model broke (a stop, a turn on
+            // the spot): guesses turn the last heading, standing still or moving as
+            // predicted; the best-fitting few are registered.
+            if best.0 < self.cfg.min_fit || best.1 .1 >= self.cfg.max_iterations {
                 let wide = (3.0 * sigma).max(2.0);
                 let mut guesses = Vec::new();
                 for yaw in recovery::end_yaws_rad(elapsed_ns as f64 * 1e-9) {
@@ -418,9 +418,9 @@ impl Odometry {
                     // Only a clearly better fit replaces the model's answer.
                     if f > best.0 + 0.1 {
                         best = (f, r);
-                    }
-                    if best.0 >= self.cfg.min_fit {
-                        break;
+                        if f >= self.cfg.min_fit {
+                            break;
+                        }
                     }
                 }
             }

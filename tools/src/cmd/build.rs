@@ -102,8 +102,14 @@ pub fn run(args: Args) -> Result<()> {
     let read = |i: usize| read_cloud(&paths[i], &ReadOptions::default());
     let progress_bar = bar(paths.len() as u64, "odometry");
     let mut stage = String::new();
+    // The peak memory by the end of each stage, MB: which stage sets the build's peak.
+    let mut peaks_mb: Vec<(String, f64)> = Vec::new();
+    let peak_mb = || crate::memory::peak_rss_bytes() as f64 / 1e6;
     let (mut cloud, summary) = build_map(paths.len(), &read, &cfg, &mut |what, done, total| {
         if stage != what {
+            if !stage.is_empty() {
+                peaks_mb.push((stage.clone(), peak_mb()));
+            }
             stage = what.to_string();
             progress_bar.set_message(stage.clone());
             progress_bar.set_length(total as u64);
@@ -111,6 +117,7 @@ pub fn run(args: Args) -> Result<()> {
         progress_bar.set_position(done as u64);
     })?;
     progress_bar.finish_and_clear();
+    peaks_mb.push((stage, peak_mb()));
     let mut summary = summary;
     let mut origin = args.origin;
     let mut anchor_report = None;
@@ -180,6 +187,7 @@ pub fn run(args: Args) -> Result<()> {
     )
     .with_context(|| format!("writing the map {}", args.out.display()))?;
     tile_bar.finish_and_clear();
+    peaks_mb.push(("georeference, colour, write".into(), peak_mb()));
     if let Some(path) = &args.poses_out {
         write_tum(path, &summary.poses)?;
     }
@@ -195,7 +203,11 @@ pub fn run(args: Args) -> Result<()> {
             "optimize_s": optimize_s,
             "merge_s": merge_s,
             "scans_per_s": paths.len() as f64 / odometry_s.max(1e-9),
-            "peak_rss_mb": crate::memory::peak_rss_bytes() as f64 / 1e6,
+            "peak_rss_mb": peak_mb(),
+            "peak_rss_mb_by_stage": peaks_mb
+                .iter()
+                .map(|(stage, mb)| json!({"stage": stage, "peak_rss_mb": mb}))
+                .collect::<Vec<_>>(),
         });
         if let Some(a) = &anchor_report {
             v["gps"] = json!({
@@ -227,7 +239,7 @@ pub fn run(args: Args) -> Result<()> {
             paths.len() as f64 / odometry_s.max(1e-9),
             optimize_s,
             merge_s,
-            crate::memory::peak_rss_bytes() as f64 / 1e6
+            peak_mb()
         );
         if let Some(a) = &anchor_report {
             eprintln!(
