@@ -312,7 +312,9 @@ impl Odometry {
         // A poor fit, or none reached: the walker stopped or turned harder than the model
         // says. Guesses turn the last sweep's end heading at a constant rate, standing still
         // or moving as predicted; the best-fitting few are registered.
-        if best.0 < self.cfg.min_fit || best.1 .1 >= self.cfg.max_iterations {
+        if best.0 < self.cfg.min_fit
+            || (best.1 .1 >= self.cfg.max_iterations && best.0 < UNSETTLED_FIT)
+        {
             let wide = (3.0 * sigma).max(2.0);
             let since_s = |ns: i64| (ns - last.end_ns) as f64 * 1e-9;
             let (begin_s, end_s) = (since_s(reference_ns), since_s(reference_ns + span_ns));
@@ -401,7 +403,9 @@ impl Odometry {
             // A poor fit, or none reached, means the motion model broke (a stop, a turn on
             // the spot): guesses turn the last heading, standing still or moving as
             // predicted; the best-fitting few are registered.
-            if best.0 < self.cfg.min_fit || best.1 .1 >= self.cfg.max_iterations {
+            if best.0 < self.cfg.min_fit
+                || (best.1 .1 >= self.cfg.max_iterations && best.0 < UNSETTLED_FIT)
+            {
                 let wide = (3.0 * sigma).max(2.0);
                 let mut guesses = Vec::new();
                 for yaw in recovery::end_yaws_rad(elapsed_ns as f64 * 1e-9) {
@@ -545,6 +549,11 @@ pub(super) struct LocalTarget {
     tree: Neighbors,
     normals: Vec<OnceLock<Vector3<f64>>>,
 }
+
+/// A registration that did not converge is recovered unless it fits at least this share of
+/// the scan (a 2 Hz walk that slid 1.2 m along a street still fitted 75%; settled ones at
+/// 10 Hz fit 93% and more).
+const UNSETTLED_FIT: f64 = 0.9;
 
 /// Intervals the deskewing motion is measured over.
 const DESKEW_SPAN: usize = 3;
