@@ -139,6 +139,12 @@ impl Odometry {
         (a.inverse() * b, tb - ta)
     }
 
+    /// Whether a registration that fits `fit` of the scan after `iterations` lost the motion
+    /// model: a poor fit, or no convergence without a fit that settles it.
+    fn lost(&self, fit: f64, iterations: usize) -> bool {
+        fit < self.cfg.min_fit || (iterations >= self.cfg.max_iterations && fit < UNSETTLED_FIT)
+    }
+
     fn threshold_m(&self) -> f64 {
         if self.model_error_count == 0 {
             self.cfg.initial_threshold_m
@@ -179,7 +185,7 @@ impl Odometry {
         let span_ns = end_ns - reference_ns;
         // A sweep after the last one (directly or after a gap): estimate its first and last
         // pose together.
-        let continues = self.last_sweep.as_ref().is_some_and(|last| {
+        let follows = self.last_sweep.as_ref().is_some_and(|last| {
             sweep_motion.is_none() && span_ns > 0 && reference_ns >= last.end_ns
         });
         // Each point with its time as a fraction of the sweep; the frame that joins the map.
@@ -199,7 +205,7 @@ impl Odometry {
             None => raw.iter().map(|p| (*p, 0.0)).collect(),
         };
         let frame = self.crop_and_thin(&timed, 0.5 * self.cfg.voxel_size_m);
-        let (sweep, iterations, inliers, model_error) = match (stamps, continues) {
+        let (sweep, iterations, inliers, model_error) = match (stamps, follows) {
             (Some(_), true) => self.register_continuous(&frame, reference_ns, span_ns),
             _ => self.register_deskewed(&raw, stamps, reference_ns, span_ns, sweep_motion),
         };
@@ -312,9 +318,7 @@ impl Odometry {
         // A poor fit, or none reached: the walker stopped or turned harder than the model
         // says. Guesses turn the last sweep's end heading at a constant rate, standing still
         // or moving as predicted; the best-fitting few are registered.
-        if best.0 < self.cfg.min_fit
-            || (best.1 .1 >= self.cfg.max_iterations && best.0 < UNSETTLED_FIT)
-        {
+        if self.lost(best.0, best.1 .1) {
             let wide = (3.0 * sigma).max(2.0);
             let since_s = |ns: i64| (ns - last.end_ns) as f64 * 1e-9;
             let (begin_s, end_s) = (since_s(reference_ns), since_s(reference_ns + span_ns));
@@ -403,9 +407,7 @@ impl Odometry {
             // A poor fit, or none reached, means the motion model broke (a stop, a turn on
             // the spot): guesses turn the last heading, standing still or moving as
             // predicted; the best-fitting few are registered.
-            if best.0 < self.cfg.min_fit
-                || (best.1 .1 >= self.cfg.max_iterations && best.0 < UNSETTLED_FIT)
-            {
+            if self.lost(best.0, best.1 .1) {
                 let wide = (3.0 * sigma).max(2.0);
                 let mut guesses = Vec::new();
                 for yaw in recovery::end_yaws_rad(elapsed_ns as f64 * 1e-9) {
