@@ -62,6 +62,10 @@ pub struct ParticleConfig {
     pub coarse_scale: f64,
     /// The first round and this many resampling rounds score at `coarse_scale`.
     pub coarse_rounds: usize,
+    /// The early rounds render the coarsest level of detail whose spacing is at most this
+    /// many pixels (the last rounds, `render.lod_pixels`). At 2 they score 1.3 times faster,
+    /// but a view along a blank building front then settled 1.15 m off, `ok`.
+    pub coarse_lod_pixels: f64,
     /// The renderer.
     pub render: RenderConfig,
     /// Per-class weights of the score (`None`: plain mIoU).
@@ -81,6 +85,10 @@ pub struct ParticleConfig {
     pub plausible_margin: f64,
     /// A plausible spread wider than this (metres, radians of yaw; 1σ) is `ambiguous`.
     pub max_ok_sigma: (f64, f64),
+    /// A best score below this is `ambiguous`: the map explains too little of the image to
+    /// trust the match (right answers score 0.55–0.75 with 10% of the segmentation wrong; a
+    /// frame mostly hidden by a truck matched 9 m off at 0.32).
+    pub min_ok_score: f64,
     /// Seed of the sampling.
     pub seed: u64,
 }
@@ -88,11 +96,13 @@ pub struct ParticleConfig {
 impl Default for ParticleConfig {
     /// 2000 particles from the prior, then 9 rounds of 800 around the best 40, spreads from
     /// 1.5 m / 8° / 1° / 5 cm shrinking ×0.6 each round; the first round and 5 resampling
-    /// rounds at an eighth of the segmentation's resolution, the last 4 at a quarter; classes
+    /// rounds at an eighth of the segmentation's resolution, the last 4 at a quarter (levels of
+    /// detail up to a pixel apart at both); classes
     /// from 0.5% of the scored pixels; at least 5% of the image labelled; the estimate from
     /// the best 20; plausible poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15°
     /// away scores within 0.02, the plausible poses spread wider than 30 cm or 3°, or the
-    /// estimate itself scores more than 0.03 below the best particle.
+    /// estimate itself scores more than 0.03 below the best particle, or the best scores under
+    /// 0.4.
     fn default() -> Self {
         ParticleConfig {
             first_round: 2000,
@@ -104,6 +114,7 @@ impl Default for ParticleConfig {
             scoring_scale: 0.25,
             coarse_scale: 0.125,
             coarse_rounds: 5,
+            coarse_lod_pixels: 1.0,
             render: RenderConfig::default(),
             weights: None,
             min_class_share: 0.005,
@@ -113,6 +124,7 @@ impl Default for ParticleConfig {
             ambiguity_margin: 0.02,
             plausible_margin: 0.03,
             max_ok_sigma: (0.3, 3f64.to_radians()),
+            min_ok_score: 0.4,
             seed: 1,
         }
     }
@@ -186,8 +198,12 @@ pub fn localize_with<S: ParticleScorer>(
 ) -> Result<ParticleEstimate, S::Error> {
     // 1. Two scoring resolutions (the camera scaled, the segmentation's block majorities):
     //    coarse for the wide early rounds, fine for the last ones and the answer.
-    let fine = Resolution::new(camera, segmentation, cfg.scoring_scale);
-    let coarse = Resolution::new(camera, segmentation, cfg.coarse_scale);
+    let fine = Resolution::new(camera, segmentation, cfg.scoring_scale, cfg.render);
+    let coarse_render = RenderConfig {
+        lod_pixels: cfg.coarse_lod_pixels as f32,
+        ..cfg.render
+    };
+    let coarse = Resolution::new(camera, segmentation, cfg.coarse_scale, coarse_render);
     let labelled_share = fine.seg.labelled_share();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut count = 0;
@@ -290,17 +306,27 @@ pub fn localize_with<S: ParticleScorer>(
     Ok(estimate)
 }
 
-/// A scoring resolution: the camera and the segmentation at one scale.
+/// A scoring resolution: the camera and the segmentation at one scale, and the renderer.
 struct Resolution {
     camera: Camera,
     seg: Segmentation,
+    render: RenderConfig,
 }
 
 impl Resolution {
-    fn new(camera: &Camera, segmentation: &Segmentation, scale: f64) -> Resolution {
+    fn new(
+        camera: &Camera,
+        segmentation: &Segmentation,
+        scale: f64,
+        render: RenderConfig,
+    ) -> Resolution {
         let camera = camera.scaled(scale);
         let seg = segmentation.downsampled(camera.width, camera.height);
-        Resolution { camera, seg }
+        Resolution {
+            camera,
+            seg,
+            render,
+        }
     }
 }
 
@@ -337,7 +363,7 @@ fn score_all<S: ParticleScorer>(
 ) -> Result<Vec<Particle>, S::Error> {
     *count += particles.len();
     let poses: Vec<Isometry3<f64>> = particles.iter().map(Particle::map_from_camera).collect();
-    let counts = scorer.confusions(&at.camera, &at.seg, &poses, &cfg.render)?;
+    let counts = scorer.confusions(&at.camera, &at.seg, &poses, &at.render)?;
     for (p, c) in particles.iter_mut().zip(&counts) {
         p.score = c.miou(cfg.weights.as_ref(), cfg.min_class_share);
     }
@@ -424,6 +450,7 @@ fn summarize(
     let status = if labelled_share < cfg.min_labelled_share || best.score <= 0.0 {
         Status::NoSignal
     } else if runner_up_score >= best.score - cfg.ambiguity_margin
+        || best.score < cfg.min_ok_score
         || sigma_xy_m > cfg.max_ok_sigma.0
         || sigma_yaw_rad > cfg.max_ok_sigma.1
     {

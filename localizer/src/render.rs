@@ -1,7 +1,11 @@
 //! Rendering a label image of the map as one particle's camera would see it: cull the chunks
 //! outside the frustum, pick each chunk's level of detail by its distance, project its points
 //! and splat them into a z-buffer, nearest point winning. Splats grow as points come closer
-//! (a point covers its spacing), so surfaces stay closed and near ones hide far ones.
+//! (a point covers its spacing), so surfaces stay closed and near ones hide far ones. A splat
+//! covers the pixels whose centres lie in the point's footprint (as rays through the pixel
+//! centres would see it), and a point on the ground has a footprint foreshortened as the
+//! ground is: splats neither widen what they draw nor bleed the ground up over what stands
+//! behind it, which would pull the best score away from the true pose.
 //!
 //! Visibility is decided by a [`depth_key`]: the depth quantized to 2⁻²⁴ of the range with the
 //! class in the low byte, the smallest key winning. The result is the same whatever order the
@@ -79,18 +83,22 @@ pub struct RenderConfig {
     /// A chunk renders the coarsest level whose spacing is at most this many pixels at the
     /// chunk's nearest distance.
     pub lod_pixels: f32,
+    /// A chunk of ground alone may be up to this many times coarser, as far as the ground's
+    /// foreshortening makes up for it (its points keep about `lod_pixels`² pixels apiece).
+    pub flat_stretch: f32,
 }
 
 impl Default for RenderConfig {
-    /// 0.3 m to 40 m; splats up to 9 px wide, 1.5 point spacings; the coarsest level whose
-    /// spacing is at most a pixel.
+    /// 0.3 m to 40 m; splats up to 9 px wide, 1.2 point spacings; the coarsest level whose
+    /// spacing is at most a pixel, up to 4 times coarser on foreshortened ground.
     fn default() -> Self {
         RenderConfig {
             near_m: 0.3,
             max_range_m: 40.0,
             max_splat_px: 4,
-            splat_factor: 1.5,
+            splat_factor: 1.2,
             lod_pixels: 1.0,
+            flat_stretch: 4.0,
         }
     }
 }
@@ -140,7 +148,15 @@ pub fn cull(
         let d2: f32 = (0..3)
             .map(|k| (c[k].clamp(chunk.min[k], chunk.max[k]) - c[k]).powi(2))
             .sum();
-        let max_spacing = d2.sqrt().max(cfg.near_m) / px_per_m;
+        let d = d2.sqrt().max(cfg.near_m);
+        // The ground is foreshortened by the camera's height over it to the distance.
+        let stretch = if chunk.flat {
+            let below = (c[2] - chunk.max[2]).max(0.01);
+            (d / below).sqrt().clamp(1.0, cfg.flat_stretch.max(1.0))
+        } else {
+            1.0
+        };
+        let max_spacing = d * stretch / px_per_m;
         let level = view
             .level_spacing_m
             .iter()
@@ -194,7 +210,8 @@ pub fn draw(
     let key_scale = key_scale(cfg);
     let (mut drawn, mut splat_pixels) = (0, 0);
     let (mut depth, mut image_x, mut image_y) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
-    let (mut at, mut width) = ([0i32; BLOCK], [0i32; BLOCK]);
+    let mut tall = [0f32; BLOCK];
+    let (mut at, mut width, mut height) = ([0i32; BLOCK], [0i32; BLOCK], [0i32; BLOCK]);
     let mut steps = [0u32; BLOCK];
     for run in runs {
         let size_scale = cfg.splat_factor * run.spacing_m * fx;
@@ -206,40 +223,55 @@ pub fn draw(
                 &view.y[block.clone()],
                 &view.z[block.clone()],
             );
-            // a. Project a block of points without branches (so it vectorizes).
+            let flat = &view.flat[block.clone()];
+            // a. Project a block of points without branches (so it vectorizes). A point on the
+            //    ground is seen foreshortened by the sine of the ray's depression (at most the
+            //    camera's height over it by the depth): `tall` is its splat's height over its
+            //    width (1 for other points).
             for k in 0..n {
                 let rel = [xs[k] - c[0], ys[k] - c[1], zs[k] - c[2]];
                 depth[k] = dot(&az, &rel);
                 let inv_z = 1.0 / depth[k];
                 image_x[k] = dot(&ax, &rel) * inv_z;
                 image_y[k] = dot(&ay, &rel) * inv_z;
+                let sine = (-rel[2] * inv_z).clamp(0.0, 1.0);
+                tall[k] = 1.0 - flat[k] as f32 * (1.0 - sine);
             }
             if distorted {
                 for k in 0..n {
                     (image_x[k], image_y[k]) = distort_f32(&distortion, image_x[k], image_y[k]);
                 }
             }
-            // b. Each point's square splat: as wide as the point spacing (at least a pixel),
-            //    centred on its pixel; width 0 when it is out of range or off the image.
-            let (width, at) = (&mut width[..n], &mut at[..n]);
-            let (zs, steps) = (&depth[..n], &mut steps[..n]);
+            // b. Each point's splat: the pixels whose centres lie within its footprint, a
+            //    square `splat_factor` point spacings wide (`tall` times as high) centred on
+            //    the point; none when it is out of range, off the image, or covers no centre
+            //    (a point smaller than a pixel is seen only where it lies on a centre, as a
+            //    ray through the centre would see it).
+            let (width, height, at) = (&mut width[..n], &mut height[..n], &mut at[..n]);
+            let (zs, steps, tall) = (&depth[..n], &mut steps[..n], &tall[..n]);
             let (xs, ys) = (&image_x[..n], &image_y[..n]);
             for k in 0..n {
                 let (z, x, y) = (zs[k], xs[k], ys[k]);
                 // (All in floats, so that it vectorizes on baseline x86-64; every value is an
                 // integer below 2²⁴, exact in an f32.)
                 let size_px = size_scale * (1.0 / z);
-                let size = floor_f32(size_px + 0.999).max(1.0).min(max_size_f);
-                let half = floor_f32((size - 1.0) * 0.5);
-                let u0 = pixel_of(fx * x + cx) - half;
-                let v0 = pixel_of(fy * y + cy) - half;
+                let half_w = 0.5 * size_px.min(max_size_f);
+                let half_h = half_w * tall[k];
+                let (xe, ye) = (fx * x + cx, fy * y + cy);
+                let u0 = pixel_of(xe - half_w + 0.5);
+                let v0 = pixel_of(ye - half_h + 0.5);
+                let size = (pixel_of(xe + half_w - 0.5) - u0 + 1.0).max(0.0);
+                let rows = (pixel_of(ye + half_h - 0.5) - v0 + 1.0).max(0.0);
                 let visible = (z > near_m)
                     & (z <= max_range_m)
+                    & (size > 0.0)
+                    & (rows > 0.0)
                     & (u0 + size > 0.0)
                     & (u0 < w_f)
-                    & (v0 + size > 0.0)
+                    & (v0 + rows > 0.0)
                     & (v0 < h_f);
                 width[k] = if visible { to_i32(size) } else { 0 };
+                height[k] = to_i32(rows);
                 // The depth part of the key (as `depth_key`; below 2²⁴, so the cast is exact).
                 steps[k] = (z * key_scale).max(0.0).min(DEPTH_STEPS as f32) as i32 as u32;
                 at[k] = if visible {
@@ -255,16 +287,17 @@ pub fn draw(
                 if size == 0 {
                     continue;
                 }
+                let rows = height[k] as usize;
                 drawn += 1;
                 let key = steps[k] << 8 | classes[k] as u32;
                 let first = at[k] as usize;
-                splat_pixels += size * size;
+                splat_pixels += size * rows;
                 if size <= NARROW {
                     // Narrow splats (most) as a fixed-width row, the lanes past the splat
                     // keeping their keys (the margin leaves room for them).
                     let lanes: [u32; NARROW] =
                         std::array::from_fn(|j| if j < size { key } else { u32::MAX });
-                    for row in 0..size {
+                    for row in 0..rows {
                         let start = first + row * pitch as usize;
                         for (d, &lane) in keys[start..start + NARROW].iter_mut().zip(&lanes) {
                             *d = (*d).min(lane);
@@ -272,7 +305,7 @@ pub fn draw(
                     }
                     continue;
                 }
-                for row in 0..size {
+                for row in 0..rows {
                     let start = first + row * pitch as usize;
                     for d in &mut keys[start..start + size] {
                         *d = (*d).min(key);
@@ -427,7 +460,7 @@ mod tests {
             ..Default::default()
         };
         let view = ScoringView::new(&cloud, &crate::scoring_view::ViewConfig::default());
-        let camera = Camera::pinhole(16, 12, 10.0, 10.0, 7.5, 5.5);
+        let camera = Camera::pinhole(32, 24, 100.0, 100.0, 15.5, 11.5);
         let mut out = RenderBuffers::default();
         render(
             &view,
@@ -441,21 +474,27 @@ mod tests {
 
     #[test]
     fn the_image_does_not_depend_on_the_order_points_are_drawn_in() {
-        let (road, curb, pole) = (ClassId::ROAD.0, ClassId::CURB.0, ClassId::POLE.0);
-        // Two points at the same depth on one pixel (20 cm apart, 50 cm pixels: the lower class
-        // wins either way), and a nearer one beside them that hides part of a farther one.
+        let (building, curb, pole) = (ClassId::BUILDING.0, ClassId::CURB.0, ClassId::POLE.0);
+        // Two points at the same depth whose splats (12 cm, 2.4 px wide) overlap on the
+        // centre pixel (the lower class wins there either way), and a nearer one beside them
+        // that hides part of a farther one.
         let points = [
-            ([0.0, 0.0, 5.0], curb),
-            ([0.2, 0.0, 5.0], road),
-            ([1.0, 0.0, 4.0], pole),
-            ([1.05, 0.0, 6.0], road),
+            ([-0.02, 0.0, 5.0], curb),
+            ([0.03, 0.0, 5.0], building),
+            ([0.3, 0.0, 4.0], pole),
+            ([0.34, 0.0, 6.0], building),
         ];
         let forward = image_of(&points);
         let mut reversed = points;
         reversed.reverse();
         assert_eq!(forward, image_of(&reversed));
-        let centre = 6 * 16 + 8;
-        assert_eq!(forward[centre], road.min(curb));
+        let centre = 12 * 32 + 16;
+        assert_eq!(forward[centre], building.min(curb));
+        assert_eq!(
+            forward[12 * 32 + 22],
+            pole,
+            "the nearer point hides the farther"
+        );
         assert!(forward.contains(&pole));
     }
 }

@@ -11,7 +11,7 @@
 //! use priormap_localizer::scorer::{CpuScorer, ParticleScorer};
 //! use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
 //!
-//! // A road patch 5 m ahead of a camera looking along +z of the map.
+//! // A wall 5 m ahead of a camera looking along +z of the map.
 //! let mut cloud = PointCloud::default();
 //! for i in 0..40 {
 //!     for j in 0..40 {
@@ -20,19 +20,19 @@
 //! }
 //! cloud.labels = Some(Labels {
 //!     scheme: LabelScheme::Priormap,
-//!     ids: vec![ClassId::ROAD.0 as u32; 1600],
+//!     ids: vec![ClassId::BUILDING.0 as u32; 1600],
 //! });
 //! let view = ScoringView::new(&cloud, &ViewConfig::default());
 //! let camera = Camera::pinhole(32, 24, 20.0, 20.0, 15.5, 11.5);
-//! let seg = Segmentation::new(32, 24, vec![ClassId::ROAD.0; 32 * 24]).unwrap();
+//! let seg = Segmentation::new(32, 24, vec![ClassId::BUILDING.0; 32 * 24]).unwrap();
 //! let at = Isometry3::identity();
 //! let counts = CpuScorer { view: &view }
 //!     .confusions(&camera, &seg, &[at], &RenderConfig::default())
 //!     .unwrap();
-//! // The patch covers the middle of the image: road IoU is the share of the image it covers.
-//! let road = ClassId::ROAD.0 as usize;
-//! assert!(counts[0].intersection[road] > 0);
-//! assert_eq!(counts[0].union[road], 32 * 24);
+//! // The wall covers the middle of the image: its IoU is the share of the image it covers.
+//! let wall = ClassId::BUILDING.0 as usize;
+//! assert!(counts[0].intersection[wall] > 0);
+//! assert_eq!(counts[0].union[wall], 32 * 24);
 //! ```
 
 use std::convert::Infallible;

@@ -11,6 +11,7 @@ use obvhs::aabb::Aabb as BvhAabb;
 use obvhs::bvh2::builder::build_bvh2;
 use obvhs::bvh2::Bvh2;
 use obvhs::BvhBuildParams;
+use priormap_formats::taxonomy::ClassKind;
 use priormap_formats::{ClassId, PointCloud};
 
 /// How the view is organized. Lengths in metres.
@@ -46,6 +47,8 @@ pub struct Chunk {
     pub min: [f32; 3],
     /// Box, view frame.
     pub max: [f32; 3],
+    /// Whether every point lies on a horizontal surface ([`is_flat`]).
+    pub flat: bool,
 }
 
 /// The most levels of detail a view holds.
@@ -63,6 +66,9 @@ pub struct ScoringView {
     pub z: Vec<f32>,
     /// Point classes.
     pub class: Vec<u8>,
+    /// 1 where the point lies on a horizontal surface (a ground class other than the curb's
+    /// face), else 0: its splat is foreshortened as the ground is.
+    pub flat: Vec<u8>,
     /// The chunks.
     pub chunks: Vec<Chunk>,
     /// Spacing of each level, metres (coarsest first).
@@ -105,6 +111,7 @@ impl ScoringView {
             y: Vec::new(),
             z: Vec::new(),
             class: Vec::new(),
+            flat: Vec::new(),
             chunks: Vec::with_capacity(chunk_keys.len()),
             level_spacing_m,
             bvh: Bvh2::default(),
@@ -156,6 +163,7 @@ impl ScoringView {
             let start = view.x.len() as u32;
             let mut level_end = [0u32; MAX_LEVELS];
             let (mut min, mut max) = ([f32::MAX; 3], [f32::MIN; 3]);
+            let flat = ranked.iter().all(|&(_, i)| is_flat(classes[i]));
             for &(level, i) in &ranked {
                 let p = cloud.xyz[i];
                 for k in 0..3 {
@@ -166,6 +174,7 @@ impl ScoringView {
                 view.y.push(p[1]);
                 view.z.push(p[2]);
                 view.class.push(classes[i].0);
+                view.flat.push(u8::from(is_flat(classes[i])));
                 level_end[level] = view.x.len() as u32;
             }
             // Empty levels end where the previous one does.
@@ -178,6 +187,7 @@ impl ScoringView {
                 level_end,
                 min,
                 max,
+                flat,
             });
         }
         // 3. The BVH over the chunk boxes.
@@ -212,17 +222,7 @@ impl ScoringView {
         if self.chunks.is_empty() || self.bvh.nodes.is_empty() {
             return;
         }
-        let outside = |min: Vec3A, max: Vec3A| {
-            planes.iter().any(|(n, d)| {
-                // The box corner farthest along the normal.
-                let far = Vec3A::new(
-                    if n[0] >= 0.0 { max.x } else { min.x },
-                    if n[1] >= 0.0 { max.y } else { min.y },
-                    if n[2] >= 0.0 { max.z } else { min.z },
-                );
-                far.dot(Vec3A::from_array(*n)) + d < 0.0
-            })
-        };
+        let outside = |min: Vec3A, max: Vec3A| box_outside(planes, min.into(), max.into());
         let mut stack: Vec<u32> = vec![0];
         while let Some(index) = stack.pop() {
             let node = &self.bvh.nodes[index as usize];
@@ -234,9 +234,13 @@ impl ScoringView {
                 stack.push(node.first_index + 1);
                 continue;
             }
+            // A leaf may hold several chunks: each is tested on its own box.
             for k in 0..node.prim_count {
                 let id = self.bvh.primitive_indices[(node.first_index + k) as usize];
-                visit(&self.chunks[id as usize]);
+                let chunk = &self.chunks[id as usize];
+                if !box_outside(planes, chunk.min, chunk.max) {
+                    visit(chunk);
+                }
             }
         }
     }
@@ -245,4 +249,19 @@ impl ScoringView {
     pub fn class_of(&self, i: usize) -> ClassId {
         ClassId(self.class[i])
     }
+}
+
+/// Whether points of `class` lie on a horizontal surface (the ground classes, but for the
+/// curb, most of whose points are its vertical face).
+pub fn is_flat(class: ClassId) -> bool {
+    class != ClassId::CURB && class.info().is_some_and(|c| c.kind == ClassKind::Ground)
+}
+
+/// Whether the box `min`–`max` lies wholly outside one of `planes` (inward normals n, offsets
+/// d: inside where n·p + d ≥ 0): its corner farthest along a normal is outside that plane.
+fn box_outside(planes: &[([f32; 3], f32)], min: [f32; 3], max: [f32; 3]) -> bool {
+    planes.iter().any(|(n, d)| {
+        let far = std::array::from_fn(|k| if n[k] >= 0.0 { max[k] } else { min[k] });
+        Vec3A::from_array(far).dot(Vec3A::from_array(*n)) + d < 0.0
+    })
 }

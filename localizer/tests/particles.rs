@@ -1,4 +1,4 @@
-//! The particle search on a synthetic labelled street: a segmentation rendered at full
+//! The particle search on a synthetic labelled street: a segmentation ray-traced at full
 //! resolution from a known pose, with 10% of its pixels relabelled and a car in front of
 //! the camera, localized from priors 5 m and 30° off.
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
@@ -15,6 +15,34 @@ use priormap_localizer::score::Segmentation;
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
 use rand::{RngExt, SeedableRng};
 
+/// The street's ground at (x, y), metres: its height and class (roads at 0 with a zebra
+/// crossing, raised sidewalks at 15 cm with tactile plates), or none beyond the sidewalks.
+fn ground_at(x: f64, y: f64) -> Option<(f64, ClassId)> {
+    let (road_x, road_y) = (y.abs() < 4.0, x.abs() < 4.0);
+    let crossing = (6.0..9.0).contains(&x);
+    if road_x || road_y {
+        let zebra = road_x && crossing && (y + 4.0).rem_euclid(1.0) < 0.5;
+        Some((
+            0.0,
+            if zebra {
+                ClassId::CROSSWALK
+            } else {
+                ClassId::ROAD
+            },
+        ))
+    } else if y.abs() < 9.0 && x.abs() < 30.0 || x.abs() < 9.0 {
+        let plate = crossing && (4.0..4.6).contains(&y.abs());
+        let c = if plate {
+            ClassId::TACTILE_WARNING
+        } else {
+            ClassId::SIDEWALK
+        };
+        Some((0.15, c))
+    } else {
+        None
+    }
+}
+
 /// A street corner sampled every 10 cm: a road along x crossed by one along y, raised
 /// sidewalks with kerbs, zebra stripes, tactile plates, building fronts with gaps, poles.
 fn street() -> PointCloud {
@@ -29,28 +57,8 @@ fn street() -> PointCloud {
     let along = |a: f64, b: f64| (0..n(a, b)).map(move |k| a + (k as f64 + 0.5) * step);
     for x in along(-40.0, 40.0) {
         for y in along(-30.0, 30.0) {
-            let road_x = y.abs() < 4.0;
-            let road_y = x.abs() < 4.0;
-            if road_x || road_y {
-                let zebra = road_x && (6.0..9.0).contains(&x) && (y + 4.0).rem_euclid(1.0) < 0.5;
-                put(
-                    x,
-                    y,
-                    0.0,
-                    if zebra {
-                        ClassId::CROSSWALK
-                    } else {
-                        ClassId::ROAD
-                    },
-                );
-            } else if y.abs() < 9.0 && x.abs() < 30.0 || x.abs() < 9.0 {
-                let plate = (6.0..9.0).contains(&x) && (4.0..4.6).contains(&y.abs());
-                let c = if plate {
-                    ClassId::TACTILE_WARNING
-                } else {
-                    ClassId::SIDEWALK
-                };
-                put(x, y, 0.15, c);
+            if let Some((z, c)) = ground_at(x, y) {
+                put(x, y, z, c);
             }
         }
     }
@@ -71,13 +79,7 @@ fn street() -> PointCloud {
             }
         }
     }
-    for (px, py) in [
-        (5.0, 5.0),
-        (12.0, -5.0),
-        (-7.0, 6.0),
-        (21.0, 5.5),
-        (-15.0, -5.2),
-    ] {
+    for (px, py) in POLES {
         for z in along(0.15, 4.0) {
             for (dx, dy) in [(0.0, 0.0), (0.1, 0.0), (0.0, 0.1), (0.1, 0.1)] {
                 put(px + dx, py + dy, z, ClassId::POLE);
@@ -93,6 +95,15 @@ fn street() -> PointCloud {
         ..Default::default()
     }
 }
+
+/// Where the street's poles stand (their first column of points), metres.
+const POLES: [(f64, f64); 5] = [
+    (5.0, 5.0),
+    (12.0, -5.0),
+    (-7.0, 6.0),
+    (21.0, 5.5),
+    (-15.0, -5.2),
+];
 
 fn camera() -> Camera {
     Camera::pinhole(848, 480, 606.0, 605.8, 423.7, 241.2)
@@ -122,58 +133,193 @@ fn segmentation(view: &ScoringView, pose: &nalgebra::Isometry3<f64>, seed: u64) 
     Segmentation::new(cam.width, cam.height, class).unwrap()
 }
 
-#[test]
-fn particles_find_the_camera_from_a_prior_5_m_and_30_degrees_off() {
+/// The class a ray from `o` along `d` first meets on the street that [`street`] samples (its
+/// surfaces as planes and boxes), or unlabeled (sky, or the unsampled step at a side road).
+fn trace(o: &Vector3<f64>, d: &Vector3<f64>) -> ClassId {
+    let in_range = |x: f64, y: f64| x.abs() < 40.0 && y.abs() < 30.0;
+    let mut nearest = (f64::INFINITY, ClassId::UNLABELED);
+    let mut hit = |t: f64, c: ClassId| {
+        if t > 1e-6 && t < nearest.0 {
+            nearest = (t, c);
+        }
+    };
+    // Ground: the sidewalks' top at 15 cm, the roads at 0 (met under a sidewalk, the ray
+    // passed through the unsampled step at a side road's edge).
+    for plane_z in [0.15, 0.0] {
+        let t = (plane_z - o.z) / d.z;
+        let (x, y) = (o.x + t * d.x, o.y + t * d.y);
+        match ground_at(x, y) {
+            Some((z, c)) if in_range(x, y) && z == plane_z => hit(t, c),
+            Some(_) if in_range(x, y) && plane_z == 0.0 => hit(t, ClassId::UNLABELED),
+            _ => {}
+        }
+    }
+    // Vertical faces: kerbs at y = ±4, building fronts at y = ±9 (with their gaps).
+    for face_y in [4.0, -4.0, 9.0, -9.0f64] {
+        let t = (face_y - o.y) / d.y;
+        let (x, z) = (o.x + t * d.x, o.z + t * d.z);
+        if x.abs() >= 40.0 || z < 0.0 {
+            continue;
+        }
+        if face_y.abs() < 5.0 {
+            if x.abs() >= 4.0 && z < 0.15 {
+                hit(t, ClassId::CURB);
+            }
+        } else {
+            let front = if face_y > 0.0 {
+                !(14.0..17.0).contains(&x)
+            } else {
+                !(-25.0..-20.0).contains(&x) && x < 28.0
+            };
+            if x.abs() > 9.0 && front && z < 8.0 {
+                hit(t, ClassId::BUILDING);
+            }
+        }
+    }
+    // Poles: 20 cm boxes around their four columns of points, from the sidewalk up to 4 m.
+    for (px, py) in POLES {
+        let (lo, hi) = (
+            Vector3::new(px - 0.05, py - 0.05, 0.15),
+            Vector3::new(px + 0.15, py + 0.15, 4.0),
+        );
+        let (mut t0, mut t1) = (0.0f64, f64::INFINITY);
+        for k in 0..3 {
+            let (a, b) = ((lo[k] - o[k]) / d[k], (hi[k] - o[k]) / d[k]);
+            t0 = t0.max(a.min(b));
+            t1 = t1.min(a.max(b));
+        }
+        if t0 <= t1 {
+            hit(t0, ClassId::POLE);
+        }
+    }
+    nearest.1
+}
+
+/// The segmentation the wearable would make at `pose`: the street ray-traced at full
+/// resolution, independently of the renderer, with 10% of its pixels given a random class and
+/// a car's box in the lower middle.
+fn traced_segmentation(pose: &nalgebra::Isometry3<f64>, seed: u64) -> Segmentation {
+    let cam = camera();
+    let o = pose.translation.vector;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let class: Vec<u8> = (0..cam.width * cam.height)
+        .map(|k| {
+            let (u, v) = (k % cam.width, k / cam.width);
+            if (300..500).contains(&u) && (330..480).contains(&v) {
+                ClassId::CAR.0
+            } else if rng.random_bool(0.1) {
+                rng.random_range(1..=17u8)
+            } else {
+                trace(&o, &(pose.rotation * cam.unproject(u as f64, v as f64))).0
+            }
+        })
+        .collect();
+    Segmentation::new(cam.width, cam.height, class).unwrap()
+}
+
+/// One localization's error against the truth.
+struct Outcome {
+    error_m: f64,
+    yaw_error_deg: f64,
+    status: Status,
+}
+
+/// A prior `dx`, `dy` metres and `dyaw_deg` off the camera at `truth` (1σ: 5 m, 30°, tilt 2°),
+/// its height 1.25 m over the sidewalk (10 cm).
+fn prior_off(truth: &nalgebra::Isometry3<f64>, dx: f64, dy: f64, dyaw_deg: f64) -> Prior {
+    let (yaw, pitch, roll) = yaw_pitch_roll(truth);
+    Prior {
+        xy_m: [truth.translation.x + dx, truth.translation.y + dy],
+        sigma_xy_m: 5.0,
+        yaw_rad: yaw + dyaw_deg.to_radians(),
+        sigma_yaw_rad: 30f64.to_radians(),
+        pitch_rad: pitch,
+        roll_rad: roll,
+        sigma_tilt_rad: 2f64.to_radians(),
+        camera_height_m: 1.25,
+        sigma_height_m: 0.1,
+    }
+}
+
+/// Localizes the camera at `truth` (on the sidewalk, 1.25 m over it) from its ray-traced
+/// segmentation, from three priors 5 m and 30° off.
+fn localize_from_three_priors(truth_yaw_rad: f64) -> Vec<Outcome> {
     let cloud = street();
     let view = ScoringView::new(&cloud, &ViewConfig::default());
     let ground = GroundGrid::new(&cloud, 1.0);
-    let (yaw, pitch, roll) = (0.4f64, 0.12f64, 0.02f64);
+    let (yaw, pitch, roll) = (truth_yaw_rad, 0.12f64, 0.02f64);
     let truth = map_from_camera(&Vector3::new(2.5, 5.8, 1.4), yaw, pitch, roll);
-    let seg = segmentation(&view, &truth, 7);
-    let mut found = 0;
-    for (k, (dx, dy, dyaw_deg)) in [(5.0, 0.0, 30.0), (0.0, -5.0, -30.0), (-3.5, 3.5, 30.0)]
+    let seg = traced_segmentation(&truth, 7);
+    let priors = [(5.0, 0.0, 30.0), (0.0, -5.0, -30.0), (-3.5, 3.5, 30.0)];
+    priors
         .into_iter()
         .enumerate()
-    {
-        let prior = Prior {
-            xy_m: [truth.translation.x + dx, truth.translation.y + dy],
-            sigma_xy_m: 5.0,
-            yaw_rad: yaw + f64::to_radians(dyaw_deg),
-            sigma_yaw_rad: 30f64.to_radians(),
-            pitch_rad: pitch,
-            roll_rad: roll,
-            sigma_tilt_rad: 2f64.to_radians(),
-            camera_height_m: 1.4,
-            sigma_height_m: 0.1,
-        };
-        let cfg = ParticleConfig {
-            seed: k as u64,
-            ..ParticleConfig::default()
-        };
-        let est = localize(&view, &ground, &camera(), &seg, &prior, &cfg);
-        let e = truth.inverse() * est.map_from_camera;
-        let (e_m, e_deg) = (
-            (est.map_from_camera.translation.vector - truth.translation.vector).norm(),
-            (yaw_pitch_roll(&est.map_from_camera).0 - yaw).to_degrees(),
-        );
-        println!(
-            "prior {dx:+} m {dy:+} m {dyaw_deg:+}°: {e_m:.3} m, yaw {e_deg:+.2}°, rotation {:.2}°, score {:.3} (runner-up {:.3}), {:?}, {} particles",
-            e.rotation.angle().to_degrees(),
-            est.score,
-            est.runner_up_score,
-            est.status,
-            est.particles_scored
-        );
-        let right = e_m < 0.3 && e_deg.abs() < 3.0;
+        .map(|(k, (dx, dy, dyaw_deg))| {
+            let prior = prior_off(&truth, dx, dy, dyaw_deg);
+            let cfg = ParticleConfig {
+                seed: k as u64,
+                ..ParticleConfig::default()
+            };
+            let est = localize(&view, &ground, &camera(), &seg, &prior, &cfg);
+            let e = truth.inverse() * est.map_from_camera;
+            let outcome = Outcome {
+                error_m: (est.map_from_camera.translation.vector - truth.translation.vector)
+                    .norm(),
+                yaw_error_deg: (yaw_pitch_roll(&est.map_from_camera).0 - yaw).to_degrees(),
+                status: est.status,
+            };
+            println!(
+                "prior {dx:+} m {dy:+} m {dyaw_deg:+}°: {:.3} m, yaw {:+.2}°, rotation {:.2}°, score {:.3} (runner-up {:.3}), {:?}, {} particles",
+                outcome.error_m,
+                outcome.yaw_error_deg,
+                e.rotation.angle().to_degrees(),
+                est.score,
+                est.runner_up_score,
+                est.status,
+                est.particles_scored
+            );
+            outcome
+        })
+        .collect()
+}
+
+/// Facing the crossing (zebra, kerb, poles and both building fronts in view), the image pins
+/// the pose: the camera is found within 30 cm and 3°, and no answer off by more is `ok`.
+#[test]
+fn particles_find_the_camera_from_a_prior_5_m_and_30_degrees_off() {
+    let outcomes = localize_from_three_priors(-0.4);
+    let right = |o: &Outcome| o.error_m < 0.3 && o.yaw_error_deg.abs() < 3.0;
+    for o in &outcomes {
         // A wrong answer must not be reported as sure.
         assert!(
-            right || est.status != Status::Ok,
-            "off by {e_m:.3} m, {e_deg:.2}°, and {:?}",
-            est.status
+            right(o) || o.status != Status::Ok,
+            "off by {:.3} m, {:.2}°, and {:?}",
+            o.error_m,
+            o.yaw_error_deg,
+            o.status
         );
-        found += usize::from(right && est.status == Status::Ok);
     }
+    let found = outcomes
+        .iter()
+        .filter(|o| right(o) && o.status == Status::Ok)
+        .count();
     assert!(found >= 2, "only {found} of 3 priors found the camera");
+}
+
+/// Looking along the building front, little but sidewalk and wall is in view and the image
+/// hardly pins the position along the street: whatever the answer, none that is `ok` lies
+/// beyond a white cane's reach (65 cm) of the truth.
+#[test]
+fn a_view_along_a_blank_front_is_never_confidently_far_off() {
+    for o in localize_from_three_priors(0.4) {
+        assert!(
+            o.error_m < 0.65 || o.status != Status::Ok,
+            "off by {:.3} m, {:.2}°, and {:?}",
+            o.error_m,
+            o.yaw_error_deg,
+            o.status
+        );
+    }
 }
 
 #[test]
@@ -303,20 +449,10 @@ mod gpu {
         let cloud = street();
         let view = ScoringView::new(&cloud, &ViewConfig::default());
         let ground = GroundGrid::new(&cloud, 1.0);
-        let (yaw, pitch, roll) = (0.4f64, 0.12f64, 0.02f64);
+        let (yaw, pitch, roll) = (-0.4f64, 0.12f64, 0.02f64);
         let truth = map_from_camera(&Vector3::new(2.5, 5.8, 1.4), yaw, pitch, roll);
         let seg = segmentation(&view, &truth, 7);
-        let prior = Prior {
-            xy_m: [truth.translation.x + 5.0, truth.translation.y],
-            sigma_xy_m: 5.0,
-            yaw_rad: yaw + 30f64.to_radians(),
-            sigma_yaw_rad: 30f64.to_radians(),
-            pitch_rad: pitch,
-            roll_rad: roll,
-            sigma_tilt_rad: 2f64.to_radians(),
-            camera_height_m: 1.4,
-            sigma_height_m: 0.1,
-        };
+        let prior = prior_off(&truth, 5.0, 0.0, 30.0);
         let cfg = ParticleConfig::default();
         let gpu = GpuScorer::new(&context, &view).unwrap();
         let on_cpu = localize(&view, &ground, &camera(), &seg, &prior, &cfg);

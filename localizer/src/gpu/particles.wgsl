@@ -49,7 +49,7 @@ const CLASS_SLOTS: u32 = 32u;
 const SHIFT: f32 = 1048576.0;
 
 @group(0) @binding(0) var<uniform> params: Params;
-// x, y, z (f32 bits) and class of each point of the view.
+// x, y, z (f32 bits) and class (low byte; bit 8 set on the ground) of each point of the view.
 @group(0) @binding(1) var<storage, read> points: array<vec4<u32>>;
 @group(0) @binding(2) var<storage, read> poses: array<Pose>;
 @group(0) @binding(3) var<storage, read> runs: array<Run>;
@@ -95,16 +95,28 @@ fn draw(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index
             x = xd;
             y = yd;
         }
-        let size = clamp(i32(run.size_scale * inv_z + 0.999), 1, params.max_size);
-        let u0 = floor_i32(params.fx * x + params.cx) - (size - 1) / 2;
-        let v0 = floor_i32(params.fy * y + params.cy) - (size - 1) / 2;
-        if (u0 + size <= 0 || u0 >= w || v0 + size <= 0 || v0 >= h) {
+        // A point on the ground (bit 8 of its word) is foreshortened by the sine of the ray's
+        // depression: its splat is that much shorter than wide.
+        let flat = f32((p.w >> 8u) & 1u);
+        let sine = min(max(-rel.z * inv_z, 0.0), 1.0);
+        let tall = 1.0 - flat * (1.0 - sine);
+        // The splat: the pixels whose centres lie in the point's footprint.
+        let size_px = run.size_scale * inv_z;
+        let half_w = 0.5 * min(size_px, f32(params.max_size));
+        let half_h = half_w * tall;
+        let xe = params.fx * x + params.cx;
+        let ye = params.fy * y + params.cy;
+        let u0 = floor_i32(xe - half_w + 0.5);
+        let v0 = floor_i32(ye - half_h + 0.5);
+        let size = max(floor_i32(xe + half_w - 0.5) - u0 + 1, 0);
+        let rows = max(floor_i32(ye + half_h - 0.5) - v0 + 1, 0);
+        if (size == 0 || rows == 0 || u0 + size <= 0 || u0 >= w || v0 + rows <= 0 || v0 >= h) {
             continue;
         }
-        let point_class = p.w;
+        let point_class = p.w & 0xFFu;
         let key = (min(u32(z * params.key_scale), 0xFFFFFFu) << 8u) | point_class;
         let inverted = ~key;
-        for (var v = max(v0, 0); v < min(v0 + size, h); v += 1) {
+        for (var v = max(v0, 0); v < min(v0 + rows, h); v += 1) {
             let row = image + u32(v * w);
             for (var u = max(u0, 0); u < min(u0 + size, w); u += 1) {
                 atomicMax(&zbuffer[row + u32(u)], inverted);

@@ -25,7 +25,7 @@ const COUNTS: usize = 3 * CLASS_SLOTS;
 pub struct GpuScorer<'a> {
     context: &'a GpuContext,
     view: &'a ScoringView,
-    /// x, y, z (f32 bits) and class per point.
+    /// x, y, z (f32 bits) and class per point (bit 8 set on the ground).
     points: wgpu::Buffer,
     /// Buffers of the batches, grown as needed and reused.
     work: Mutex<Work>,
@@ -86,7 +86,7 @@ impl<'a> GpuScorer<'a> {
                     x.to_bits(),
                     view.y[i].to_bits(),
                     view.z[i].to_bits(),
-                    view.class[i] as u32,
+                    view.class[i] as u32 | (view.flat[i] as u32) << 8,
                 ],
                 None => [0; 4],
             })

@@ -4,7 +4,8 @@
 //! simulated frames along the pedestrian's walk (848 × 480 segmentation with 10% mistakes and
 //! occluders) with priors 5 m and 30° off. Each query is localized with the default search;
 //! the particles it scored over its wall time give the throughput. Stage times (cull, project,
-//! score) are measured one particle at a time on one thread. The baseline, timed in the same
+//! score) are measured one particle at a time on one thread, at the last rounds' resolution
+//! and at the early rounds' (`stages_one_thread_coarse`). The baseline, timed in the same
 //! run, is how the source system rendered: every point of the frustum, no level of detail, at
 //! the segmentation's full resolution. With `--backend gpu` the searches run on the GPU and
 //! again on the CPU in the same run: the ratio, and whether the estimates are the same.
@@ -86,6 +87,11 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
     let (scored, search_s) = (searched.particles, searched.seconds);
     // 2. Stage times, and the baseline, one thread.
     let stages = stage_times(&view, &queries, &cfg.render, cfg.scoring_scale, 200);
+    let coarse_render = RenderConfig {
+        lod_pixels: cfg.coarse_lod_pixels as f32,
+        ..cfg.render
+    };
+    let coarse_stages = stage_times(&view, &queries, &coarse_render, cfg.coarse_scale, 200);
     let full = RenderConfig {
         lod_pixels: 0.0,
         ..cfg.render
@@ -120,6 +126,7 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
         "search_s": search_s,
         "particle_scores_per_s": per_s,
         "stages_one_thread": stages,
+        "stages_one_thread_coarse": coarse_stages,
         "baseline_full_resolution_no_lod_one_thread": baseline,
         "speedup_vs_baseline_one_thread": baseline["particle_us"].as_f64().unwrap_or(0.0)
             / stages["particle_us"].as_f64().unwrap_or(f64::INFINITY),

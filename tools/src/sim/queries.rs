@@ -141,15 +141,78 @@ mod tests {
     use super::*;
     use crate::sim::map_points::sample_mesh;
     use crate::sim::params::SceneParams;
+    use nalgebra::Vector3;
+    use priormap_localizer::estimate::map_from_camera;
     use priormap_localizer::estimate::Status;
     use priormap_localizer::ground::GroundGrid;
     use priormap_localizer::particles::{localize, ParticleConfig};
+    use priormap_localizer::render::{render, RenderBuffers};
+    use priormap_localizer::score::confusion;
     use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
+
+    /// The score is unbiased: over frames of two presets, the pose scoring best on a grid
+    /// around the truth (±60 cm every 10 cm, ±2° every 0.5°, at the search's final
+    /// resolution) is the truth or near it. Splats that widened what they drew, or bled the
+    /// ground up over what stands behind it, put that peak 22 cm and 0.3° off on average
+    /// (8 of 20 over 25 cm); now 8 cm and 0.07° (2 of 20, both frames with a car across most
+    /// of the view or a blank wall, which the search reports `ambiguous`).
+    #[test]
+    fn the_score_peaks_at_the_true_pose() {
+        let cfg = ParticleConfig::default();
+        let mut peaks = Vec::new();
+        for preset in ["plain", "t-junction"] {
+            let scene = Scene::new(SceneParams::preset(preset).unwrap_or_default());
+            let cloud = sample_mesh(&scene.mesh, 0.07, 1);
+            let view = ScoringView::new(&cloud, &ViewConfig::default());
+            let mut buffers = RenderBuffers::default();
+            for q in &queries(&scene, 10, &QueryConfig::default()) {
+                let cam = q.camera.scaled(cfg.scoring_scale);
+                let seg = q.segmentation.downsampled(cam.width, cam.height);
+                let (yaw, pitch, roll) = yaw_pitch_roll(&q.map_from_camera);
+                let p = q.map_from_camera.translation.vector;
+                let mut best = (f64::MIN, 0.0, 0.0);
+                for i in -6..=6 {
+                    for j in -6..=6 {
+                        for k in -4..=4 {
+                            let offset = Vector3::new(i as f64 * 0.1, j as f64 * 0.1, 0.0);
+                            let dyaw_deg = k as f64 * 0.5;
+                            let pose = map_from_camera(
+                                &(p + offset),
+                                yaw + dyaw_deg.to_radians(),
+                                pitch,
+                                roll,
+                            );
+                            render(&view, &cam, &pose, &cfg.render, &mut buffers);
+                            let score = confusion(&seg.class, &buffers.class)
+                                .miou(None, cfg.min_class_share);
+                            if score > best.0 {
+                                best = (score, offset.norm(), dyaw_deg);
+                            }
+                        }
+                    }
+                }
+                println!(
+                    "{preset} t {:.0} s: peak {:.3} at {:.2} m, {:+.1}°",
+                    q.t_s, best.0, best.1, best.2
+                );
+                peaks.push((best.1, best.2.abs()));
+            }
+        }
+        let n = peaks.len() as f64;
+        let mean_m = peaks.iter().map(|p| p.0).sum::<f64>() / n;
+        let mean_deg = peaks.iter().map(|p| p.1).sum::<f64>() / n;
+        let far = peaks.iter().filter(|p| p.0 > 0.25).count();
+        println!("peaks {mean_m:.3} m and {mean_deg:.2}° off on average, {far} over 25 cm");
+        assert!(mean_m < 0.12, "peaks {mean_m:.3} m off on average");
+        assert!(mean_deg < 0.2, "peaks {mean_deg:.2}° off on average");
+        assert!(far <= 3, "{far} of {} peaks over 25 cm off", peaks.len());
+    }
 
     /// Particle localization on two presets from priors 5 m and 30° off, with 10% segmentation
     /// mistakes, pedestrians and cars. The goal (98% within 30 cm and 3°) is not reached
-    /// yet; this holds what is (8 or 9 of 10 on each preset, medians of 14 and 20 cm), and that
-    /// no wrong answer here is reported `ok`.
+    /// yet; this holds what is (10 of 10 on the plain preset, 8 of 10 on the t-junction, whose
+    /// two misses are `ambiguous`; medians of 12 and 15 cm), and that no wrong answer here is
+    /// reported `ok`.
     #[test]
     fn particles_localize_simulated_frames_on_two_presets() {
         for preset in ["plain", "t-junction"] {
@@ -172,9 +235,11 @@ mod tests {
                 let d = e.map_from_camera.inverse() * q.map_from_camera;
                 let (m, deg) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
                 println!(
-                    "{preset} t {:.0} s: {m:.2} m, {deg:.2}°, {}",
+                    "{preset} t {:.0} s: {m:.2} m, {deg:.2}°, {} (score {:.3}, runner-up {:.3})",
                     q.t_s,
-                    e.status.name()
+                    e.status.name(),
+                    e.score,
+                    e.runner_up_score
                 );
                 within += usize::from(m < 0.3 && deg < 3.0 && e.status == Status::Ok);
                 // A wrong pose is never reported as sure.
@@ -188,8 +253,8 @@ mod tests {
             errors.sort_by(f64::total_cmp);
             let median = errors[errors.len() / 2];
             println!("{preset}: {within}/10 within 30 cm and 3°, median {median:.3} m");
-            assert!(within >= 7, "{preset}: only {within} of 10");
-            assert!(median < 0.25, "{preset}: median {median:.3} m");
+            assert!(within >= 8, "{preset}: only {within} of 10");
+            assert!(median < 0.2, "{preset}: median {median:.3} m");
         }
     }
 }
