@@ -26,7 +26,7 @@ pub struct ViewConfig {
 }
 
 impl Default for ViewConfig {
-    /// 4 m chunks; 10 cm finest spacing; 4 levels (10, 20, 40, 80 cm).
+    /// 2 m chunks; 10 cm finest spacing; 6 levels (10 cm to 3.2 m).
     fn default() -> Self {
         ViewConfig {
             chunk_m: 2.0,
@@ -214,6 +214,12 @@ impl ScoringView {
     /// Whether the view holds no points.
     pub fn is_empty(&self) -> bool {
         self.x.is_empty()
+    }
+
+    /// Bytes its points and chunks take (the BVH aside).
+    pub fn bytes(&self) -> usize {
+        let per_point = 3 * std::mem::size_of::<f32>() + 2 * std::mem::size_of::<u8>();
+        self.len() * per_point + self.chunks.len() * std::mem::size_of::<Chunk>()
     }
 
     /// Calls `visit(chunk)` for every chunk whose box is not wholly outside one of `planes`

@@ -119,7 +119,7 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
         "versus_cpu_same_run": versus_cpu,
         "map_points": cloud.len(),
         "view_points": view.len(),
-        "view_bytes": view.len() * 13 + view.chunks.len() * std::mem::size_of_val(&view.chunks[0]),
+        "view_bytes": view.bytes(),
         "view_build_s": view_build_s,
         "threads": rayon::current_num_threads(),
         "particles_scored": scored,
