@@ -179,12 +179,62 @@ pub fn draw(
     runs: &[Draw],
     out: &mut RenderBuffers,
 ) {
+    // Compiled for the widest vector instructions the CPU has (AVX2 on most x86-64), chosen
+    // at run time; the results are the same bits either way (no fused multiply-adds).
+    pulp::Arch::new().dispatch(Drawing {
+        view,
+        camera,
+        map_from_camera,
+        cfg,
+        runs,
+        out,
+    });
+}
+
+/// [`draw`]'s arguments, for [`pulp`]'s dispatch (a closure would not be inlined into the
+/// copy compiled for each instruction set).
+struct Drawing<'a> {
+    view: &'a ScoringView,
+    camera: &'a Camera,
+    map_from_camera: &'a Isometry3<f64>,
+    cfg: &'a RenderConfig,
+    runs: &'a [Draw],
+    out: &'a mut RenderBuffers,
+}
+
+impl pulp::WithSimd for Drawing<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        draw_with(
+            self.view,
+            self.camera,
+            self.map_from_camera,
+            self.cfg,
+            self.runs,
+            self.out,
+        );
+    }
+}
+
+/// [`draw`]'s body, inlined into each instruction set's copy.
+#[inline(always)]
+fn draw_with(
+    view: &ScoringView,
+    camera: &Camera,
+    map_from_camera: &Isometry3<f64>,
+    cfg: &RenderConfig,
+    runs: &[Draw],
+    out: &mut RenderBuffers,
+) {
     let (w, h) = (camera.width as i32, camera.height as i32);
     // The z-buffer has a margin as wide as the largest splat on every side, so that a splat
     // touching the image is drawn whole, without clipping.
     let max_size = 2 * cfg.max_splat_px.max(0) + 1;
     let margin = max_size.max(NARROW as i32);
     let pitch = w + 2 * margin;
+    let pitch_usize = pitch as usize;
     let (max_size_f, margin_f) = (max_size as f32, margin as f32);
     let (pitch_f, w_f, h_f) = (pitch as f32, w as f32, h as f32);
     let (near_m, max_range_m) = (cfg.near_m, cfg.max_range_m);
@@ -213,6 +263,7 @@ pub fn draw(
     let mut tall = [0f32; BLOCK];
     let (mut at, mut width, mut height) = ([0i32; BLOCK], [0i32; BLOCK], [0i32; BLOCK]);
     let mut steps = [0u32; BLOCK];
+    let mut visible = [0u16; BLOCK];
     for run in runs {
         let size_scale = cfg.splat_factor * run.spacing_m * fx;
         for block_start in (run.start as usize..run.end as usize).step_by(BLOCK) {
@@ -280,27 +331,34 @@ pub fn draw(
                     0
                 };
             }
-            // c. Splat the visible ones into the z-buffer, nearest winning.
+            // c. The visible ones, listed without branches (which of them are is random, so
+            //    a branch per point would mostly be mispredicted).
+            let mut visible_count = 0;
+            for (k, &size) in width.iter().enumerate() {
+                visible[visible_count] = k as u16;
+                visible_count += (size != 0) as usize;
+            }
+            // d. Splat them into the z-buffer, nearest winning.
             let classes = &view.class[block];
-            for k in 0..n {
+            for &k in &visible[..visible_count] {
+                let k = k as usize;
                 let size = width[k] as usize;
-                if size == 0 {
-                    continue;
-                }
                 let rows = height[k] as usize;
                 drawn += 1;
                 let key = steps[k] << 8 | classes[k] as u32;
                 let first = at[k] as usize;
                 splat_pixels += size * rows;
-                if size <= NARROW {
-                    // Narrow splats (most) as a fixed-width row, the lanes past the splat
-                    // keeping their keys (the margin leaves room for them).
+                if size <= NARROW && rows <= NARROW {
+                    // Small splats (most) as a fixed square without branches, the lanes and
+                    // rows past the splat keeping their keys (the margin leaves room).
                     let lanes: [u32; NARROW] =
                         std::array::from_fn(|j| if j < size { key } else { u32::MAX });
-                    for row in 0..rows {
-                        let start = first + row * pitch as usize;
-                        for (d, &lane) in keys[start..start + NARROW].iter_mut().zip(&lanes) {
-                            *d = (*d).min(lane);
+                    let square = &mut keys[first..first + (NARROW - 1) * pitch_usize + NARROW];
+                    for row in 0..NARROW {
+                        let keep = if row < rows { 0 } else { u32::MAX };
+                        let start = row * pitch_usize;
+                        for (d, &lane) in square[start..start + NARROW].iter_mut().zip(&lanes) {
+                            *d = (*d).min(lane | keep);
                         }
                     }
                     continue;
@@ -314,7 +372,7 @@ pub fn draw(
             }
         }
     }
-    // d. The classes of the image (the low byte of each key) without the margin.
+    // e. The classes of the image (the low byte of each key) without the margin.
     out.class.clear();
     out.class.reserve((w * h) as usize);
     for v in 0..h {
