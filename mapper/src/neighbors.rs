@@ -65,6 +65,8 @@ pub struct LocalShape {
     /// The unit eigenvectors as columns, in the order of `eigenvalues` (the first is
     /// `normal`).
     pub axes: Matrix3<f64>,
+    /// Squared distance to the nearest other point, m² (0 where there is none).
+    pub nearest_other_m2: f32,
 }
 
 /// The shape of every point's `k` nearest neighbours (at least 3 are needed; fewer give an
@@ -72,14 +74,20 @@ pub struct LocalShape {
 pub fn local_shapes(nn: &Neighbors, k: usize) -> Vec<LocalShape> {
     nn.points
         .par_iter()
-        .map(|&p| {
+        .enumerate()
+        .map(|(index, &p)| {
             let near = nn.k_nearest(p, k);
+            let nearest_other_m2 = near
+                .iter()
+                .find(|&&(i, _)| i != index)
+                .map_or(0.0, |&(_, d2)| d2);
             if near.len() < 3 {
                 return LocalShape {
                     covariance: Matrix3::identity() * 1e-4,
                     normal: Vector3::z(),
                     eigenvalues: [1e-4; 3],
                     axes: Matrix3::from_columns(&[Vector3::z(), Vector3::x(), Vector3::y()]),
+                    nearest_other_m2,
                 };
             }
             let at = |i: usize| {
@@ -102,6 +110,7 @@ pub fn local_shapes(nn: &Neighbors, k: usize) -> Vec<LocalShape> {
                 normal: axes.column(0).into_owned(),
                 eigenvalues: eigenvalues.map(|v| v.max(0.0)),
                 axes,
+                nearest_other_m2,
             }
         })
         .collect()

@@ -25,6 +25,10 @@ pub struct Level {
     pub points: Vec<Vector3<f64>>,
     /// The k-d tree over them.
     pub neighbors: Neighbors,
+    /// A position closer than this to point j (squared, m²) has j as its nearest point: it
+    /// is a quarter of the squared distance from j to its nearest other point (a little
+    /// less, for rounding), since every other point then lies farther off.
+    pub sole_nearest_m2: Vec<f32>,
     /// Unit normals.
     pub normals: Vec<Vector3<f64>>,
     /// Plane-regularized covariances (GICP).
@@ -78,6 +82,10 @@ fn prepare_level(cloud: &PointCloud, voxel_m: f64, neighbors: usize, shaded: boo
             .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
             .collect(),
         normals: shapes.iter().map(|s| s.normal).collect(),
+        sole_nearest_m2: shapes
+            .iter()
+            .map(|s| 0.25 * (1.0 - 1e-4) * s.nearest_other_m2)
+            .collect(),
         covariances,
         neighbors: nn,
         shades,
@@ -160,6 +168,7 @@ fn empty_level() -> Level {
         origin: [0.0; 3],
         points: Vec::new(),
         neighbors: Neighbors::new(Vec::new()),
+        sole_nearest_m2: Vec::new(),
         normals: Vec::new(),
         covariances: Vec::new(),
         shades: Vec::new(),
@@ -200,6 +209,8 @@ fn register_level(
         && !source.shades.is_empty()
         && !target.shade_gradients.is_empty();
     let mut shade_map: Option<ShadeMap> = None;
+    // Each source point's nearest target point in the last iteration (`u32::MAX`: none).
+    let mut nearest = vec![u32::MAX; source.points.len()];
     for (stage, &max_d) in schedule.iter().enumerate() {
         converged = false;
         // The robust kernel tightens only in the last stage, so the coarse stages can still
@@ -224,7 +235,7 @@ fn register_level(
                 shade_map,
                 photometric_weight: cfg.photometric_weight,
             };
-            let forward = accumulate_forward(source, target, &pass);
+            let forward = accumulate_forward(source, target, &pass, &mut nearest);
             let total = if both_ways {
                 forward.add(&accumulate_backward(source, target, &pass))
             } else {
@@ -294,26 +305,44 @@ impl Sums {
 
 const CHUNK: usize = 1024;
 
-/// Each source point with its nearest target point.
-fn accumulate_forward(source: &Level, target: &Level, pass: &Pass) -> Sums {
+/// Each source point with its nearest target point. A point that stays within
+/// [`Level::sole_nearest_m2`] of its last nearest target point keeps it without a search (the
+/// same answer, since no other target point can be as near).
+fn accumulate_forward(source: &Level, target: &Level, pass: &Pass, nearest: &mut [u32]) -> Sums {
     let sums: Vec<Sums> = source
         .points
         .par_chunks(CHUNK)
+        .zip(nearest.par_chunks_mut(CHUNK))
         .enumerate()
-        .map(|(c, chunk)| {
+        .map(|(c, (chunk, nearest))| {
             let mut s = Sums::default();
-            for (k, p) in chunk.iter().enumerate() {
+            for (k, (p, last)) in chunk.iter().zip(nearest).enumerate() {
                 let q = pass.t * Point3::from(*p);
-                if let Some((j, d2)) = target.neighbors.nearest(to_f32(&q.coords)) {
-                    if d2 <= pass.max_d2 {
-                        linearize(&mut s, pass, source, target, c * CHUNK + k, j, &q.coords);
-                    }
+                let at = to_f32(&q.coords);
+                let kept = (*last != u32::MAX)
+                    .then(|| {
+                        let j = *last as usize;
+                        let d2 = squared_m2(&at, &target.neighbors.points[j]);
+                        (d2 < target.sole_nearest_m2[j]).then_some((j, d2))
+                    })
+                    .flatten();
+                let Some((j, d2)) = kept.or_else(|| target.neighbors.nearest(at)) else {
+                    continue;
+                };
+                *last = j as u32;
+                if d2 <= pass.max_d2 {
+                    linearize(&mut s, pass, source, target, c * CHUNK + k, j, &q.coords);
                 }
             }
             s
         })
         .collect();
     sums.iter().fold(Sums::default(), Sums::add)
+}
+
+/// Squared distance between `a` and `b`, m² (as the k-d tree computes it).
+fn squared_m2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
+    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
 }
 
 /// Each target point with its nearest (transformed) source point.
