@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, SMatrix, SVector, Vector3, V
 use rayon::prelude::*;
 
 use super::deskew::scale_motion;
-use super::LocalTarget;
+use super::{LocalTarget, NO_POINT};
 use crate::geometry::skew;
 
 type Matrix12 = SMatrix<f64, 12, 12>;
@@ -64,17 +64,19 @@ pub(super) fn register_sweep(
     let mut poses = guess;
     let max_d2 = max_d_m * max_d_m;
     let mut inliers = 0;
+    let mut nearest = vec![NO_POINT; source.len()];
     for iteration in 1..=max_iterations {
         let rel = poses.begin.inverse() * poses.end;
         let sums: Vec<(Matrix12, Vector12, usize)> = source
             .par_chunks(512)
-            .map(|chunk| {
+            .zip(nearest.par_chunks_mut(512))
+            .map(|(chunk, nearest)| {
                 let mut h = Matrix12::zeros();
                 let mut g = Vector12::zeros();
                 let mut n = 0;
-                for (p, s) in chunk {
+                for ((p, s), last) in chunk.iter().zip(nearest) {
                     let q = (poses.begin * scale_motion(&rel, *s) * Point3::from(*p)).coords;
-                    let Some((j, m, d2)) = target.nearest(&q) else {
+                    let Some((j, m, d2)) = target.nearest_from(&q, last) else {
                         continue;
                     };
                     if d2 > max_d2 {
