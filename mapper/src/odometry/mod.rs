@@ -599,7 +599,9 @@ impl LocalTarget {
 
     /// [`LocalTarget::nearest`], where `last` is the point found last time for the same
     /// source point ([`NO_POINT`] at first), updated: a point that has not moved out of the
-    /// last one's sure radius keeps it without a search (the same answer).
+    /// last one's sure radius keeps it without a search (the same answer). The radius is
+    /// known once the point's normal has been fitted, whichever thread did it first: with it
+    /// or without, the answer is the same, so the result does not depend on thread timing.
     pub(super) fn nearest_from(
         &self,
         q: &Vector3<f64>,
