@@ -25,7 +25,7 @@ use crate::geometry::to_f64;
 use crate::odometry::{deskew, Odometry, OdometryConfig};
 use crate::pose_graph::{isotropic_information, optimize, Edge};
 use crate::registration::{
-    prepare, register_prepared, Method, Prepared, RegistrationConfig, Symmetry,
+    prepare, prepare_source, register_prepared, Method, Prepared, RegistrationConfig, Symmetry,
 };
 
 /// How a map is built. Lengths in metres.
@@ -201,7 +201,7 @@ pub fn build_map(
                 .filter(|p| p.norm() <= cfg.keyframe_radius_m)
                 .copied()
                 .collect();
-            let cloud = prepare(&sensor_cloud(&near_points), &cfg.loop_registration);
+            let cloud = prepare_source(&sensor_cloud(&near_points), &cfg.loop_registration);
             {
                 let guess = poses[node].1.inverse() * pose;
                 let r = register_prepared(&cloud, target, &guess, &cfg.loop_registration);
@@ -266,7 +266,7 @@ pub fn build_map(
         let target = prepare(&map, &cfg.refine_registration);
         for i in 0..count {
             let scan = deskewed(&read(i)?, &track, i, cfg);
-            let source = prepare(&sensor_cloud(&scan), &cfg.refine_registration);
+            let source = prepare_source(&sensor_cloud(&scan), &cfg.refine_registration);
             let r = register_prepared(&source, &target, &track[i].1, &cfg.refine_registration);
             if r.converged {
                 track[i].1 = r.target_from_source;

@@ -6,7 +6,8 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vect
 use priormap_formats::io::{read_cloud, ReadOptions};
 use priormap_formats::PointCloud;
 use priormap_mapper::registration::{
-    align_global, prepare, register, register_prepared, GlobalConfig, Method, RegistrationConfig,
+    align_global, prepare, prepare_source, register, register_prepared, GlobalConfig, Method,
+    RegistrationConfig,
 };
 use priormap_tests::shared_data;
 
@@ -188,5 +189,34 @@ fn global_alignment_with_no_guess_lands_on_the_velodyne_pair_both_ways() {
         );
         assert!(ct < 0.5 && cr < 5.0, "coarse: {ct:.3} m, {cr:.2}°");
         assert!(dt < 0.02 && dr < 0.2, "refined: {dt:.4} m, {dr:.3}°");
+    }
+}
+
+#[test]
+fn a_source_prepared_without_target_shapes_registers_exactly_as_a_fully_prepared_one() {
+    let Some((source, target, truth)) = velodyne_pair() else {
+        return;
+    };
+    let guess = Translation3::new(0.3, -0.2, 0.05)
+        * truth
+        * UnitQuaternion::from_euler_angles(0.02, -0.01, 0.08);
+    for method in [
+        Method::Icp,
+        Method::PointToPlane,
+        Method::Gicp,
+        Method::Colored,
+    ] {
+        let cfg = RegistrationConfig::for_method(method);
+        let target = prepare(&target, &cfg);
+        let full = register_prepared(&prepare(&source, &cfg), &target, &guess, &cfg);
+        let lean = prepare_source(&source, &cfg);
+        let fine = lean.levels.last().unwrap();
+        if method != Method::Gicp {
+            assert!(fine.normals.is_empty() && fine.covariances.is_empty());
+        }
+        let r = register_prepared(&lean, &target, &guess, &cfg);
+        assert_eq!(r, full, "{method:?}");
+        let (dt, dr) = difference(&r.target_from_source, &truth);
+        assert!(dt < 0.02 && dr < 0.2, "{method:?}: {dt:.4} m, {dr:.4}°");
     }
 }

@@ -41,6 +41,18 @@ pub struct Level {
 
 /// Downsamples `cloud` for every level and computes normals and covariances.
 pub fn prepare(cloud: &PointCloud, cfg: &RegistrationConfig) -> Prepared {
+    prepare_as(cloud, cfg, false)
+}
+
+/// [`prepare`] for a cloud that will only be registered as the source: the local shapes a
+/// level's method reads only on the target (normals, shade gradients, and all of them but for
+/// GICP, which weighs the source's covariances too) are left empty. Such a cloud must not be
+/// used as a target.
+pub fn prepare_source(cloud: &PointCloud, cfg: &RegistrationConfig) -> Prepared {
+    prepare_as(cloud, cfg, true)
+}
+
+fn prepare_as(cloud: &PointCloud, cfg: &RegistrationConfig, source_only: bool) -> Prepared {
     let mut voxels: Vec<f64> = cfg.coarse_levels.iter().map(|l| l.0).collect();
     voxels.push(cfg.voxel_size_m);
     let fine = voxels.len() - 1;
@@ -49,19 +61,37 @@ pub fn prepare(cloud: &PointCloud, cfg: &RegistrationConfig) -> Prepared {
             .into_iter()
             .enumerate()
             .map(|(k, v)| {
+                let method = if k == fine {
+                    cfg.method
+                } else {
+                    cfg.coarse_method
+                };
                 let shaded = k == fine && cfg.method == Method::Colored;
-                prepare_level(cloud, v, cfg.neighbors, shaded)
+                let shapes = !source_only || method == Method::Gicp;
+                prepare_level(cloud, v, cfg.neighbors, shaded, shapes)
             })
             .collect(),
     }
 }
 
-fn prepare_level(cloud: &PointCloud, voxel_m: f64, neighbors: usize, shaded: bool) -> Level {
+/// One level of `cloud` at `voxel_m`; its local shapes only where `shapes` (else the
+/// normals, covariances, sure radii and shade gradients are empty).
+fn prepare_level(
+    cloud: &PointCloud,
+    voxel_m: f64,
+    neighbors: usize,
+    shaded: bool,
+    shapes: bool,
+) -> Level {
     let down = voxel_downsample(cloud, voxel_m);
     let nn = Neighbors::new(down.xyz.clone());
-    let shapes = local_shapes(&nn, neighbors);
+    let shapes = if shapes {
+        local_shapes(&nn, neighbors)
+    } else {
+        Vec::new()
+    };
     let shades = shaded.then(|| shades(&down)).flatten().unwrap_or_default();
-    let shade_gradients = if shades.is_empty() {
+    let shade_gradients = if shades.is_empty() || shapes.is_empty() {
         Vec::new()
     } else {
         gradients(&nn, &shapes, &shades, neighbors)
@@ -100,7 +130,12 @@ pub fn register(
     guess: &Isometry3<f64>,
     cfg: &RegistrationConfig,
 ) -> RegistrationResult {
-    register_prepared(&prepare(source, cfg), &prepare(target, cfg), guess, cfg)
+    register_prepared(
+        &prepare_source(source, cfg),
+        &prepare(target, cfg),
+        guess,
+        cfg,
+    )
 }
 
 #[derive(Default, Clone)]
