@@ -9,8 +9,9 @@ use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, SMatrix, SVector, Vector3, V
 use rayon::prelude::*;
 
 use super::deskew::scale_motion;
-use super::{LocalTarget, NO_POINT};
+use super::LocalTarget;
 use crate::geometry::skew;
+use crate::neighbors::KeptNearest;
 
 type Matrix12 = SMatrix<f64, 12, 12>;
 type Vector12 = SVector<f64, 12>;
@@ -64,7 +65,7 @@ pub(super) fn register_sweep(
     let mut poses = guess;
     let max_d2 = max_d_m * max_d_m;
     let mut inliers = 0;
-    let mut nearest = vec![NO_POINT; source.len()];
+    let mut nearest = vec![KeptNearest::default(); source.len()];
     for iteration in 1..=max_iterations {
         let rel = poses.begin.inverse() * poses.end;
         let sums: Vec<(Matrix12, Vector12, usize)> = source

@@ -19,7 +19,7 @@ use priormap_formats::PointCloud;
 use rayon::prelude::*;
 
 use crate::geometry::{skew, to_f64};
-use crate::neighbors::Neighbors;
+use crate::neighbors::{KeptNearest, Neighbors};
 use crate::preprocess::voxel_downsample;
 use continuous::{register_sweep, sweep_fit, SweepPoses, TimedPoint};
 
@@ -458,7 +458,7 @@ impl Odometry {
         let mut t = *guess;
         let max_d2 = max_d_m * max_d_m;
         let mut inliers = 0;
-        let mut nearest = vec![NO_POINT; source.len()];
+        let mut nearest = vec![KeptNearest::default(); source.len()];
         for iteration in 1..=self.cfg.max_iterations {
             let sums: Vec<(Matrix6<f64>, Vector6<f64>, usize)> = source
                 .par_chunks(512)
@@ -553,9 +553,7 @@ fn fit(target: &LocalTarget, source: &[Vector3<f64>], t: &Isometry3<f64>, d_m: f
 pub(super) struct LocalTarget {
     center: Vector3<f64>,
     tree: Neighbors,
-    /// Per point, once matched: its normal, and the squared distance (m², f32 as the tree
-    /// measures) within which it is sure to be a position's nearest point.
-    shapes: Vec<OnceLock<(Vector3<f64>, f32)>>,
+    normals: Vec<OnceLock<Vector3<f64>>>,
 }
 
 /// A registration that did not converge is recovered unless it fits at least this share of
@@ -569,9 +567,6 @@ const DESKEW_SPAN: usize = 3;
 /// Map points a normal is fitted to.
 const NORMAL_NEIGHBORS: usize = 30;
 
-/// No map point yet ([`LocalTarget::nearest_from`]).
-pub(super) const NO_POINT: u32 = u32::MAX;
-
 impl LocalTarget {
     fn new(map: &VoxelMap) -> LocalTarget {
         let n = map.len().max(1) as f64;
@@ -583,78 +578,55 @@ impl LocalTarget {
                 [d.x as f32, d.y as f32, d.z as f32]
             })
             .collect();
-        let shapes = (0..points.len()).map(|_| OnceLock::new()).collect();
+        let normals = (0..points.len()).map(|_| OnceLock::new()).collect();
         LocalTarget {
             center,
             tree: Neighbors::new(points),
-            shapes,
+            normals,
         }
     }
 
     /// The nearest map point to `q` (map frame): its index, position and squared distance, m².
     pub(super) fn nearest(&self, q: &Vector3<f64>) -> Option<(usize, Vector3<f64>, f64)> {
-        let mut last = NO_POINT;
-        self.nearest_from(q, &mut last)
+        self.nearest_from(q, &mut KeptNearest::default())
     }
 
-    /// [`LocalTarget::nearest`], where `last` is the point found last time for the same
-    /// source point ([`NO_POINT`] at first), updated: a point that has not moved out of the
-    /// last one's sure radius keeps it without a search (the same answer). The radius is
-    /// known once the point's normal has been fitted, whichever thread did it first: with it
-    /// or without, the answer is the same, so the result does not depend on thread timing.
+    /// [`LocalTarget::nearest`], where `kept` holds the answer found last time for the same
+    /// scan point, updated: it is kept without a search where that settles it (the same
+    /// answer; [`Neighbors::nearest_kept`]).
     pub(super) fn nearest_from(
         &self,
         q: &Vector3<f64>,
-        last: &mut u32,
+        kept: &mut KeptNearest,
     ) -> Option<(usize, Vector3<f64>, f64)> {
         let d = q - self.center;
-        let at = [d.x as f32, d.y as f32, d.z as f32];
-        let kept = self
-            .shapes
-            .get(*last as usize)
-            .and_then(OnceLock::get)
-            .is_some_and(|&(_, sure_m2)| {
-                let p = self.tree.points[*last as usize];
-                let d2 = (at[0] - p[0]).powi(2) + (at[1] - p[1]).powi(2) + (at[2] - p[2]).powi(2);
-                d2 < sure_m2
-            });
-        let j = if kept {
-            *last as usize
-        } else {
-            self.tree.nearest(at)?.0
-        };
-        *last = j as u32;
+        let (j, _) = self
+            .tree
+            .nearest_kept([d.x as f32, d.y as f32, d.z as f32], kept)?;
         let m = to_f64(&self.tree.points[j]) + self.center;
         Some((j, m, (m - q).norm_squared()))
     }
 
     /// The unit normal of the map around point `j`.
     pub(super) fn normal(&self, j: usize) -> Vector3<f64> {
-        self.shapes[j]
-            .get_or_init(|| {
-                let near = self.tree.k_nearest(self.tree.points[j], NORMAL_NEIGHBORS);
-                // Any other point is at least this far from j, so a position within half
-                // of it has j nearest (a little less, for rounding).
-                let other_m2 = near.iter().find(|&&(i, _)| i != j).map_or(0.0, |n| n.1);
-                let sure_m2 = 0.25 * (1.0 - 1e-4) * other_m2;
-                if near.len() < 3 {
-                    return (Vector3::z(), sure_m2);
-                }
-                let pts: Vec<Vector3<f64>> = near
-                    .iter()
-                    .map(|&(i, _)| to_f64(&self.tree.points[i]))
-                    .collect();
-                let mean = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
-                let cov: Matrix3<f64> = pts
-                    .iter()
-                    .map(|p| (p - mean) * (p - mean).transpose())
-                    .sum();
-                let normal = crate::geometry::symmetric_eigen3(&cov)
-                    .1
-                    .column(0)
-                    .into_owned();
-                (normal, sure_m2)
-            })
-            .0
+        *self.normals[j].get_or_init(|| {
+            let near = self.tree.k_nearest(self.tree.points[j], NORMAL_NEIGHBORS);
+            if near.len() < 3 {
+                return Vector3::z();
+            }
+            let pts: Vec<Vector3<f64>> = near
+                .iter()
+                .map(|&(i, _)| to_f64(&self.tree.points[i]))
+                .collect();
+            let mean = pts.iter().sum::<Vector3<f64>>() / pts.len() as f64;
+            let cov: Matrix3<f64> = pts
+                .iter()
+                .map(|p| (p - mean) * (p - mean).transpose())
+                .sum();
+            crate::geometry::symmetric_eigen3(&cov)
+                .1
+                .column(0)
+                .into_owned()
+        })
     }
 }

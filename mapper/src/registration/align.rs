@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::shade::{gradients, shades, ShadeMap, ShadeMoments};
 use super::{Method, RegistrationConfig, RegistrationResult, Symmetry};
 use crate::geometry::skew;
-use crate::neighbors::{local_shapes, Neighbors};
+use crate::neighbors::{local_shapes, KeptNearest, Neighbors};
 use crate::preprocess::voxel_downsample;
 
 /// A cloud made ready for registration: one [`Level`] per coarse level and the fine one.
@@ -25,10 +25,6 @@ pub struct Level {
     pub points: Vec<Vector3<f64>>,
     /// The k-d tree over them.
     pub neighbors: Neighbors,
-    /// A position closer than this to point j (squared, m²) has j as its nearest point: it
-    /// is a quarter of the squared distance from j to its nearest other point (a little
-    /// less, for rounding), since every other point then lies farther off.
-    pub sole_nearest_m2: Vec<f32>,
     /// Unit normals.
     pub normals: Vec<Vector3<f64>>,
     /// Plane-regularized covariances (GICP).
@@ -75,7 +71,7 @@ fn prepare_as(cloud: &PointCloud, cfg: &RegistrationConfig, source_only: bool) -
 }
 
 /// One level of `cloud` at `voxel_m`; its local shapes only where `shapes` (else the
-/// normals, covariances, sure radii and shade gradients are empty).
+/// normals, covariances and shade gradients are empty).
 fn prepare_level(
     cloud: &PointCloud,
     voxel_m: f64,
@@ -112,10 +108,6 @@ fn prepare_level(
             .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
             .collect(),
         normals: shapes.iter().map(|s| s.normal).collect(),
-        sole_nearest_m2: shapes
-            .iter()
-            .map(|s| 0.25 * (1.0 - 1e-4) * s.nearest_other_m2)
-            .collect(),
         covariances,
         neighbors: nn,
         shades,
@@ -203,7 +195,6 @@ fn empty_level() -> Level {
         origin: [0.0; 3],
         points: Vec::new(),
         neighbors: Neighbors::new(Vec::new()),
-        sole_nearest_m2: Vec::new(),
         normals: Vec::new(),
         covariances: Vec::new(),
         shades: Vec::new(),
@@ -244,8 +235,13 @@ fn register_level(
         && !source.shades.is_empty()
         && !target.shade_gradients.is_empty();
     let mut shade_map: Option<ShadeMap> = None;
-    // Each source point's nearest target point in the last iteration (`u32::MAX`: none).
-    let mut nearest = vec![u32::MAX; source.points.len()];
+    // Each point's nearest point in the other cloud, kept between iterations.
+    let mut nearest = vec![KeptNearest::default(); source.points.len()];
+    let mut nearest_source = if both_ways {
+        vec![KeptNearest::default(); target.points.len()]
+    } else {
+        Vec::new()
+    };
     for (stage, &max_d) in schedule.iter().enumerate() {
         converged = false;
         // The robust kernel tightens only in the last stage, so the coarse stages can still
@@ -272,7 +268,12 @@ fn register_level(
             };
             let forward = accumulate_forward(source, target, &pass, &mut nearest);
             let total = if both_ways {
-                forward.add(&accumulate_backward(source, target, &pass))
+                forward.add(&accumulate_backward(
+                    source,
+                    target,
+                    &pass,
+                    &mut nearest_source,
+                ))
             } else {
                 forward
             };
@@ -340,10 +341,14 @@ impl Sums {
 
 const CHUNK: usize = 1024;
 
-/// Each source point with its nearest target point. A point that stays within
-/// [`Level::sole_nearest_m2`] of its last nearest target point keeps it without a search (the
-/// same answer, since no other target point can be as near).
-fn accumulate_forward(source: &Level, target: &Level, pass: &Pass, nearest: &mut [u32]) -> Sums {
+/// Each source point with its nearest target point, kept from the last iteration where that
+/// settles it ([`Neighbors::nearest_kept`]: the same answer without a search).
+fn accumulate_forward(
+    source: &Level,
+    target: &Level,
+    pass: &Pass,
+    nearest: &mut [KeptNearest],
+) -> Sums {
     let sums: Vec<Sums> = source
         .points
         .par_chunks(CHUNK)
@@ -351,20 +356,11 @@ fn accumulate_forward(source: &Level, target: &Level, pass: &Pass, nearest: &mut
         .enumerate()
         .map(|(c, (chunk, nearest))| {
             let mut s = Sums::default();
-            for (k, (p, last)) in chunk.iter().zip(nearest).enumerate() {
+            for (k, (p, kept)) in chunk.iter().zip(nearest).enumerate() {
                 let q = pass.t * Point3::from(*p);
-                let at = to_f32(&q.coords);
-                let kept = (*last != u32::MAX)
-                    .then(|| {
-                        let j = *last as usize;
-                        let d2 = squared_m2(&at, &target.neighbors.points[j]);
-                        (d2 < target.sole_nearest_m2[j]).then_some((j, d2))
-                    })
-                    .flatten();
-                let Some((j, d2)) = kept.or_else(|| target.neighbors.nearest(at)) else {
+                let Some((j, d2)) = target.neighbors.nearest_kept(to_f32(&q.coords), kept) else {
                     continue;
                 };
-                *last = j as u32;
                 if d2 <= pass.max_d2 {
                     linearize(&mut s, pass, source, target, c * CHUNK + k, j, &q.coords);
                 }
@@ -375,23 +371,24 @@ fn accumulate_forward(source: &Level, target: &Level, pass: &Pass, nearest: &mut
     sums.iter().fold(Sums::default(), Sums::add)
 }
 
-/// Squared distance between `a` and `b`, m² (as the k-d tree computes it).
-fn squared_m2(a: &[f32; 3], b: &[f32; 3]) -> f32 {
-    (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
-}
-
 /// Each target point with its nearest (transformed) source point.
-fn accumulate_backward(source: &Level, target: &Level, pass: &Pass) -> Sums {
+fn accumulate_backward(
+    source: &Level,
+    target: &Level,
+    pass: &Pass,
+    nearest: &mut [KeptNearest],
+) -> Sums {
     let inverse = pass.t.inverse();
     let sums: Vec<Sums> = target
         .points
         .par_chunks(CHUNK)
+        .zip(nearest.par_chunks_mut(CHUNK))
         .enumerate()
-        .map(|(c, chunk)| {
+        .map(|(c, (chunk, nearest))| {
             let mut s = Sums::default();
-            for (k, q) in chunk.iter().enumerate() {
+            for (k, (q, kept)) in chunk.iter().zip(nearest).enumerate() {
                 let p = inverse * Point3::from(*q);
-                if let Some((i, d2)) = source.neighbors.nearest(to_f32(&p.coords)) {
+                if let Some((i, d2)) = source.neighbors.nearest_kept(to_f32(&p.coords), kept) {
                     if d2 <= pass.max_d2 {
                         let moved = pass.t * Point3::from(source.points[i]);
                         linearize(
