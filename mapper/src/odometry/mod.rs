@@ -52,14 +52,15 @@ pub struct OdometryConfig {
 }
 
 impl Default for OdometryConfig {
-    /// 1 m local-map voxels of 6 points (KISS-ICP's size for a 100 m range: on the simulated
-    /// 10 Hz walk 4.5 times the scans per second of 30 cm voxels at the same ATE, 4.5 cm
-    /// before refinement); ranges 0.8 to 100 m; kernel 1 m until measured
+    /// 30 cm local-map voxels of 6 points (1 m, KISS-ICP's size for a 100 m range, ran 4.5
+    /// times the scans per second on the simulated 10 Hz walk at the same ATE, but its
+    /// sparser scans found none of the 23 loop closures of a 2 Hz walk twice round the
+    /// junction); ranges 0.8 to 100 m; kernel 1 m until measured
     /// and never wider, motion below 10 cm ignored; 50 iterations to 0.1 mm; restarts below
     /// a 70% fit; deskewing on.
     fn default() -> Self {
         OdometryConfig {
-            voxel_size_m: 1.0,
+            voxel_size_m: 0.3,
             max_points_per_voxel: 6,
             min_range_m: 0.8,
             max_range_m: 100.0,
