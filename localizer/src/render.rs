@@ -207,26 +207,21 @@ impl pulp::WithSimd for Drawing<'_> {
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        draw_with(
-            self.view,
-            self.camera,
-            self.map_from_camera,
-            self.cfg,
-            self.runs,
-            self.out,
-        );
+        draw_with(self);
     }
 }
 
 /// [`draw`]'s body, inlined into each instruction set's copy.
 #[inline(always)]
 fn draw_with(
-    view: &ScoringView,
-    camera: &Camera,
-    map_from_camera: &Isometry3<f64>,
-    cfg: &RenderConfig,
-    runs: &[Draw],
-    out: &mut RenderBuffers,
+    Drawing {
+        view,
+        camera,
+        map_from_camera,
+        cfg,
+        runs,
+        out,
+    }: Drawing,
 ) {
     let (w, h) = (camera.width as i32, camera.height as i32);
     // The z-buffer has a margin as wide as the largest splat on every side, so that a splat
