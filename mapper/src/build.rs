@@ -12,7 +12,7 @@
 //!    voxel grid (centroid, mean intensity, majority class), ready to be written as map
 //!    format v1 tiles ([`crate::tiling::write_map`]).
 
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 
 use foldhash::fast::FixedState;
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -22,8 +22,9 @@ use priormap_formats::{ClassId, FormatError, LabelScheme, PointCloud};
 use rayon::prelude::*;
 
 use crate::geometry::to_f64;
-use crate::odometry::{deskew, Odometry, OdometryConfig};
+use crate::odometry::{deskew, Odometry, OdometryConfig, OdometryStep};
 use crate::pose_graph::{isotropic_information, optimize, Edge};
+use crate::preprocess::voxel_downsample;
 use crate::registration::{
     prepare, prepare_source, register_prepared, Method, Prepared, RegistrationConfig, Symmetry,
 };
@@ -41,8 +42,12 @@ pub struct BuildConfig {
     pub map_voxel_size_m: f64,
     /// A scan becomes a keyframe when no keyframe lies within this distance, metres.
     pub keyframe_spacing_m: f64,
-    /// A keyframe keeps the local map within this distance of it, metres.
+    /// A keyframe keeps the points of the recent scans within this distance of it, metres.
     pub keyframe_radius_m: f64,
+    /// Recent scans a keyframe is made of, at most …
+    pub keyframe_scans: usize,
+    /// … each at least this far from the one before, metres.
+    pub keyframe_scan_spacing_m: f64,
     /// Revisits are searched among keyframes within this distance, metres.
     pub loop_radius_m: f64,
     /// … that were left at least this far back along the walk, metres.
@@ -67,7 +72,7 @@ pub struct BuildConfig {
 
 impl Default for BuildConfig {
     /// Odometry defaults, one pass; two rounds of refinement; 5 cm map voxels; keyframes every 3 m;
-    /// keyframes hold the local map within 30 m; loops within 8 m after 20 m of walking, a scan
+    /// keyframes hold the points within 30 m of the last 10 scans 50 cm apart; loops within 8 m after 20 m of walking, a scan
     /// registered to the keyframe (GICP on 20 cm voxels, last window 30 cm) accepted at RMSE
     /// ≤ 15 cm and ≥ 50% of its points within 30 m matched;
     /// odometry edges 2 cm / 0.1°, loop edges 1 cm / 0.05°.
@@ -83,6 +88,8 @@ impl Default for BuildConfig {
             map_voxel_size_m: 0.05,
             keyframe_spacing_m: 3.0,
             keyframe_radius_m: 30.0,
+            keyframe_scans: 10,
+            keyframe_scan_spacing_m: 0.5,
             loop_radius_m: 8.0,
             loop_min_travel_m: 20.0,
             loop_max_rmse_m: 0.15,
@@ -163,6 +170,7 @@ pub fn build_map(
     let odometry_info = isotropic_information(cfg.odometry_sigma.0, cfg.odometry_sigma.1);
     let loop_info = isotropic_information(cfg.loop_sigma.0, cfg.loop_sigma.1);
     let mut loops = 0;
+    let mut recent: VecDeque<(Isometry3<f64>, Vec<Vector3<f64>>)> = VecDeque::new();
     for (i, &sweep_motion) in sweep_motions.iter().enumerate() {
         let scan = read(i)?;
         let stamp = reference_stamp(&scan, i);
@@ -195,12 +203,7 @@ pub fn build_map(
                 .map(|k| (k.node, &k.cloud));
         }
         if let Some((node, target)) = revisit {
-            let near_points: Vec<Vector3<f64>> = step
-                .deskewed
-                .iter()
-                .filter(|p| p.norm() <= cfg.keyframe_radius_m)
-                .copied()
-                .collect();
+            let near_points = near_sensor(&scan, stamp, &step, cfg);
             let cloud = prepare_source(&sensor_cloud(&near_points), &cfg.loop_registration);
             {
                 let guess = poses[node].1.inverse() * pose;
@@ -220,15 +223,35 @@ pub fn build_map(
                 }
             }
         }
+        // Scans a keyframe is made of: the last few, deskewed, at least some way apart.
+        let spaced = recent.back().is_none_or(|(last, _): &(Isometry3<f64>, _)| {
+            (last.translation.vector - pose.translation.vector).norm()
+                >= cfg.keyframe_scan_spacing_m
+        });
+        if spaced || new_ground {
+            let points = near_sensor(&scan, stamp, &step, cfg);
+            let thinned = voxel_downsample(
+                &sensor_cloud(&points),
+                0.5 * cfg.loop_registration.voxel_size_m,
+            );
+            if recent.len() == cfg.keyframe_scans.max(1) {
+                recent.pop_front();
+            }
+            recent.push_back((pose, thinned.xyz.iter().map(to_f64).collect()));
+        }
         if new_ground {
-            // The keyframe holds the local map around it (dense where one scan's rings are
-            // sparse), in its sensor frame.
+            // The keyframe holds the recent scans around it (dense where one scan's rings are
+            // sparse, and where the odometry's local map is), in its sensor frame.
             let sensor_from_map = pose.inverse();
-            let around: Vec<Vector3<f64>> = odometry
-                .local_map()
-                .points()
-                .filter(|p| (*p - pose.translation.vector).norm() <= cfg.keyframe_radius_m)
-                .map(|p| (sensor_from_map * Point3::from(*p)).coords)
+            let around: Vec<Vector3<f64>> = recent
+                .iter()
+                .flat_map(|(map_from_scan, points)| {
+                    let sensor_from_scan = sensor_from_map * map_from_scan;
+                    points
+                        .iter()
+                        .map(move |p| (sensor_from_scan * Point3::from(*p)).coords)
+                })
+                .filter(|p| p.norm() <= cfg.keyframe_radius_m)
                 .collect();
             keyframes.push(Keyframe {
                 node: i,
@@ -265,7 +288,7 @@ pub fn build_map(
         )?;
         let target = prepare(&map, &cfg.refine_registration);
         for i in 0..count {
-            let scan = deskewed(&read(i)?, &track, i, cfg);
+            let scan = deskewed(&read(i)?, track[i].0, forward_motion(&track, i), cfg);
             let source = prepare_source(&sensor_cloud(&scan), &cfg.refine_registration);
             let r = register_prepared(&source, &target, &track[i].1, &cfg.refine_registration);
             if r.converged {
@@ -307,21 +330,42 @@ pub fn build_map(
     Ok((cloud, summary))
 }
 
-/// Scan `i`'s points in its sensor frame at its reference time, deskewed with the motion of
-/// `track` and cropped to the odometry's ranges.
+/// A scan's points in its sensor frame at `reference_ns`, deskewed with `motion` (the sweep's
+/// `sensor_reference ← sensor_later`, and the nanoseconds it spans) when the scan has stamps.
 fn deskewed(
     scan: &PointCloud,
-    track: &[(i64, Isometry3<f64>)],
-    i: usize,
+    reference_ns: i64,
+    motion: Option<(Isometry3<f64>, i64)>,
     cfg: &BuildConfig,
 ) -> Vec<Vector3<f64>> {
     let origin = Vector3::from(scan.origin);
     let raw: Vec<Vector3<f64>> = scan.xyz.iter().map(|p| to_f64(p) + origin).collect();
-    let (motion, motion_ns) = forward_motion(track, i).unwrap_or((Isometry3::identity(), 0));
-    match (&scan.stamp_ns, cfg.odometry.deskew) {
-        (Some(stamps), true) => deskew(&raw, stamps, track[i].0, &motion, motion_ns),
+    match (&scan.stamp_ns, cfg.odometry.deskew, motion) {
+        (Some(stamps), true, Some((motion, motion_ns))) => {
+            deskew(&raw, stamps, reference_ns, &motion, motion_ns)
+        }
         _ => raw,
     }
+}
+
+/// A scan's points from the odometry's least range out to the keyframe radius, deskewed with
+/// the sweep's motion as the odometry measured it, in the sensor frame at `reference_ns`:
+/// every return, not the odometry's thinned frame, so loop closures see as much detail
+/// whatever the odometry's voxel size.
+fn near_sensor(
+    scan: &PointCloud,
+    reference_ns: i64,
+    step: &OdometryStep,
+    cfg: &BuildConfig,
+) -> Vec<Vector3<f64>> {
+    let motion = (
+        step.map_from_sensor.inverse() * step.map_from_sensor_end,
+        step.end_stamp_ns - reference_ns,
+    );
+    let range_m = cfg.odometry.min_range_m..=cfg.keyframe_radius_m;
+    let mut points = deskewed(scan, reference_ns, Some(motion), cfg);
+    points.retain(|p| range_m.contains(&p.norm()));
+    points
 }
 
 /// Every scan moved by `track` into a voxel grid of `voxel_m`: centroid, mean intensity,
@@ -368,7 +412,7 @@ fn map_samples(
     i: usize,
     cfg: &BuildConfig,
 ) -> Vec<Sample> {
-    let points = deskewed(scan, track, i, cfg);
+    let points = deskewed(scan, track[i].0, forward_motion(track, i), cfg);
     let classes = scan.classes();
     let range_m = cfg.odometry.min_range_m..=cfg.odometry.max_range_m;
     points

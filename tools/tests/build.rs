@@ -221,6 +221,44 @@ fn a_walk_kept_once_a_second_builds_through_its_turns_on_the_spot() {
     );
 }
 
+#[test]
+fn a_walk_twice_round_the_junction_closes_its_loops_at_the_defaults() {
+    // Twice round the loop at one sweep a second: on the second lap every keyframe of the
+    // first is passed again. The loop closures register the scan's own returns, so they must
+    // be found whatever voxel size the odometry thins its frames to.
+    let dir = tempfile::tempdir().unwrap();
+    let d = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
+    simulate_walk(dir.path(), &["--laps", "2"]);
+    let summary = priormap(&[
+        "build",
+        &d("walk/scans"),
+        "--out",
+        &d("map"),
+        "--poses-out",
+        &d("est.tum"),
+        "--refine-rounds",
+        "0",
+        "--json",
+    ]);
+    let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    let loops = summary["loop_closures"].as_u64().unwrap();
+    let keyframes = summary["keyframes"].as_u64().unwrap();
+    let truth = read_tum(&dir.path().join("walk/poses.tum")).unwrap();
+    let est = read_tum(&dir.path().join("est.tum")).unwrap();
+    let (_, errors) = aligned_errors(&est, &truth);
+    let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+    println!(
+        "two laps: {loops} loop closures, {keyframes} keyframes, ATE rmse {rmse:.4} m over {} scans",
+        est.len()
+    );
+    // About one closure per keyframe of the first lap (21 of 18 when written).
+    assert!(
+        loops >= keyframes / 2,
+        "{loops} loop closures for {keyframes} keyframes"
+    );
+    assert!(rmse <= 0.1, "ATE rmse {rmse:.4} m");
+}
+
 /// A row-major 4×4 rigid transform, as `priormap build --stereo-transform-out` and the
 /// simulator write it.
 fn read_rows(path: &str) -> nalgebra::Isometry3<f64> {

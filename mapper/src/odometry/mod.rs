@@ -52,15 +52,14 @@ pub struct OdometryConfig {
 }
 
 impl Default for OdometryConfig {
-    /// 30 cm local-map voxels of 6 points (1 m, KISS-ICP's size for a 100 m range, ran 4.5
-    /// times the scans per second on the simulated 10 Hz walk at the same ATE, but its
-    /// sparser scans found none of the 23 loop closures of a 2 Hz walk twice round the
-    /// junction); ranges 0.8 to 100 m; kernel 1 m until measured
+    /// 1 m local-map voxels of 6 points (KISS-ICP's size for a 100 m range: on the simulated
+    /// 10 Hz walk 4.5 times the scans per second of 30 cm voxels at the same ATE; loop closures
+    /// take the scans' own returns, not this thinned frame); ranges 0.8 to 100 m; kernel 1 m until measured
     /// and never wider, motion below 10 cm ignored; 50 iterations to 0.1 mm; restarts below
     /// a 70% fit; deskewing on.
     fn default() -> Self {
         OdometryConfig {
-            voxel_size_m: 0.3,
+            voxel_size_m: 1.0,
             max_points_per_voxel: 6,
             min_range_m: 0.8,
             max_range_m: 100.0,
@@ -89,8 +88,6 @@ pub struct OdometryStep {
     pub iterations: usize,
     /// Source points with a correspondence in the last iteration.
     pub inliers: usize,
-    /// The motion-compensated scan, in the sensor frame at the reference time.
-    pub deskewed: Vec<Vector3<f64>>,
 }
 
 /// The running odometry: local map, last poses and the adaptive threshold.
@@ -232,7 +229,6 @@ impl Odometry {
             span_ns,
             poses: sweep,
         });
-        let begin_inv = sweep.begin.inverse();
         OdometryStep {
             map_from_sensor: sweep.begin,
             map_from_sensor_end: sweep.end,
@@ -240,10 +236,6 @@ impl Odometry {
             threshold_m: 3.0 * self.threshold_m(),
             iterations,
             inliers,
-            deskewed: timed
-                .iter()
-                .map(|(p, s)| (begin_inv * sweep.at(*s) * Point3::from(*p)).coords)
-                .collect(),
         }
     }
 
