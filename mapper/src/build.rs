@@ -12,13 +12,11 @@
 //!    voxel grid (centroid, mean intensity, majority class), ready to be written as map
 //!    format v1 tiles ([`crate::tiling::write_map`]).
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 
-use foldhash::fast::FixedState;
 use nalgebra::{Isometry3, Point3, Vector3};
-use priormap_formats::cloud::Labels;
 use priormap_formats::trajectory::StampedPose;
-use priormap_formats::{ClassId, FormatError, LabelScheme, PointCloud};
+use priormap_formats::{ClassId, FormatError, PointCloud};
 use rayon::prelude::*;
 
 use crate::geometry::to_f64;
@@ -28,6 +26,7 @@ use crate::preprocess::voxel_downsample;
 use crate::registration::{
     prepare, prepare_source, register_prepared, Method, Prepared, RegistrationConfig, Symmetry,
 };
+use crate::voxel_grid::VoxelGrid;
 
 /// How a map is built. Lengths in metres.
 #[derive(Debug, Clone)]
@@ -457,139 +456,5 @@ fn sensor_cloud(points: &[Vector3<f64>]) -> PointCloud {
             .map(|p| [p.x as f32, p.y as f32, p.z as f32])
             .collect(),
         ..Default::default()
-    }
-}
-
-/// A running average per voxel: centroid, mean intensity, and the majority class (by the
-/// Boyer–Moore vote, exact whenever one class holds most of a voxel's points). 44 bytes a
-/// voxel: the key, and positions summed as `f32` offsets from the voxel's corner (exact to
-/// well under a millimetre).
-struct VoxelGrid {
-    voxel_m: f64,
-    voxels: HashMap<[i32; 3], Cell, FixedState>,
-}
-
-struct Cell {
-    offset_sum_m: [f32; 3],
-    count: u32,
-    intensity_sum: f32,
-    intensity_count: u32,
-    class: Option<ClassId>,
-    votes: u32,
-}
-
-impl VoxelGrid {
-    fn new(voxel_m: f64) -> VoxelGrid {
-        VoxelGrid {
-            voxel_m,
-            voxels: HashMap::default(),
-        }
-    }
-
-    fn corner_m(&self, key: &[i32; 3]) -> [f64; 3] {
-        key.map(|k| k as f64 * self.voxel_m)
-    }
-
-    fn add(&mut self, p: &Vector3<f64>, intensity: Option<f32>, class: Option<ClassId>) {
-        // Saturating casts: a wild coordinate lands in an edge voxel, it cannot wrap.
-        let key = [p.x, p.y, p.z].map(|v| (v / self.voxel_m).floor() as i32);
-        let corner = self.corner_m(&key);
-        let c = self.voxels.entry(key).or_insert(Cell {
-            offset_sum_m: [0.0; 3],
-            count: 0,
-            intensity_sum: 0.0,
-            intensity_count: 0,
-            class: None,
-            votes: 0,
-        });
-        for ((s, v), o) in c.offset_sum_m.iter_mut().zip([p.x, p.y, p.z]).zip(corner) {
-            *s += (v - o) as f32;
-        }
-        c.count += 1;
-        if let Some(i) = intensity {
-            c.intensity_sum += i;
-            c.intensity_count += 1;
-        }
-        if let Some(class) = class {
-            if c.votes == 0 {
-                c.class = Some(class);
-                c.votes = 1;
-            } else if c.class == Some(class) {
-                c.votes += 1;
-            } else {
-                c.votes -= 1;
-            }
-        }
-    }
-
-    /// The voxels as a cloud about the whole metres below the lowest voxel corner, in the grid's own order (the
-    /// fixed hasher makes it the same for the same points added in the same order). The grid
-    /// is freed as the cloud is filled.
-    fn into_cloud(self) -> PointCloud {
-        let origin = self
-            .voxels
-            .keys()
-            .copied()
-            .reduce(|a, b| std::array::from_fn(|k| a[k].min(b[k])))
-            .map_or([0.0; 3], |k| self.corner_m(&k).map(f64::floor));
-        let with_intensity = self.voxels.values().any(|c| c.intensity_count > 0);
-        let with_class = self.voxels.values().any(|c| c.class.is_some());
-        let n = self.voxels.len();
-        let mut cloud = PointCloud {
-            origin,
-            xyz: Vec::with_capacity(n),
-            intensity: with_intensity.then(|| Vec::with_capacity(n)),
-            labels: with_class.then(|| Labels {
-                scheme: LabelScheme::Priormap,
-                ids: Vec::with_capacity(n),
-            }),
-            ..Default::default()
-        };
-        let voxel_m = self.voxel_m;
-        for (key, c) in self.voxels {
-            let corner = key.map(|k| k as f64 * voxel_m);
-            cloud.xyz.push(std::array::from_fn(|k| {
-                (corner[k] - origin[k] + c.offset_sum_m[k] as f64 / c.count as f64) as f32
-            }));
-            if let Some(v) = cloud.intensity.as_mut() {
-                v.push(c.intensity_sum / c.intensity_count.max(1) as f32);
-            }
-            if let Some(l) = cloud.labels.as_mut() {
-                l.ids.push(c.class.map_or(0, |k| k.0 as u32));
-            }
-        }
-        cloud
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn a_voxel_keeps_the_centroid_mean_intensity_and_majority_class() {
-        let mut grid = VoxelGrid::new(0.05);
-        let (road, curb) = (Some(ClassId(1)), Some(ClassId(2)));
-        // Far from the origin, where an f64 sum of f32-rounded positions would lose the
-        // millimetres.
-        let base = Vector3::new(12_345.6, -7_654.3, 21.0);
-        for (k, class) in [road, curb, road].into_iter().enumerate() {
-            let p = base + Vector3::new(0.001 * k as f64, 0.002, 0.003 * k as f64);
-            grid.add(&p, Some(10.0 * k as f32), class);
-        }
-        grid.add(&(base + Vector3::new(1.0, 0.0, 0.0)), None, curb);
-        let cloud = grid.into_cloud();
-        assert_eq!(cloud.len(), 2);
-        assert!(cloud.origin.iter().all(|o| o.fract() == 0.0));
-        let classes = cloud.classes().unwrap();
-        let i = (0..2).find(|&i| classes[i] == ClassId(1)).unwrap();
-        let centroid = Vector3::from(cloud.point(i));
-        let expected = base + Vector3::new(0.001, 0.002, 0.003);
-        assert!(
-            (centroid - expected).norm() < 1e-4,
-            "{centroid} vs {expected}"
-        );
-        assert_eq!(cloud.intensity.as_ref().unwrap()[i], 10.0);
-        assert_eq!(classes[1 - i], ClassId(2));
     }
 }

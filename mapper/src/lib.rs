@@ -36,3 +36,4 @@ pub mod rasters;
 pub mod registration;
 pub mod tiling;
 pub mod transfer;
+mod voxel_grid;
