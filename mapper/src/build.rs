@@ -261,6 +261,9 @@ pub fn build_map(
         progress("odometry", i + 1, count);
     }
     let odometry_s = started.elapsed().as_secs_f64();
+    // The keyframes' clouds are not needed past the loop closures.
+    let keyframe_count = keyframes.len();
+    drop((keyframes, recent));
     // 2. The pose graph.
     let mut nodes: Vec<Isometry3<f64>> = poses.iter().map(|p| p.1).collect();
     if loops > 0 {
@@ -322,7 +325,7 @@ pub fn build_map(
             .map(|(p, n)| stamped(p, *n))
             .collect(),
         odometry_poses: poses.iter().map(|p| stamped(p, p.1)).collect(),
-        keyframes: keyframes.len(),
+        keyframes: keyframe_count,
         loop_closures: loops,
         seconds: [odometry_s, optimize_s, merge_s],
     };

@@ -124,41 +124,54 @@ pub struct LocalShape {
 /// The shape of every point's `k` nearest neighbours (at least 3 are needed; fewer give an
 /// isotropic shape). Parallel and deterministic.
 pub fn local_shapes(nn: &Neighbors, k: usize) -> Vec<LocalShape> {
+    local_shapes_map(nn, k, |s| *s)
+}
+
+/// What `f` makes of every point's [`local_shapes`] shape, without holding the shapes
+/// (192 bytes a point) when only a part is needed, a normal say.
+pub fn local_shapes_map<T: Send>(
+    nn: &Neighbors,
+    k: usize,
+    f: impl Fn(&LocalShape) -> T + Sync,
+) -> Vec<T> {
     nn.points
         .par_iter()
-        .map(|&p| {
-            let near = nn.k_nearest(p, k);
-            if near.len() < 3 {
-                return LocalShape {
-                    covariance: Matrix3::identity() * 1e-4,
-                    normal: Vector3::z(),
-                    eigenvalues: [1e-4; 3],
-                    axes: Matrix3::from_columns(&[Vector3::z(), Vector3::x(), Vector3::y()]),
-                };
-            }
-            let at = |i: usize| {
-                let q = nn.points[i];
-                Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64)
-            };
-            let n = near.len() as f64;
-            let mean = near.iter().map(|&(i, _)| at(i)).sum::<Vector3<f64>>() / n;
-            let cov = near
-                .iter()
-                .map(|&(i, _)| {
-                    let d = at(i) - mean;
-                    d * d.transpose()
-                })
-                .sum::<Matrix3<f64>>()
-                / n;
-            let (eigenvalues, axes) = symmetric_eigen3(&cov);
-            LocalShape {
-                covariance: cov,
-                normal: axes.column(0).into_owned(),
-                eigenvalues: eigenvalues.map(|v| v.max(0.0)),
-                axes,
-            }
-        })
+        .map(|&p| f(&local_shape(nn, p, k)))
         .collect()
+}
+
+/// The shape of the `k` nearest neighbours of `p`.
+fn local_shape(nn: &Neighbors, p: [f32; 3], k: usize) -> LocalShape {
+    let near = nn.k_nearest(p, k);
+    if near.len() < 3 {
+        return LocalShape {
+            covariance: Matrix3::identity() * 1e-4,
+            normal: Vector3::z(),
+            eigenvalues: [1e-4; 3],
+            axes: Matrix3::from_columns(&[Vector3::z(), Vector3::x(), Vector3::y()]),
+        };
+    }
+    let at = |i: usize| {
+        let q = nn.points[i];
+        Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64)
+    };
+    let n = near.len() as f64;
+    let mean = near.iter().map(|&(i, _)| at(i)).sum::<Vector3<f64>>() / n;
+    let cov = near
+        .iter()
+        .map(|&(i, _)| {
+            let d = at(i) - mean;
+            d * d.transpose()
+        })
+        .sum::<Matrix3<f64>>()
+        / n;
+    let (eigenvalues, axes) = symmetric_eigen3(&cov);
+    LocalShape {
+        covariance: cov,
+        normal: axes.column(0).into_owned(),
+        eigenvalues: eigenvalues.map(|v| v.max(0.0)),
+        axes,
+    }
 }
 
 #[cfg(test)]

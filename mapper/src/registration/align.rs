@@ -7,7 +7,7 @@ use rayon::prelude::*;
 use super::shade::{gradients, shades, ShadeMap, ShadeMoments};
 use super::{Method, RegistrationConfig, RegistrationResult, Symmetry};
 use crate::geometry::skew;
-use crate::neighbors::{local_shapes, KeptNearest, Neighbors};
+use crate::neighbors::{local_shapes, local_shapes_map, KeptNearest, Neighbors};
 use crate::preprocess::voxel_downsample;
 
 /// A cloud made ready for registration: one [`Level`] per coarse level and the fine one.
@@ -63,43 +63,46 @@ fn prepare_as(cloud: &PointCloud, cfg: &RegistrationConfig, source_only: bool) -
                     cfg.coarse_method
                 };
                 let shaded = k == fine && cfg.method == Method::Colored;
-                let shapes = !source_only || method == Method::Gicp;
-                prepare_level(cloud, v, cfg.neighbors, shaded, shapes)
+                prepare_level(cloud, v, cfg.neighbors, method, shaded, source_only)
             })
             .collect(),
     }
 }
 
-/// One level of `cloud` at `voxel_m`; its local shapes only where `shapes` (else the
-/// normals, covariances and shade gradients are empty).
+/// One level of `cloud` at `voxel_m`, with the local shapes `method` reads: normals on a
+/// point-to-plane or coloured target, covariances for GICP (both clouds), shade gradients
+/// on a `shaded` target; the others are left empty.
 fn prepare_level(
     cloud: &PointCloud,
     voxel_m: f64,
     neighbors: usize,
+    method: Method,
     shaded: bool,
-    shapes: bool,
+    source_only: bool,
 ) -> Level {
     let down = voxel_downsample(cloud, voxel_m);
     let nn = Neighbors::new(down.xyz.clone());
-    let shapes = if shapes {
-        local_shapes(&nn, neighbors)
-    } else {
-        Vec::new()
-    };
+    let planar = !source_only && matches!(method, Method::PointToPlane | Method::Colored);
     let shades = shaded.then(|| shades(&down)).flatten().unwrap_or_default();
-    let shade_gradients = if shades.is_empty() || shapes.is_empty() {
-        Vec::new()
+    let (normals, shade_gradients) = if planar && !shades.is_empty() {
+        let shapes = local_shapes(&nn, neighbors);
+        let gradients = gradients(&nn, &shapes, &shades, neighbors);
+        (shapes.iter().map(|s| s.normal).collect(), gradients)
+    } else if planar {
+        (local_shapes_map(&nn, neighbors, |s| s.normal), Vec::new())
     } else {
-        gradients(&nn, &shapes, &shades, neighbors)
+        (Vec::new(), Vec::new())
     };
-    let covariances = shapes
-        .iter()
-        .map(|s| {
-            // GICP's plane regularization: the normal direction gets a small variance, the
-            // two in-plane directions unit variance.
-            s.axes * Matrix3::from_diagonal(&Vector3::new(1e-3, 1.0, 1.0)) * s.axes.transpose()
+    let covariances = if method == Method::Gicp {
+        // GICP's plane regularization: the normal direction gets a small variance, the two
+        // in-plane directions unit variance.
+        let regularized = Matrix3::from_diagonal(&Vector3::new(1e-3, 1.0, 1.0));
+        local_shapes_map(&nn, neighbors, |s| {
+            s.axes * regularized * s.axes.transpose()
         })
-        .collect();
+    } else {
+        Vec::new()
+    };
     Level {
         origin: down.origin,
         points: down
@@ -107,7 +110,7 @@ fn prepare_level(
             .iter()
             .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
             .collect(),
-        normals: shapes.iter().map(|s| s.normal).collect(),
+        normals,
         covariances,
         neighbors: nn,
         shades,
