@@ -5,9 +5,11 @@
 # with the scans: the ratio printed last should stay near 1, far from 10.
 #
 #     cargo build --release && benches/build_memory.sh [LAPS]
+#
+# PRIORMAP_BIN names another build to measure (an older commit's, say).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PRIORMAP=target/release/priormap
+PRIORMAP=${PRIORMAP_BIN:-target/release/priormap}
 LAPS=${1:-10}
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
