@@ -70,11 +70,11 @@ pub struct BuildConfig {
 }
 
 impl Default for BuildConfig {
-    /// Odometry defaults, one pass; two rounds of refinement; 5 cm map voxels; keyframes every 3 m;
-    /// keyframes hold the points within 30 m of the last 10 scans 50 cm apart; loops within 8 m after 20 m of walking, a scan
-    /// registered to the keyframe (GICP on 20 cm voxels, last window 30 cm) accepted at RMSE
-    /// ≤ 15 cm and ≥ 50% of its points within 30 m matched;
-    /// odometry edges 2 cm / 0.1°, loop edges 1 cm / 0.05°.
+    /// Odometry defaults, one pass; two rounds of refinement; 5 cm map voxels; keyframes every
+    /// 3 m, each holding the points within 30 m of the last 10 scans 50 cm apart; loops within
+    /// 8 m after 20 m of walking, a scan registered to the keyframe (GICP on 20 cm voxels,
+    /// last window 30 cm) accepted at RMSE ≤ 15 cm and ≥ 50% of its points within 30 m
+    /// matched; odometry edges 2 cm / 0.1°, loop edges 1 cm / 0.05°.
     fn default() -> Self {
         let mut loop_registration = RegistrationConfig::for_method(Method::Gicp);
         loop_registration.voxel_size_m = 0.2;

@@ -53,10 +53,10 @@ pub struct OdometryConfig {
 
 impl Default for OdometryConfig {
     /// 1 m local-map voxels of 6 points (KISS-ICP's size for a 100 m range: on the simulated
-    /// 10 Hz walk 4.5 times the scans per second of 30 cm voxels at the same ATE; loop closures
-    /// take the scans' own returns, not this thinned frame); ranges 0.8 to 100 m; kernel 1 m until measured
-    /// and never wider, motion below 10 cm ignored; 50 iterations to 0.1 mm; restarts below
-    /// a 70% fit; deskewing on.
+    /// 10 Hz walk 4.5 times the scans per second of 30 cm voxels at the same ATE; the build's
+    /// loop closures register the scans' own returns, not this thinned frame); ranges 0.8 to
+    /// 100 m; kernel 1 m until measured and never wider, motion below 10 cm ignored; 50
+    /// iterations to 0.1 mm; restarts below a 70% fit; deskewing on.
     fn default() -> Self {
         OdometryConfig {
             voxel_size_m: 1.0,

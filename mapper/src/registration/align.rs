@@ -25,9 +25,9 @@ pub struct Level {
     pub points: Vec<Vector3<f64>>,
     /// The k-d tree over them.
     pub neighbors: Neighbors,
-    /// Unit normals.
+    /// Unit normals (a point-to-plane or coloured target's; empty otherwise).
     pub normals: Vec<Vector3<f64>>,
-    /// Plane-regularized covariances (GICP).
+    /// Plane-regularized covariances (GICP's, both clouds; empty otherwise).
     pub covariances: Vec<Matrix3<f64>>,
     /// Normalized shades (coloured ICP's fine level; empty otherwise or without colour).
     pub shades: Vec<f64>,
