@@ -29,6 +29,21 @@ fn simulate_walk(dir: &std::path::Path, args: &[&str]) {
     priormap(&all);
 }
 
+/// `priormap build` of the walk in `dir/walk` into `dir/map`, its poses into `dir/est.tum`,
+/// with `args` added; the command's standard output.
+fn build_walk(dir: &std::path::Path, args: &[&str]) -> String {
+    let d = |p: &str| dir.join(p).to_str().unwrap().to_string();
+    let (scans, map, est) = (d("walk/scans"), d("map"), d("est.tum"));
+    let mut all = vec!["build", &scans, "--out", &map, "--poses-out", &est];
+    all.extend_from_slice(args);
+    priormap(&all)
+}
+
+/// The root mean square of `errors`, metres.
+fn rms_m(errors: &[f64]) -> f64 {
+    (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt()
+}
+
 #[test]
 fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh_with_its_stereo() {
     let dir = tempfile::tempdir().unwrap();
@@ -39,25 +54,22 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh_with_
         dir.path(),
         &["--keep-every", "1", "--max-scans", &SCANS.to_string()],
     );
-    let summary = priormap(&[
-        "build",
-        &d("walk/scans"),
-        "--out",
-        &d("map"),
-        "--poses-out",
-        &d("est.tum"),
-        "--refine-rounds",
-        "2",
-        "--gps",
-        &d("walk/gps.csv"),
-        "--origin",
-        "40.4446,-79.9427,270",
-        "--stereo",
-        &d("walk/stereo.ply"),
-        "--stereo-transform-out",
-        &d("map_from_stereo.txt"),
-        "--json",
-    ]);
+    let summary = build_walk(
+        dir.path(),
+        &[
+            "--refine-rounds",
+            "2",
+            "--gps",
+            &d("walk/gps.csv"),
+            "--origin",
+            "40.4446,-79.9427,270",
+            "--stereo",
+            &d("walk/stereo.ply"),
+            "--stereo-transform-out",
+            &d("map_from_stereo.txt"),
+            "--json",
+        ],
+    );
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
     assert_eq!(summary["scans"], SCANS);
     let truth = read_tum(&dir.path().join("walk/poses.tum")).unwrap();
@@ -82,8 +94,7 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh_with_
             (e.map_from_body.translation.vector - t.map_from_body.translation.vector).norm()
         })
         .collect();
-    let unaligned_rmse =
-        (unaligned.iter().map(|e| e * e).sum::<f64>() / unaligned.len() as f64).sqrt();
+    let unaligned_rmse = rms_m(&unaligned);
     println!("georeferenced ATE rmse {unaligned_rmse:.4} m (no alignment)");
     assert!(
         unaligned_rmse <= 0.06,
@@ -91,7 +102,7 @@ fn the_walk_round_the_first_corner_builds_within_5_cm_ate_on_the_true_mesh_with_
     );
     // ATE: positions after the best rigid alignment of the estimate onto the truth.
     let (align, errors) = aligned_errors(&est, &truth);
-    let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+    let rmse = rms_m(&errors);
     let max = errors.iter().copied().fold(0.0, f64::max);
     println!("ATE rmse {rmse:.4} m, max {max:.4} m over {SCANS} scans");
     assert!(
@@ -193,23 +204,13 @@ fn a_walk_kept_once_a_second_builds_through_its_turns_on_the_spot() {
     // to 69° between scans, and the scans stop and turn at the first corner. The motion
     // model alone loses such a walk; the odometry's recovery must find it again each time.
     let dir = tempfile::tempdir().unwrap();
-    let d = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
     simulate_walk(dir.path(), &["--max-scans", "40"]);
-    priormap(&[
-        "build",
-        &d("walk/scans"),
-        "--out",
-        &d("map"),
-        "--poses-out",
-        &d("est.tum"),
-        "--refine-rounds",
-        "0",
-    ]);
+    build_walk(dir.path(), &["--refine-rounds", "0"]);
     let truth = read_tum(&dir.path().join("walk/poses.tum")).unwrap();
     let est = read_tum(&dir.path().join("est.tum")).unwrap();
     assert_eq!(truth.len(), est.len());
     let (_, errors) = aligned_errors(&est, &truth);
-    let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+    let rmse = rms_m(&errors);
     let max = errors.iter().copied().fold(0.0, f64::max);
     println!(
         "1 Hz walk: ATE rmse {rmse:.4} m, max {max:.4} m over {} scans",
@@ -227,26 +228,15 @@ fn a_walk_twice_round_the_junction_closes_its_loops_at_the_defaults() {
     // first is passed again. The loop closures register the scan's own returns, so they must
     // be found whatever voxel size the odometry thins its frames to.
     let dir = tempfile::tempdir().unwrap();
-    let d = |p: &str| dir.path().join(p).to_str().unwrap().to_string();
     simulate_walk(dir.path(), &["--laps", "2"]);
-    let summary = priormap(&[
-        "build",
-        &d("walk/scans"),
-        "--out",
-        &d("map"),
-        "--poses-out",
-        &d("est.tum"),
-        "--refine-rounds",
-        "0",
-        "--json",
-    ]);
+    let summary = build_walk(dir.path(), &["--refine-rounds", "0", "--json"]);
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
     let loops = summary["loop_closures"].as_u64().unwrap();
     let keyframes = summary["keyframes"].as_u64().unwrap();
     let truth = read_tum(&dir.path().join("walk/poses.tum")).unwrap();
     let est = read_tum(&dir.path().join("est.tum")).unwrap();
     let (_, errors) = aligned_errors(&est, &truth);
-    let rmse = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
+    let rmse = rms_m(&errors);
     println!(
         "two laps: {loops} loop closures, {keyframes} keyframes, ATE rmse {rmse:.4} m over {} scans",
         est.len()
