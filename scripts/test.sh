@@ -4,8 +4,9 @@
 # so that the GPU tests run on a machine without a GPU. Without a driver they print
 # `skipped: no GPU adapter …`; PRIORMAP_REQUIRE_GPU=1 (CI) makes that a failure. Python 3
 # with venv is installed the same way where it is missing: the tests that compare with
-# independent tools (evo's ATE/RPE, sessions written by rosbags and the mcap library) make
-# their own virtual environments from PyPI, and say they were skipped without one.
+# independent tools (evo's ATE/RPE, sessions written by rosbags and the mcap library) share one
+# virtual environment from PyPI (tools/tests/py/requirements.txt), made here beside the build
+# so that its downloads do not hold up the tests, and say they were skipped without one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 has_vulkan() {
@@ -42,4 +43,11 @@ if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "$XDG_RUNTIME_DIR" ]; then
     export XDG_RUNTIME_DIR
     chmod 700 "$XDG_RUNTIME_DIR"
 fi
+# The Python tools install while the tests compile; the tests find them ready.
+venv="${CARGO_TARGET_DIR:-target}/tmp/py"
+mkdir -p "$(dirname "$venv")"
+tools/tests/py/make_venv.sh "$venv" >"$venv.log" 2>&1 &
+venv_job=$!
+cargo test --workspace --no-run "$@"
+wait "$venv_job" || echo "note: the Python tools did not install (see $venv.log); the tests will try again, or say they were skipped"
 exec cargo test --workspace "$@"

@@ -1,6 +1,5 @@
 //! Bird's-eye matching: branch and bound finds what exhaustive search finds, on many random
 //! patches; the estimate lands on the true pose and is honest when the patch says nothing.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use priormap_localizer::bev::grid::LabelGrid;
 use priormap_localizer::bev::patch::{BevPatch, PatchCell};

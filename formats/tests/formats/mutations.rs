@@ -1,6 +1,5 @@
 //! Every parser over thousands of seeded mutations of valid files: errors are fine, panics are
 //! not. (The cargo-fuzz targets in `fuzz/` search far deeper; this runs on every CI run.)
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use std::path::Path;
 

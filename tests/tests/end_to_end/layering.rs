@@ -1,5 +1,4 @@
 //! The crate layering: mapper and localizer depend on formats, never on each other.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use priormap_tests::repo_root;
 

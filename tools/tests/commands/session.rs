@@ -1,20 +1,16 @@
 //! Sessions read back: a session written by the independent ROS 2 writer (`rosbags`, rosbag2
 //! MCAP storage) decodes to exactly the values it wrote, and the simulator's session reads
 //! with every message decoded and counted; broken input is counted or named, never a panic.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
-
-mod support;
 
 use std::path::Path;
 use std::process::Command;
 
+use crate::support::{priormap, python_with};
 use priormap_formats::session::{Payload, SessionConfig, SessionReader};
-use support::{priormap, python_with};
 
 #[test]
 fn a_session_written_by_rosbags_reads_back_exactly() {
-    let Some(python) = python_with("rosbags", "import rosbags, numpy", &["rosbags", "numpy"])
-    else {
+    let Some(python) = python_with("import rosbags, numpy") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -156,7 +152,7 @@ fn the_simulated_session_reads_with_every_message_decoded() {
 
 #[test]
 fn lz4_chunks_from_an_independent_writer_read_as_the_original() {
-    let Some(python) = python_with("mcap-lz4", "import mcap, lz4", &["mcap", "lz4"]) else {
+    let Some(python) = python_with("import mcap, lz4") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

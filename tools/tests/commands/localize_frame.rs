@@ -1,15 +1,12 @@
 //! `priormap localize-frame`, end to end on simulated files: a scene, its perfect labelled map,
 //! one segmented frame (10% mistakes, pedestrians and cars in view) with its camera_info YAML,
 //! localized from a prior 5 m and 30° off by both methods, checked against the true pose.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
-
-mod support;
 
 use std::path::Path;
 use std::process::Command;
 
+use crate::support::priormap;
 use nalgebra::{Matrix4, Rotation3};
-use support::priormap;
 
 fn matrix(v: &serde_json::Value) -> Matrix4<f64> {
     Matrix4::from_fn(|r, c| v[r][c].as_f64().unwrap())

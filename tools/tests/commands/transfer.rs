@@ -1,15 +1,12 @@
 //! `priormap transfer-labels`, end to end: an unlabelled simulated map labelled from 60
 //! segmented frames along the walk (10% of pixels wrong, people and cars in view) and their
 //! true poses; the labels against the labelled twin map (same seed, same points).
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
-
-mod support;
 
 use std::path::Path;
 
+use crate::support::{priormap, simulate};
 use priormap_formats::map::Map;
 use priormap_formats::ClassId;
-use support::{priormap, simulate};
 
 #[test]
 fn labels_transferred_from_frames_match_the_truth() {

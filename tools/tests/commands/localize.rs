@@ -2,15 +2,12 @@
 //! mistakes, people and cars, the IMU and a wandering GPS) localized against the scene's map
 //! on two presets; the same session streamed through standard input with `--live`; and the
 //! session re-written by the independent ROS 2 writer `rosbags`, localized alike.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
-
-mod support;
 
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
 
-use support::{priormap, python_with, simulate};
+use crate::support::{priormap, python_with, simulate};
 
 fn summary(args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&priormap(args).stdout).unwrap()
@@ -174,9 +171,7 @@ fn sessions_are_localized_within_a_canes_reach_on_two_presets() {
             );
 
             // The same session as rosbags writes it.
-            let Some(python) =
-                python_with("rosbags-mcap", "import rosbags, mcap", &["rosbags", "mcap"])
-            else {
+            let Some(python) = python_with("import rosbags, mcap") else {
                 continue;
             };
             let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/rewrite_session.py");

@@ -1,9 +1,8 @@
 //! `priormap simulate`, end to end: scene, LiDAR walk and session folders, and the session
-//! read back by an independent ROS 2 reader (Python `mcap-ros2-support`, installed into a
-//! virtual environment by this test).
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
+//! read back by an independent ROS 2 reader (Python `mcap-ros2-support`, in the tests' Python
+//! environment).
 
-mod support;
+use crate::support;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -18,11 +17,7 @@ fn priormap(args: &[&str]) {
 
 /// A Python with `mcap` and `mcap-ros2-support`, or `None` (with the reason printed).
 fn ros2_python() -> Option<PathBuf> {
-    support::python_with(
-        "ros2-reader-venv",
-        "import mcap_ros2.decoder",
-        &["mcap==1.*", "mcap-ros2-support==0.5.*"],
-    )
+    support::python_with("import mcap_ros2.decoder")
 }
 
 #[test]

@@ -1,6 +1,5 @@
 //! Registration against real scans: the Velodyne pair of small_gicp from perturbed guesses in
 //! both directions, and the consistency of consecutive KITTI scans.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use priormap_formats::io::{read_cloud, ReadOptions};

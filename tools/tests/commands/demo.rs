@@ -1,8 +1,7 @@
 //! `priormap demo`, end to end: simulate, map with the mapper, annotate, record, localize,
 //! evaluate. Its figures are checked against the truth.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
-mod support;
+use crate::support;
 
 #[test]
 fn the_demo_builds_a_map_and_localizes_the_crossing_safely() {

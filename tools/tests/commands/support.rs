@@ -1,46 +1,45 @@
 //! Helpers shared by the command-line tests.
-#![allow(dead_code)] // each test file uses a part
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::OnceLock;
 
-/// A Python virtual environment under the test target folder with `packages` installed (pip),
-/// checked by running `import`; `None` (with the reason printed) where Python, venv or the
-/// package index is not available.
-pub fn python_with(venv_name: &str, import: &str, packages: &[&str]) -> Option<PathBuf> {
-    let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join(venv_name);
-    let python = venv.join("bin/python");
-    let ready = |p: &Path| {
-        Command::new(p)
-            .args(["-c", import])
-            .output()
-            .is_ok_and(|o| o.status.success())
+/// A Python of the virtual environment of the independent tools the tests compare with
+/// (`tests/py/requirements.txt`, made by `tests/py/make_venv.sh` under the test target folder
+/// on first use, or ahead of the build by `scripts/test.sh`), checked by running `import`;
+/// `None` (with the reason printed) where Python, venv or the package index is not available.
+pub fn python_with(import: &str) -> Option<PathBuf> {
+    static VENV: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    let made = VENV.get_or_init(|| {
+        let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("py");
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/py/make_venv.sh");
+        match Command::new(script).arg(&venv).output() {
+            Ok(o) if o.status.success() => Ok(venv.join("bin/python")),
+            Ok(o) => Err(format!(
+                "could not make the Python environment: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
+            )),
+            Err(e) => Err(format!("make_venv.sh did not run: {e}")),
+        }
+    });
+    let python = match made {
+        Ok(python) => python,
+        Err(why) => {
+            println!("skipped: {why}");
+            return None;
+        }
     };
-    if ready(&python) {
-        return Some(python);
-    }
-    let made = Command::new("python3")
-        .args(["-m", "venv", venv.to_str()?])
-        .output();
-    if !made.is_ok_and(|o| o.status.success()) {
-        println!("skipped: python3 -m venv is not available here");
-        return None;
-    }
-    let pip = Command::new(&python)
-        .args(["-m", "pip", "install", "--quiet"])
-        .args(packages)
-        .output();
-    match pip {
-        Ok(o) if o.status.success() && ready(&python) => Some(python),
+    match Command::new(python).args(["-c", import]).output() {
+        Ok(o) if o.status.success() => Some(python.clone()),
         Ok(o) => {
             println!(
-                "skipped: could not install {packages:?}: {}",
-                String::from_utf8_lossy(&o.stderr)
+                "skipped: `{import}` failed: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
             );
             None
         }
         Err(e) => {
-            println!("skipped: pip did not run: {e}");
+            println!("skipped: Python did not run: {e}");
             None
         }
     }

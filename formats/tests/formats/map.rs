@@ -1,5 +1,4 @@
 //! Map format v1: writing, region queries, checksums, and atomic replacement.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use priormap_formats::cloud::Labels;
 use priormap_formats::georef::{Georef, Wgs84};

@@ -1,9 +1,8 @@
 //! `priormap build`, end to end on a simulated hand-held LiDAR walk: the built trajectory
 //! against the true poses (ATE after SE(3) alignment), the map against the true mesh, and the
 //! stereo cloud's recovered offset against the one it was recorded with.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
-mod support;
+use crate::support;
 
 use std::collections::HashMap;
 

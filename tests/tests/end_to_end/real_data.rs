@@ -1,5 +1,4 @@
 //! Every reader against the real files of `../shared/data` (see its MANIFEST.md).
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use priormap_formats::io::{read_cloud, write_cloud, ReadOptions};
 use priormap_formats::{ClassId, LabelScheme, PointCloud};

@@ -2,14 +2,11 @@
 //! (geometry and intensity only) painted from the scene's GeoJSON truth, its bird's-eye label
 //! raster against the truth raster, the GeoJSON round trip, the glTF model, and a failed
 //! annotation that leaves the map as it was.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
-
-mod support;
 
 use std::path::Path;
 use std::process::Command;
 
-use support::{node_with, priormap, simulate};
+use crate::support::{node_with, priormap, simulate};
 
 /// Class ids of the taxonomy the test checks (see `priormap_formats::taxonomy`).
 const CHECKED: [(u8, &str); 5] = [

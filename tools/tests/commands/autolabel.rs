@@ -2,17 +2,14 @@
 //! crosswalk found (IoU ≥ 0.8 against the truth) and none invented, curb lines within 10 cm
 //! (median) of the true kerb faces, a tactile plate at every crosswalk end, road and sidewalk
 //! points told apart, on two presets.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
-
-mod support;
 
 use std::path::Path;
 
+use crate::support::{priormap, simulate};
 use priormap_formats::georef::{Georef, Wgs84};
 use priormap_formats::map::annotation::Geometry;
 use priormap_formats::map::{FeatureCollection, Map};
 use priormap_formats::ClassId;
-use support::{priormap, simulate};
 
 fn collection(path: &Path) -> FeatureCollection {
     FeatureCollection::from_json(&std::fs::read_to_string(path).unwrap()).unwrap()

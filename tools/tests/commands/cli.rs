@@ -1,5 +1,4 @@
 //! The `priormap` command line, end to end.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use std::path::Path;
 use std::process::{Command, Output};

@@ -3,7 +3,6 @@
 //! seen through a virtual camera (KITTI's P0 intrinsics) at scan 000001's true camera pose;
 //! the camera is localized from a prior 3 m and 20° off by particles, and 5 m and 30° off by
 //! bird's-eye matching. Two different scans, so the map and the image share no points.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use priormap_localizer::bev::grid::LabelGrid;
 use priormap_localizer::bev::patch::{BevPatch, PatchConfig};

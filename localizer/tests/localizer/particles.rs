@@ -1,7 +1,6 @@
 //! The particle search on a synthetic labelled street: a segmentation ray-traced at full
 //! resolution from a known pose, with 10% of its pixels relabelled and a car in front of
 //! the camera, localized from priors 5 m and 30° off.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use nalgebra::Vector3;
 use priormap_formats::cloud::Labels;

@@ -1,9 +1,8 @@
-//! `priormap eval` against evo (PyPI `evo`, installed into a virtual environment by this test)
-//! on evo's own test trajectories: ATE and RPE agree within 1e-6 relative, with and without
+//! `priormap eval` against evo (PyPI `evo`, in the tests' Python environment) on evo's own
+//! test trajectories: ATE and RPE agree within 1e-6 relative, with and without
 //! SE(3) alignment, for TUM (associated by time) and KITTI (by frame) files.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
-mod support;
+use crate::support;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -48,7 +47,7 @@ fn ate_and_rpe_equal_what_evo_reports() {
     let Some(dir) = data() else {
         return;
     };
-    let Some(python) = support::python_with("evo-venv", "import evo.core.metrics", &["evo"]) else {
+    let Some(python) = support::python_with("import evo.core.metrics") else {
         return;
     };
     let cases = [

@@ -1,5 +1,4 @@
 //! Round trips through every writer and the bad-input behaviour of every reader.
-#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
 
 use std::path::{Path, PathBuf};
 

@@ -1,0 +1,6 @@
+//! The localizers on synthetic streets: particle scoring (CPU and GPU) and bird's-eye matching
+//! against exhaustive search and the true pose (one test binary, linked once).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests may unwrap
+
+mod bev;
+mod particles;
