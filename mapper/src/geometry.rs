@@ -1,4 +1,5 @@
-//! Small shared pieces of geometry: the cross-product matrix and f32 ↔ f64 points.
+//! Small shared pieces of geometry: the cross-product matrix, f32 ↔ f64 points, the
+//! eigen-decomposition of a 3×3 covariance, voxel keys (a fast floor and their hash).
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -91,6 +92,53 @@ fn null_vector(m: &Matrix3<f64>) -> Vector3<f64> {
     }
 }
 
+/// A voxel's integer coordinates as a hash-map key, hashed as one mixed `u64` (a hasher fed
+/// the three coordinates as bytes spends more on them than on the lookup); equality compares
+/// all three.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct VoxelKey<T>(pub [T; 3]);
+
+/// The one `u64` a voxel key hashes as.
+#[inline]
+fn mix(x: i64, y: i64, z: i64) -> u64 {
+    (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+        ^ (z as u64).wrapping_mul(0x1656_67B1_9E37_79F9)
+}
+
+impl std::hash::Hash for VoxelKey<i64> {
+    #[inline]
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        let [x, y, z] = self.0;
+        state.write_u64(mix(x, y, z));
+    }
+}
+
+impl std::hash::Hash for VoxelKey<i32> {
+    #[inline]
+    fn hash<H: std::hash::Hasher>(&self, state: &mut H) {
+        let [x, y, z] = self.0.map(i64::from);
+        state.write_u64(mix(x, y, z));
+    }
+}
+
+/// `v.floor() as i64` (saturating, NaN: 0), without the call to libm's `floor` that baseline
+/// x86-64 (no SSE4.1 rounding instruction) makes for it: a truncating cast, one less where
+/// that rounded up. The voxel keys of every point go through here.
+#[inline]
+pub(crate) fn floor_i64(v: f64) -> i64 {
+    let t = v as i64;
+    t.saturating_sub(i64::from((t as f64) > v))
+}
+
+/// `v.floor() as i32` (saturating, NaN: 0), as [`floor_i64`]: a wild coordinate lands in an
+/// edge voxel, it cannot wrap.
+#[inline]
+pub(crate) fn floor_i32(v: f64) -> i32 {
+    let t = v as i32;
+    t.saturating_sub(i32::from(f64::from(t) > v))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -138,6 +186,34 @@ mod tests {
                 "{k}"
             );
             assert!(axes.determinant() > 0.0);
+        }
+    }
+
+    #[test]
+    fn the_fast_floors_are_floor() {
+        let cases = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            2.7,
+            -2.0,
+            -2.1,
+            1e-300,
+            -1e-300,
+            4.5e15,
+            -4.5e15,
+            3e9,
+            -3e9,
+            1e30,
+            -1e30,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for v in cases {
+            assert_eq!(floor_i64(v), v.floor() as i64, "{v}");
+            assert_eq!(floor_i32(v), v.floor() as i32, "{v}");
         }
     }
 }

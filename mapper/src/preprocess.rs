@@ -7,6 +7,7 @@ use foldhash::fast::FixedState;
 use priormap_formats::{Aabb, PointCloud};
 use rayon::prelude::*;
 
+use crate::geometry::{floor_i64, VoxelKey};
 use crate::neighbors::{local_shapes, Neighbors};
 
 /// One point per occupied voxel of `voxel_m`: the centroid of the voxel's points, with their
@@ -17,7 +18,7 @@ pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
         return cloud.clone();
     }
     let inv = 1.0 / voxel_m;
-    let mut slot: HashMap<[i64; 3], usize, FixedState> =
+    let mut slot: HashMap<VoxelKey<i64>, usize, FixedState> =
         HashMap::with_capacity_and_hasher(cloud.len() / 4, FixedState::default());
     let mut firsts: Vec<usize> = Vec::new();
     // Per voxel: sums of x, y, z, intensity, r, g, b, and the point count.
@@ -26,7 +27,7 @@ pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
         // Voxels on the offsets, shifted by the origin's own voxel phase, so the grid is the
         // same for any choice of origin.
         let world: [f64; 3] = std::array::from_fn(|k| cloud.origin[k] + p[k] as f64);
-        let key = world.map(|v| (v * inv).floor() as i64);
+        let key = VoxelKey(world.map(|v| floor_i64(v * inv)));
         let s = *slot.entry(key).or_insert_with(|| {
             firsts.push(i);
             sums.push(([0.0; 7], 0));

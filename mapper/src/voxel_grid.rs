@@ -8,6 +8,8 @@ use nalgebra::Vector3;
 use priormap_formats::cloud::Labels;
 use priormap_formats::{ClassId, LabelScheme, PointCloud};
 
+use crate::geometry::{floor_i32, VoxelKey};
+
 /// Shards of the grid. A hash table doubles its memory while it grows, and holds the old
 /// table and the new one at once: one table of all the voxels would peak at about three
 /// times its size, 256 shards each grow on their own, so the peak stays near the grid's size.
@@ -23,7 +25,7 @@ const BLOCK_SHIFT: u32 = 4;
 /// well under a millimetre).
 pub(crate) struct VoxelGrid {
     voxel_m: f64,
-    shards: Vec<HashMap<[i32; 3], Cell, FixedState>>,
+    shards: Vec<HashMap<VoxelKey<i32>, Cell, FixedState>>,
 }
 
 struct Cell {
@@ -51,16 +53,18 @@ impl VoxelGrid {
     /// Adds a point (metres) with its intensity and class, where it has them.
     pub(crate) fn add(&mut self, p: &Vector3<f64>, intensity: Option<f32>, class: Option<ClassId>) {
         // Saturating casts: a wild coordinate lands in an edge voxel, it cannot wrap.
-        let key = [p.x, p.y, p.z].map(|v| (v / self.voxel_m).floor() as i32);
+        let key = [p.x, p.y, p.z].map(|v| floor_i32(v / self.voxel_m));
         let corner = self.corner_m(&key);
-        let c = self.shards[shard(&key)].entry(key).or_insert(Cell {
-            offset_sum_m: [0.0; 3],
-            count: 0,
-            intensity_sum: 0.0,
-            intensity_count: 0,
-            class: None,
-            votes: 0,
-        });
+        let c = self.shards[shard(&key)]
+            .entry(VoxelKey(key))
+            .or_insert(Cell {
+                offset_sum_m: [0.0; 3],
+                count: 0,
+                intensity_sum: 0.0,
+                intensity_count: 0,
+                class: None,
+                votes: 0,
+            });
         for ((s, v), o) in c.offset_sum_m.iter_mut().zip([p.x, p.y, p.z]).zip(corner) {
             *s += (v - o) as f32;
         }
@@ -87,7 +91,7 @@ impl VoxelGrid {
     pub(crate) fn into_cloud(self) -> PointCloud {
         let voxels = || self.shards.iter().flat_map(|s| s.iter());
         let origin = voxels()
-            .map(|(k, _)| *k)
+            .map(|(k, _)| k.0)
             .reduce(|a, b| std::array::from_fn(|k| a[k].min(b[k])))
             .map_or([0.0; 3], |k| self.corner_m(&k).map(f64::floor));
         let with_intensity = voxels().any(|(_, c)| c.intensity_count > 0);
@@ -106,7 +110,7 @@ impl VoxelGrid {
         let voxel_m = self.voxel_m;
         for shard in self.shards {
             for (key, c) in shard {
-                let corner = key.map(|k| k as f64 * voxel_m);
+                let corner = key.0.map(|k| k as f64 * voxel_m);
                 cloud.xyz.push(std::array::from_fn(|k| {
                     (corner[k] - origin[k] + c.offset_sum_m[k] as f64 / c.count as f64) as f32
                 }));

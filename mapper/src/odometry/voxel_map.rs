@@ -7,12 +7,14 @@ use std::collections::HashMap;
 use foldhash::fast::FixedState;
 use nalgebra::Vector3;
 
+use crate::geometry::{floor_i32, VoxelKey};
+
 /// Points of the map frame (metres), a bounded number per voxel.
 pub struct VoxelMap {
     voxel_size_m: f64,
     max_points_per_voxel: usize,
     /// A fixed hasher: the same scans give the same iteration order, so the same map.
-    voxels: HashMap<[i32; 3], Vec<Vector3<f64>>, FixedState>,
+    voxels: HashMap<VoxelKey<i32>, Vec<Vector3<f64>>, FixedState>,
 }
 
 impl VoxelMap {
@@ -26,7 +28,7 @@ impl VoxelMap {
     }
 
     fn key(&self, p: &Vector3<f64>) -> [i32; 3] {
-        [p.x, p.y, p.z].map(|v| (v / self.voxel_size_m).floor() as i32)
+        [p.x, p.y, p.z].map(|v| floor_i32(v / self.voxel_size_m))
     }
 
     /// Whether the map holds no points.
@@ -43,7 +45,7 @@ impl VoxelMap {
     pub fn add(&mut self, points: &[Vector3<f64>]) {
         for p in points {
             let key = self.key(p);
-            let voxel = self.voxels.entry(key).or_default();
+            let voxel = self.voxels.entry(VoxelKey(key)).or_default();
             if voxel.len() < self.max_points_per_voxel {
                 voxel.push(*p);
             }
@@ -66,7 +68,7 @@ impl VoxelMap {
         for dx in -1..=1 {
             for dy in -1..=1 {
                 for dz in -1..=1 {
-                    let Some(pts) = self.voxels.get(&[kx + dx, ky + dy, kz + dz]) else {
+                    let Some(pts) = self.voxels.get(&VoxelKey([kx + dx, ky + dy, kz + dz])) else {
                         continue;
                     };
                     for p in pts {
