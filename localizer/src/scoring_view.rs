@@ -6,6 +6,7 @@
 use std::collections::HashMap;
 use std::time::Duration;
 
+use foldhash::fast::FixedState;
 use glam::Vec3A;
 use obvhs::aabb::Aabb as BvhAabb;
 use obvhs::bvh2::builder::build_bvh2;
@@ -84,11 +85,17 @@ impl ScoringView {
         let classes = cloud.classes().unwrap_or_default();
         let origin = cloud.origin;
         // 1. Thin to the finest spacing (first point per voxel) and bucket by chunk.
+        // Voxel keys: a floor without libm's call (a truncating cast, one less where it
+        // rounded up), hashed with foldhash's fixed state.
         let key = |p: &[f32; 3], size: f64| -> [i64; 3] {
-            std::array::from_fn(|k| ((origin[k] + p[k] as f64) / size).floor() as i64)
+            std::array::from_fn(|k| {
+                let v = (origin[k] + p[k] as f64) / size;
+                let t = v as i64;
+                t.saturating_sub(i64::from((t as f64) > v))
+            })
         };
-        let mut seen: HashMap<[i64; 3], ()> = HashMap::new();
-        let mut by_chunk: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+        let mut seen: HashMap<[i64; 3], (), FixedState> = HashMap::default();
+        let mut by_chunk: HashMap<[i64; 3], Vec<usize>, FixedState> = HashMap::default();
         for (i, p) in cloud.xyz.iter().enumerate() {
             if !classes.get(i).is_some_and(|c| c.is_static_labelled()) {
                 continue;
@@ -123,7 +130,7 @@ impl ScoringView {
             let mut level_of: Vec<usize> = vec![levels - 1; members.len()];
             for l in 0..levels - 1 {
                 let size = view.level_spacing_m[l] as f64;
-                let mut nearest: HashMap<[i64; 3], (f64, usize)> = HashMap::new();
+                let mut nearest: HashMap<[i64; 3], (f64, usize), FixedState> = HashMap::default();
                 for (m, &i) in members.iter().enumerate() {
                     if level_of[m] < l {
                         continue;
