@@ -48,6 +48,6 @@ venv="${CARGO_TARGET_DIR:-target}/tmp/py"
 mkdir -p "$(dirname "$venv")"
 tools/tests/py/make_venv.sh "$venv" >"$venv.log" 2>&1 &
 venv_job=$!
-cargo test --workspace --no-run "$@"
+cargo test --workspace --no-run "$@" || { kill "$venv_job" 2>/dev/null; exit 1; }
 wait "$venv_job" || echo "note: the Python tools did not install (see $venv.log); the tests will try again, or say they were skipped"
 exec cargo test --workspace "$@"
