@@ -93,7 +93,11 @@ impl RegistrationConfig {
     /// neighbours), and so is the fine level's for the ICPs ([`Symmetry`]). Coloured ICP
     /// shrinks to 30 cm like the ICPs, its fine level one way (the shade gradients are the
     /// target's), with a 5 cm Huber kernel and the photometric error weighted 10⁻² m² per
-    /// squared shade: one standard deviation of shade counts as 10 cm off the plane.
+    /// squared shade: one standard deviation of shade counts as 10 cm off the plane. A stage
+    /// has converged when an update moves less than 1 mm and turns less than 0.1°
+    /// (small_gicp's criteria: Gauss–Newton's steps shrink fast, so it is then well within
+    /// that of its minimum); point-to-point ICP, whose steps shrink slowly, goes on to
+    /// 0.1 mm and 0.0006°.
     pub fn for_method(method: Method) -> RegistrationConfig {
         let (neighbors, schedule, huber_m, iterations) = match method {
             Method::Gicp => (10, vec![1.0], f64::INFINITY, 30),
@@ -120,8 +124,12 @@ impl RegistrationConfig {
                 Method::Icp | Method::PointToPlane => Symmetry::AllLevels,
             },
             max_iterations_per_stage: iterations,
-            translation_tolerance_m: 1e-4,
-            rotation_tolerance_rad: 1e-5,
+            translation_tolerance_m: if method == Method::Icp { 1e-4 } else { 1e-3 },
+            rotation_tolerance_rad: if method == Method::Icp {
+                1e-5
+            } else {
+                0.1f64.to_radians()
+            },
         }
     }
 }

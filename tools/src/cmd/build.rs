@@ -1,6 +1,7 @@
 //! `priormap build SCANS... --out MAP`: a map from a hand-held LiDAR walk.
 
 use std::path::PathBuf;
+use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
 use nalgebra::Isometry3;
@@ -102,14 +103,16 @@ pub fn run(args: Args) -> Result<()> {
     let read = |i: usize| read_cloud(&paths[i], &ReadOptions::default());
     let progress_bar = bar(paths.len() as u64, "odometry");
     let mut stage = String::new();
-    // The peak memory by the end of each stage, MB: which stage sets the build's peak.
-    let mut peaks_mb: Vec<(String, f64)> = Vec::new();
+    // Each stage's seconds and memory: which stage sets the build's time and peak.
+    let mut stages: Vec<StageReport> = Vec::new();
+    let mut stage_started = Instant::now();
     let peak_mb = || crate::memory::peak_rss_bytes() as f64 / 1e6;
     let (mut cloud, summary) = build_map(paths.len(), &read, &cfg, &mut |what, done, total| {
         if stage != what {
             if !stage.is_empty() {
-                peaks_mb.push((stage.clone(), peak_mb()));
+                stages.push(StageReport::ended(&stage, stage_started));
             }
+            stage_started = Instant::now();
             stage = what.to_string();
             progress_bar.set_message(stage.clone());
             progress_bar.set_length(total as u64);
@@ -117,7 +120,8 @@ pub fn run(args: Args) -> Result<()> {
         progress_bar.set_position(done as u64);
     })?;
     progress_bar.finish_and_clear();
-    peaks_mb.push((stage, peak_mb()));
+    stages.push(StageReport::ended(&stage, stage_started));
+    let finishing_started = Instant::now();
     let mut summary = summary;
     let mut origin = args.origin;
     let mut anchor_report = None;
@@ -187,7 +191,10 @@ pub fn run(args: Args) -> Result<()> {
     )
     .with_context(|| format!("writing the map {}", args.out.display()))?;
     tile_bar.finish_and_clear();
-    peaks_mb.push(("georeference, colour, write".into(), peak_mb()));
+    stages.push(StageReport::ended(
+        "georeference, colour, write",
+        finishing_started,
+    ));
     if let Some(path) = &args.poses_out {
         write_tum(path, &summary.poses)?;
     }
@@ -204,9 +211,16 @@ pub fn run(args: Args) -> Result<()> {
             "merge_s": merge_s,
             "scans_per_s": paths.len() as f64 / odometry_s.max(1e-9),
             "peak_rss_mb": peak_mb(),
-            "peak_rss_mb_by_stage": peaks_mb
+            "stages": stages
                 .iter()
-                .map(|(stage, mb)| json!({"stage": stage, "peak_rss_mb": mb}))
+                .map(|s| {
+                    json!({
+                        "stage": s.name,
+                        "seconds": s.seconds,
+                        "peak_rss_mb": s.peak_rss_mb,
+                        "rss_mb": s.rss_mb,
+                    })
+                })
                 .collect::<Vec<_>>(),
         });
         if let Some(a) = &anchor_report {
@@ -256,4 +270,25 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// One stage of a build as the report gives it.
+struct StageReport {
+    name: String,
+    seconds: f64,
+    /// The process's peak memory by the stage's end, MB.
+    peak_rss_mb: f64,
+    /// Its resident memory at the stage's end, MB: what the stage leaves to the next.
+    rss_mb: f64,
+}
+
+impl StageReport {
+    fn ended(name: &str, started: Instant) -> StageReport {
+        StageReport {
+            name: name.to_string(),
+            seconds: started.elapsed().as_secs_f64(),
+            peak_rss_mb: crate::memory::peak_rss_bytes() as f64 / 1e6,
+            rss_mb: crate::memory::rss_bytes() as f64 / 1e6,
+        }
+    }
 }
