@@ -19,7 +19,7 @@ use priormap_formats::trajectory::StampedPose;
 use priormap_formats::{ClassId, FormatError, PointCloud};
 use rayon::prelude::*;
 
-use crate::geometry::to_f64;
+use crate::geometry::{floor_i32, to_f64};
 use crate::odometry::{deskew, Odometry, OdometryConfig, OdometryStep};
 use crate::pose_graph::{isotropic_information, optimize, Edge};
 use crate::preprocess::voxel_downsample;
@@ -39,6 +39,11 @@ pub struct BuildConfig {
     pub two_pass_deskew: bool,
     /// Voxel size of the merged map, metres.
     pub map_voxel_size_m: f64,
+    /// The merge holds about this many voxels at most (some 70 bytes each with the table's
+    /// slack): a map predicted larger (from the refinement's map) is merged a band of it at
+    /// a time, each band one more read of the scans. So the merge's memory does not grow
+    /// with the walk.
+    pub merge_band_voxels: usize,
     /// A scan becomes a keyframe when no keyframe lies within this distance, metres.
     pub keyframe_spacing_m: f64,
     /// A keyframe keeps the points of the recent scans within this distance of it, metres.
@@ -70,7 +75,8 @@ pub struct BuildConfig {
 }
 
 impl Default for BuildConfig {
-    /// Odometry defaults, one pass; two rounds of refinement; 5 cm map voxels; keyframes every
+    /// Odometry defaults, one pass; two rounds of refinement; 5 cm map voxels, merged at most
+    /// three million at a time (about 210 MB); keyframes every
     /// 3 m, each holding the points within 30 m of the last 10 scans 50 cm apart; loops within
     /// 8 m after 20 m of walking, a scan registered to the keyframe (GICP on 20 cm voxels,
     /// last window 30 cm) accepted at RMSE ≤ 15 cm and ≥ 50% of its points within 30 m
@@ -85,6 +91,7 @@ impl Default for BuildConfig {
             odometry: OdometryConfig::default(),
             two_pass_deskew: false,
             map_voxel_size_m: 0.05,
+            merge_band_voxels: 3_000_000,
             keyframe_spacing_m: 3.0,
             keyframe_radius_m: 30.0,
             keyframe_scans: 10,
@@ -273,22 +280,24 @@ pub fn build_map(
     // 3. Refinement: every scan registered point-to-plane to the map the others make.
     let mut track: Vec<(i64, Isometry3<f64>)> =
         poses.iter().zip(&nodes).map(|(p, n)| (p.0, *n)).collect();
+    // The last map made, which predicts how large the next one will be.
+    let mut guide: Option<PointCloud> = None;
     for round in 0..cfg.refine_rounds {
-        let map = merge(
-            count,
-            read,
-            &track,
-            cfg,
+        let bands = plan_bands(
+            guide.as_ref(),
             cfg.refine_map_voxel_m,
-            &mut |d, t| {
-                progress(
-                    &format!("refine {}/{} map", round + 1, cfg.refine_rounds),
-                    d,
-                    t,
-                )
-            },
-        )?;
+            cfg.refine_map_voxel_m,
+            cfg.merge_band_voxels,
+        );
+        let map = merge(count, read, &track, cfg, &bands, &mut |d, t| {
+            progress(
+                &format!("refine {}/{} map", round + 1, cfg.refine_rounds),
+                d,
+                t,
+            )
+        })?;
         let target = prepare(&map, &cfg.refine_registration);
+        guide = Some(map);
         for i in 0..count {
             let scan = deskewed(&read(i)?, track[i].0, forward_motion(&track, i), cfg);
             let source = prepare_source(&sensor_cloud(&scan), &cfg.refine_registration);
@@ -304,14 +313,16 @@ pub fn build_map(
         }
     }
     // 4. Merge.
-    let cloud = merge(
-        count,
-        read,
-        &track,
-        cfg,
+    let bands = plan_bands(
+        guide.as_ref(),
+        cfg.refine_map_voxel_m,
         cfg.map_voxel_size_m,
-        &mut |d, t| progress("merge", d, t),
-    )?;
+        cfg.merge_band_voxels,
+    );
+    drop(guide);
+    let cloud = merge(count, read, &track, cfg, &bands, &mut |d, t| {
+        progress("merge", d, t)
+    })?;
     let nodes: Vec<Isometry3<f64>> = track.iter().map(|t| t.1).collect();
     let merge_s = started.elapsed().as_secs_f64() - odometry_s - optimize_s;
     let stamped = |p: &(i64, Isometry3<f64>), pose: Isometry3<f64>| StampedPose {
@@ -370,33 +381,122 @@ fn near_sensor(
     points
 }
 
-/// Every scan moved by `track` into a voxel grid of `voxel_m`: centroid, mean intensity,
-/// majority class; dynamic classes and out-of-range returns left out.
+/// Every scan moved by `track` into voxel grids of `bands.voxel_m`, one band at a time:
+/// centroid, mean intensity, majority class; dynamic classes and out-of-range returns left
+/// out.
 fn merge(
     count: usize,
     read: ReadScan,
     track: &[(i64, Isometry3<f64>)],
     cfg: &BuildConfig,
-    voxel_m: f64,
+    bands: &Bands,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<PointCloud, FormatError> {
-    let mut grid = VoxelGrid::new(voxel_m);
-    // Scans are read and moved a batch at a time in parallel, then added in walking order
-    // (the same grid whatever the thread timing).
-    const BATCH: usize = 8;
-    for first in (0..count).step_by(BATCH) {
-        let moved: Vec<Vec<Sample>> = (first..(first + BATCH).min(count))
-            .into_par_iter()
-            .map(|i| Ok(map_samples(&read(i)?, track, i, cfg)))
-            .collect::<Result<_, FormatError>>()?;
-        for (k, samples) in moved.iter().enumerate() {
-            for s in samples {
-                grid.add(&s.point_m, s.intensity, s.class);
+    let mut cloud = PointCloud::default();
+    let passes = bands.cuts.len() + 1;
+    for band in 0..passes {
+        let mut grid = VoxelGrid::new(bands.voxel_m);
+        // Scans are read and moved a batch at a time in parallel, then added in walking
+        // order (the same grid whatever the thread timing).
+        const BATCH: usize = 8;
+        for first in (0..count).step_by(BATCH) {
+            let moved: Vec<Vec<Sample>> = (first..(first + BATCH).min(count))
+                .into_par_iter()
+                .map(|i| Ok(map_samples(&read(i)?, track, i, cfg)))
+                .collect::<Result<_, FormatError>>()?;
+            for (k, samples) in moved.iter().enumerate() {
+                for s in samples.iter().filter(|s| bands.of(s.point_m.x) == band) {
+                    grid.add(&s.point_m, s.intensity, s.class);
+                }
+                progress(band * count + first + k + 1, passes * count);
             }
-            progress(first + k + 1, count);
+        }
+        let part = grid.into_cloud();
+        if part.is_empty() {
+            continue;
+        }
+        if cloud.is_empty() && passes > 1 {
+            cloud = part;
+            // The whole map's size is known from the plan: room for it once.
+            let more = bands.predicted_voxels.saturating_sub(cloud.len());
+            cloud.xyz.reserve(more);
+            if let Some(v) = cloud.intensity.as_mut() {
+                v.reserve(more);
+            }
+            if let Some(l) = cloud.labels.as_mut() {
+                l.ids.reserve(more);
+            }
+        } else {
+            cloud.append(&part);
         }
     }
-    Ok(grid.into_cloud())
+    Ok(cloud)
+}
+
+/// Bands of the map along x, merged one at a time.
+struct Bands {
+    voxel_m: f64,
+    /// The voxel columns (x index) where each band after the first begins, ascending.
+    cuts: Vec<i32>,
+    /// Voxels the whole map is predicted to hold.
+    predicted_voxels: usize,
+}
+
+impl Bands {
+    /// The band of a point at `x_m`, by its voxel column (so no voxel is split).
+    fn of(&self, x_m: f64) -> usize {
+        let column = floor_i32(x_m / self.voxel_m);
+        self.cuts.partition_point(|&c| c <= column)
+    }
+}
+
+/// Bands of about `max_voxels` voxels of `voxel_m`, predicted from `guide` (the map merged
+/// before, at `guide_voxel_m`): each of its voxels stands for (guide_voxel_m / voxel_m)^1.5
+/// finer ones, between a densely seen surface's square and sparse returns' one to one (the
+/// simulated walks' 10 cm maps predict their 5 cm ones at 2.5-2.7 each; too many is the
+/// safe side). One band with no guide.
+fn plan_bands(
+    guide: Option<&PointCloud>,
+    guide_voxel_m: f64,
+    voxel_m: f64,
+    max_voxels: usize,
+) -> Bands {
+    let one = Bands {
+        voxel_m,
+        cuts: Vec::new(),
+        predicted_voxels: 0,
+    };
+    let Some(guide) = guide else {
+        return one;
+    };
+    let per_guide_voxel = (guide_voxel_m / voxel_m).powf(1.5);
+    // The guide's voxels per metre of x, in whole-metre columns of this map's voxels.
+    let column_voxels = (1.0 / voxel_m).round().max(1.0) as i32;
+    let per_metre: Vec<(i32, f64)> = guide
+        .xyz
+        .iter()
+        .map(|p| floor_i32((guide.origin[0] + p[0] as f64) / voxel_m).div_euclid(column_voxels))
+        .fold(std::collections::BTreeMap::new(), |mut m, metre| {
+            *m.entry(metre).or_insert(0.0) += per_guide_voxel;
+            m
+        })
+        .into_iter()
+        .collect();
+    let total: f64 = per_metre.iter().map(|m| m.1).sum();
+    let passes = (total / max_voxels.max(1) as f64).ceil().max(1.0) as usize;
+    let mut cuts = Vec::new();
+    let mut sum = 0.0;
+    for &(metre, voxels) in &per_metre {
+        if sum >= total * (cuts.len() + 1) as f64 / passes as f64 && cuts.len() + 1 < passes {
+            cuts.push(metre * column_voxels);
+        }
+        sum += voxels;
+    }
+    Bands {
+        cuts,
+        predicted_voxels: total as usize,
+        ..one
+    }
 }
 
 /// A map point of one scan.
@@ -459,5 +559,105 @@ fn sensor_cloud(points: &[Vector3<f64>]) -> PointCloud {
             .map(|p| [p.x as f32, p.y as f32, p.z as f32])
             .collect(),
         ..Default::default()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{RngExt, SeedableRng};
+
+    use super::*;
+
+    /// Scans of a street's ground and two walls, each seen from a sensor 2 m further along x.
+    fn street_scans() -> (Vec<PointCloud>, Vec<(i64, Isometry3<f64>)>) {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut scans = Vec::new();
+        let mut track = Vec::new();
+        for i in 0..12 {
+            let x0 = 2.0 * i as f64;
+            let points: Vec<[f64; 3]> = (0..4000)
+                .map(|k| {
+                    let (x, y) = (rng.random_range(-15.0..15.0), rng.random_range(-8.0..8.0));
+                    match k % 3 {
+                        0 => [x, y, -1.5],
+                        1 => [x, 8.0, y / 4.0],
+                        _ => [x, -8.0, y / 4.0],
+                    }
+                })
+                .collect();
+            let mut scan = PointCloud::from_points([0.0; 3], points);
+            scan.intensity = Some((0..scan.len()).map(|k| k as f32).collect());
+            scans.push(scan);
+            track.push((i as i64 * 100_000_000, Isometry3::translation(x0, 0.0, 0.0)));
+        }
+        (scans, track)
+    }
+
+    /// The cloud's points by the voxel of `voxel_m` each lies in: position, intensity.
+    fn by_voxel(cloud: &PointCloud, voxel_m: f64) -> Vec<([i32; 3], [f64; 4])> {
+        let mut v: Vec<([i32; 3], [f64; 4])> = (0..cloud.len())
+            .map(|i| {
+                let p = cloud.point(i);
+                let intensity = cloud.intensity.as_ref().unwrap()[i] as f64;
+                (
+                    p.map(|c| floor_i32(c / voxel_m)),
+                    [p[0], p[1], p[2], intensity],
+                )
+            })
+            .collect();
+        v.sort_unstable_by_key(|e| e.0);
+        v
+    }
+
+    #[test]
+    fn a_map_merged_in_bands_is_the_map_merged_at_once() {
+        let (scans, track) = street_scans();
+        let read = |i: usize| Ok(scans[i].clone());
+        let cfg = BuildConfig::default();
+        let voxel_m = 0.1;
+        let whole = merge(
+            scans.len(),
+            &read,
+            &track,
+            &cfg,
+            &plan_bands(None, 0.2, voxel_m, 1),
+            &mut |_, _| {},
+        )
+        .unwrap();
+        // A coarser map of the same scans predicts the finer one's size along x.
+        let guide = merge(
+            scans.len(),
+            &read,
+            &track,
+            &cfg,
+            &plan_bands(None, 0.2, 0.2, 1),
+            &mut |_, _| {},
+        )
+        .unwrap();
+        let bands = plan_bands(Some(&guide), 0.2, voxel_m, whole.len() / 4);
+        assert!(bands.cuts.len() >= 3, "{} bands", bands.cuts.len() + 1);
+        assert!(bands.cuts.windows(2).all(|w| w[0] < w[1]));
+        // Sparse random returns: about one voxel for each of the guide's, predicted 2.8.
+        let predicted = bands.predicted_voxels as f64 / whole.len() as f64;
+        assert!((1.0..4.0).contains(&predicted), "predicted ×{predicted:.2}");
+        let mut sizes = vec![0usize; bands.cuts.len() + 1];
+        for i in 0..whole.len() {
+            sizes[bands.of(whole.point(i)[0])] += 1;
+        }
+        assert!(
+            sizes.iter().all(|&n| n < whole.len() / 2),
+            "band sizes {sizes:?} of {}",
+            whole.len()
+        );
+        let banded = merge(scans.len(), &read, &track, &cfg, &bands, &mut |_, _| {}).unwrap();
+        assert_eq!(banded.len(), whole.len());
+        // The same voxels with the same contents (each band's cloud is moved onto the first's
+        // origin, which rounds the f32 offsets differently).
+        let differing = by_voxel(&banded, voxel_m)
+            .iter()
+            .zip(by_voxel(&whole, voxel_m))
+            .filter(|(a, b)| a.0 != b.0 || (0..4).any(|k| (a.1[k] - b.1[k]).abs() > 1e-5))
+            .count();
+        assert_eq!(differing, 0, "voxels that differ, of {}", whole.len());
     }
 }
