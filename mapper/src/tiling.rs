@@ -125,15 +125,25 @@ impl<'a> TileMaker<'a> {
     }
 }
 
-/// The indices of the points of each tile, by tile id.
+/// The indices of the points of each tile, by tile id. Counted first, so that each tile's list
+/// is allocated once at its size (a list grown by doubling holds up to twice the indices).
 fn tile_members(cloud: &PointCloud, tile_size_m: f64) -> BTreeMap<TileId, Vec<usize>> {
-    let mut members: BTreeMap<TileId, Vec<usize>> = BTreeMap::new();
-    for i in 0..cloud.len() {
+    let tile = |i: usize| {
         let p = cloud.point(i);
-        members
-            .entry(TileId::containing(p[0], p[1], tile_size_m))
-            .or_default()
-            .push(i);
+        TileId::containing(p[0], p[1], tile_size_m)
+    };
+    let mut counts: BTreeMap<TileId, usize> = BTreeMap::new();
+    for i in 0..cloud.len() {
+        *counts.entry(tile(i)).or_default() += 1;
+    }
+    let mut members: BTreeMap<TileId, Vec<usize>> = counts
+        .into_iter()
+        .map(|(id, n)| (id, Vec::with_capacity(n)))
+        .collect();
+    for i in 0..cloud.len() {
+        if let Some(m) = members.get_mut(&tile(i)) {
+            m.push(i);
+        }
     }
     members
 }
