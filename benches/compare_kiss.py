@@ -28,7 +28,10 @@ with tempfile.TemporaryDirectory() as tmp:
 g=np.loadtxt(walk+'/poses.tum')
 r,m=ate(est[:,1:4], g[:len(est),1:4])
 ours_rate=summary["scans_per_s"]
-print("priormap: %d scans, %.1f scans/s (odometry incl. reading); ATE rmse %.4f max %.4f"%(summary["scans"],ours_rate,r,m))
+# The whole build: odometry, loop closures, pose graph, refinement, merge and tile writing.
+build_s=sum(s["seconds"] for s in summary["stages"])
+build_rate=summary["scans"]/build_s
+print("priormap: %d scans, odometry %.1f scans/s (incl. reading), whole build %.1f scans/s (%.1f s); ATE rmse %.4f max %.4f"%(summary["scans"],ours_rate,build_rate,build_s,r,m))
 files=sorted(glob.glob(walk+'/scans/*.pcd'))
 data=[read_pcd(f) for f in files]
 for deskew in (False, True):
@@ -41,4 +44,5 @@ for deskew in (False, True):
         poses.append(odo.last_pose.copy())
     dt=time.perf_counter()-t
     P=np.array([p[:3,3] for p in poses]); r,m=ate(P, g[:len(P),1:4])
-    print("kiss-icp deskew=%s: %.1f scans/s; ATE rmse %.4f max %.4f; priormap/kiss speed ratio %.2f"%(deskew,len(P)/dt,r,m,ours_rate/(len(P)/dt)))
+    kiss_rate=len(P)/dt
+    print("kiss-icp deskew=%s: %.1f scans/s; ATE rmse %.4f max %.4f; priormap/kiss speed ratio: odometry %.2f, whole build %.2f"%(deskew,kiss_rate,r,m,ours_rate/kiss_rate,build_rate/kiss_rate))

@@ -11,6 +11,9 @@
 //! 4. merge: every scan deskewed with the final motion, moved by its pose and averaged into a
 //!    voxel grid (centroid, mean intensity, majority class), ready to be written as map
 //!    format v1 tiles ([`crate::tiling::write_map`]).
+//!
+//! Each map of steps 3 and 4 is merged in bands along x when the map before it (first a coarse
+//! survey) predicts it larger than [`BuildConfig::merge_band_voxels`].
 
 use std::collections::VecDeque;
 
@@ -40,9 +43,9 @@ pub struct BuildConfig {
     /// Voxel size of the merged map, metres.
     pub map_voxel_size_m: f64,
     /// The merge holds about this many voxels at most (some 70 bytes each with the table's
-    /// slack): a map predicted larger (from the refinement's map) is merged a band of it at
-    /// a time, each band one more read of the scans. So the merge's memory does not grow
-    /// with the walk.
+    /// slack): a map predicted larger (from the map merged before it, or a first coarse
+    /// survey of 40 cm voxels) is merged a band of it at a time, each band one more read of
+    /// the scans. So the merge's memory does not grow with the walk.
     pub merge_band_voxels: usize,
     /// A scan becomes a keyframe when no keyframe lies within this distance, metres.
     pub keyframe_spacing_m: f64,
@@ -76,7 +79,7 @@ pub struct BuildConfig {
 
 impl Default for BuildConfig {
     /// Odometry defaults, one pass; two rounds of refinement; 5 cm map voxels, merged at most
-    /// three million at a time (about 210 MB); keyframes every
+    /// two million at a time (about 140 MB); keyframes every
     /// 3 m, each holding the points within 30 m of the last 10 scans 50 cm apart; loops within
     /// 8 m after 20 m of walking, a scan registered to the keyframe (GICP on 20 cm voxels,
     /// last window 30 cm) accepted at RMSE ≤ 15 cm and ≥ 50% of its points within 30 m
@@ -91,7 +94,7 @@ impl Default for BuildConfig {
             odometry: OdometryConfig::default(),
             two_pass_deskew: false,
             map_voxel_size_m: 0.05,
-            merge_band_voxels: 3_000_000,
+            merge_band_voxels: 2_000_000,
             keyframe_spacing_m: 3.0,
             keyframe_radius_m: 30.0,
             keyframe_scans: 10,
@@ -280,12 +283,20 @@ pub fn build_map(
     // 3. Refinement: every scan registered point-to-plane to the map the others make.
     let mut track: Vec<(i64, Isometry3<f64>)> =
         poses.iter().zip(&nodes).map(|(p, n)| (p.0, *n)).collect();
-    // The last map made, which predicts how large the next one will be.
-    let mut guide: Option<PointCloud> = None;
+    // The last map made (and its voxel size), which predicts how large the next one will
+    // be. First a survey: the map at 40 cm voxels, a small part of the finer maps' memory.
+    const SURVEY_VOXEL_M: f64 = 0.4;
+    let survey = plan_bands(None, SURVEY_VOXEL_M, SURVEY_VOXEL_M, usize::MAX);
+    let mut guide = (
+        merge(count, read, &track, cfg, &survey, &mut |d, t| {
+            progress("survey", d, t)
+        })?,
+        SURVEY_VOXEL_M,
+    );
     for round in 0..cfg.refine_rounds {
         let bands = plan_bands(
-            guide.as_ref(),
-            cfg.refine_map_voxel_m,
+            Some(&guide.0),
+            guide.1,
             cfg.refine_map_voxel_m,
             cfg.merge_band_voxels,
         );
@@ -297,7 +308,7 @@ pub fn build_map(
             )
         })?;
         let target = prepare(&map, &cfg.refine_registration);
-        guide = Some(map);
+        guide = (map, cfg.refine_map_voxel_m);
         for i in 0..count {
             let scan = deskewed(&read(i)?, track[i].0, forward_motion(&track, i), cfg);
             let source = prepare_source(&sensor_cloud(&scan), &cfg.refine_registration);
@@ -314,8 +325,8 @@ pub fn build_map(
     }
     // 4. Merge.
     let bands = plan_bands(
-        guide.as_ref(),
-        cfg.refine_map_voxel_m,
+        Some(&guide.0),
+        guide.1,
         cfg.map_voxel_size_m,
         cfg.merge_band_voxels,
     );
