@@ -286,7 +286,7 @@ pub fn build_map(
     // The last map made (and its voxel size), which predicts how large the next one will
     // be. First a survey: the map at 40 cm voxels, a small part of the finer maps' memory.
     const SURVEY_VOXEL_M: f64 = 0.4;
-    let survey = plan_bands(None, SURVEY_VOXEL_M, SURVEY_VOXEL_M, usize::MAX);
+    let survey = Bands::whole(SURVEY_VOXEL_M);
     let mut guide = (
         merge(count, read, &track, cfg, &survey, &mut |d, t| {
             progress("survey", d, t)
@@ -295,7 +295,7 @@ pub fn build_map(
     );
     for round in 0..cfg.refine_rounds {
         let bands = plan_bands(
-            Some(&guide.0),
+            &guide.0,
             guide.1,
             cfg.refine_map_voxel_m,
             cfg.merge_band_voxels,
@@ -325,7 +325,7 @@ pub fn build_map(
     }
     // 4. Merge.
     let bands = plan_bands(
-        Some(&guide.0),
+        &guide.0,
         guide.1,
         cfg.map_voxel_size_m,
         cfg.merge_band_voxels,
@@ -454,6 +454,15 @@ struct Bands {
 }
 
 impl Bands {
+    /// The whole map as one band of `voxel_m` voxels.
+    fn whole(voxel_m: f64) -> Bands {
+        Bands {
+            voxel_m,
+            cuts: Vec::new(),
+            predicted_voxels: 0,
+        }
+    }
+
     /// The band of a point at `x_m`, by its voxel column (so no voxel is split).
     fn of(&self, x_m: f64) -> usize {
         let column = floor_i32(x_m / self.voxel_m);
@@ -465,21 +474,8 @@ impl Bands {
 /// before, at `guide_voxel_m`): each of its voxels stands for (guide_voxel_m / voxel_m)^1.5
 /// finer ones, between a densely seen surface's square and sparse returns' one to one (the
 /// simulated walks' 10 cm maps predict their 5 cm ones at 2.5-2.7 each; too many is the
-/// safe side). One band with no guide.
-fn plan_bands(
-    guide: Option<&PointCloud>,
-    guide_voxel_m: f64,
-    voxel_m: f64,
-    max_voxels: usize,
-) -> Bands {
-    let one = Bands {
-        voxel_m,
-        cuts: Vec::new(),
-        predicted_voxels: 0,
-    };
-    let Some(guide) = guide else {
-        return one;
-    };
+/// safe side).
+fn plan_bands(guide: &PointCloud, guide_voxel_m: f64, voxel_m: f64, max_voxels: usize) -> Bands {
     let per_guide_voxel = (guide_voxel_m / voxel_m).powf(1.5);
     // The guide's voxels per metre of x, in whole-metre columns of this map's voxels.
     let column_voxels = (1.0 / voxel_m).round().max(1.0) as i32;
@@ -504,9 +500,9 @@ fn plan_bands(
         sum += voxels;
     }
     Bands {
+        voxel_m,
         cuts,
         predicted_voxels: total as usize,
-        ..one
     }
 }
 
@@ -631,7 +627,7 @@ mod tests {
             &read,
             &track,
             &cfg,
-            &plan_bands(None, 0.2, voxel_m, 1),
+            &Bands::whole(voxel_m),
             &mut |_, _| {},
         )
         .unwrap();
@@ -641,11 +637,11 @@ mod tests {
             &read,
             &track,
             &cfg,
-            &plan_bands(None, 0.2, 0.2, 1),
+            &Bands::whole(0.2),
             &mut |_, _| {},
         )
         .unwrap();
-        let bands = plan_bands(Some(&guide), 0.2, voxel_m, whole.len() / 4);
+        let bands = plan_bands(&guide, 0.2, voxel_m, whole.len() / 4);
         assert!(bands.cuts.len() >= 3, "{} bands", bands.cuts.len() + 1);
         assert!(bands.cuts.windows(2).all(|w| w[0] < w[1]));
         // Sparse random returns: about one voxel for each of the guide's, predicted 2.8.
