@@ -126,6 +126,8 @@ pub struct BuildSummary {
     pub poses: Vec<StampedPose>,
     /// The same before optimization (odometry alone).
     pub odometry_poses: Vec<StampedPose>,
+    /// The same after the pose graph (odometry and loop closures), before refinement.
+    pub graph_poses: Vec<StampedPose>,
     /// Keyframes kept.
     pub keyframes: usize,
     /// Loop closures accepted.
@@ -180,11 +182,21 @@ pub fn build_map(
     let loop_info = isotropic_information(cfg.loop_sigma.0, cfg.loop_sigma.1);
     let mut loops = 0;
     let mut recent: VecDeque<(Isometry3<f64>, Vec<Vector3<f64>>)> = VecDeque::new();
+    // The motion over each sweep as the odometry measured it: the map and the refinement
+    // deskew with it (a chord to the next scan misses the turns within a sweep when scans
+    // are kept far apart).
+    let mut sweeps: Vec<Option<SweepMotion>> = Vec::with_capacity(count);
     for (i, &sweep_motion) in sweep_motions.iter().enumerate() {
         let scan = read(i)?;
         let stamp = reference_stamp(&scan, i);
         let step = odometry.register_scan_with_motion(&scan, stamp, sweep_motion);
         let pose = step.map_from_sensor;
+        sweeps.push((step.end_stamp_ns > stamp).then(|| {
+            (
+                pose.inverse() * step.map_from_sensor_end,
+                step.end_stamp_ns - stamp,
+            )
+        }));
         if let Some((_, last)) = poses.last() {
             travelled_m += (pose.translation.vector - last.translation.vector).norm();
             edges.push(Edge {
@@ -283,12 +295,13 @@ pub fn build_map(
     // 3. Refinement: every scan registered point-to-plane to the map the others make.
     let mut track: Vec<(i64, Isometry3<f64>)> =
         poses.iter().zip(&nodes).map(|(p, n)| (p.0, *n)).collect();
+    let graph_track = track.clone();
     // The last map made (and its voxel size), which predicts how large the next one will
     // be. First a survey: the map at 40 cm voxels, a small part of the finer maps' memory.
     const SURVEY_VOXEL_M: f64 = 0.4;
     let survey = Bands::whole(SURVEY_VOXEL_M);
     let mut guide = (
-        merge(count, read, &track, cfg, &survey, &mut |d, t| {
+        merge(count, read, &track, &sweeps, cfg, &survey, &mut |d, t| {
             progress("survey", d, t)
         })?,
         SURVEY_VOXEL_M,
@@ -300,7 +313,7 @@ pub fn build_map(
             cfg.refine_map_voxel_m,
             cfg.merge_band_voxels,
         );
-        let map = merge(count, read, &track, cfg, &bands, &mut |d, t| {
+        let map = merge(count, read, &track, &sweeps, cfg, &bands, &mut |d, t| {
             progress(
                 &format!("refine {}/{} map", round + 1, cfg.refine_rounds),
                 d,
@@ -310,7 +323,8 @@ pub fn build_map(
         let target = prepare(&map, &cfg.refine_registration);
         guide = (map, cfg.refine_map_voxel_m);
         for i in 0..count {
-            let scan = deskewed(&read(i)?, track[i].0, forward_motion(&track, i), cfg);
+            let motion = sweep_motion(&track, &sweeps, i);
+            let scan = deskewed(&read(i)?, track[i].0, motion, cfg);
             let source = prepare_source(&sensor_cloud(&scan), &cfg.refine_registration);
             let r = register_prepared(&source, &target, &track[i].1, &cfg.refine_registration);
             if r.converged {
@@ -331,7 +345,7 @@ pub fn build_map(
         cfg.merge_band_voxels,
     );
     drop(guide);
-    let cloud = merge(count, read, &track, cfg, &bands, &mut |d, t| {
+    let cloud = merge(count, read, &track, &sweeps, cfg, &bands, &mut |d, t| {
         progress("merge", d, t)
     })?;
     let nodes: Vec<Isometry3<f64>> = track.iter().map(|t| t.1).collect();
@@ -347,6 +361,7 @@ pub fn build_map(
             .map(|(p, n)| stamped(p, *n))
             .collect(),
         odometry_poses: poses.iter().map(|p| stamped(p, p.1)).collect(),
+        graph_poses: graph_track.iter().map(|p| stamped(p, p.1)).collect(),
         keyframes: keyframe_count,
         loop_closures: loops,
         seconds: [odometry_s, optimize_s, merge_s],
@@ -399,6 +414,7 @@ fn merge(
     count: usize,
     read: ReadScan,
     track: &[(i64, Isometry3<f64>)],
+    sweeps: &[Option<SweepMotion>],
     cfg: &BuildConfig,
     bands: &Bands,
     progress: &mut dyn FnMut(usize, usize),
@@ -413,7 +429,7 @@ fn merge(
         for first in (0..count).step_by(BATCH) {
             let moved: Vec<Vec<Sample>> = (first..(first + BATCH).min(count))
                 .into_par_iter()
-                .map(|i| Ok(map_samples(&read(i)?, track, i, cfg)))
+                .map(|i| Ok(map_samples(&read(i)?, track, sweeps, i, cfg)))
                 .collect::<Result<_, FormatError>>()?;
             for (k, samples) in moved.iter().enumerate() {
                 for s in samples.iter().filter(|s| bands.of(s.point_m.x) == band) {
@@ -518,10 +534,12 @@ struct Sample {
 fn map_samples(
     scan: &PointCloud,
     track: &[(i64, Isometry3<f64>)],
+    sweeps: &[Option<SweepMotion>],
     i: usize,
     cfg: &BuildConfig,
 ) -> Vec<Sample> {
-    let points = deskewed(scan, track[i].0, forward_motion(track, i), cfg);
+    let motion = sweep_motion(track, sweeps, i);
+    let points = deskewed(scan, track[i].0, motion, cfg);
     let classes = scan.classes();
     let range_m = cfg.odometry.min_range_m..=cfg.odometry.max_range_m;
     points
@@ -536,6 +554,27 @@ fn map_samples(
             class: classes.as_ref().map(|c| c[k]),
         })
         .collect()
+}
+
+/// The motion over a sweep: `sensor_first ← sensor_last`, and the nanoseconds between.
+type SweepMotion = (Isometry3<f64>, i64);
+
+/// The motion over scan `i`'s sweep: the chord to the next scan ([`forward_motion`]) where
+/// the next scan follows the sweep closely, and else the odometry's measure of the sweep (a
+/// chord over several sweeps' time misses the turns within one: on a walk kept at 2 Hz of
+/// 10 Hz sweeps, the refinement moved the scans 3.1 cm rms off their true poses with the
+/// chord, 2.2 cm with the measure; at 10 Hz the chord, of refined poses, is the better).
+fn sweep_motion(
+    track: &[(i64, Isometry3<f64>)],
+    sweeps: &[Option<SweepMotion>],
+    i: usize,
+) -> Option<SweepMotion> {
+    let chord = forward_motion(track, i);
+    match (sweeps.get(i).copied().flatten(), chord) {
+        (Some(measured), Some(c)) if c.1 > 3 * measured.1 / 2 => Some(measured),
+        (measured, None) => measured,
+        _ => chord,
+    }
 }
 
 /// The motion over scan `i`'s sweep: towards the next scan (back from the previous one for
@@ -626,6 +665,7 @@ mod tests {
             scans.len(),
             &read,
             &track,
+            &[],
             &cfg,
             &Bands::whole(voxel_m),
             &mut |_, _| {},
@@ -636,6 +676,7 @@ mod tests {
             scans.len(),
             &read,
             &track,
+            &[],
             &cfg,
             &Bands::whole(0.2),
             &mut |_, _| {},
@@ -656,7 +697,16 @@ mod tests {
             "band sizes {sizes:?} of {}",
             whole.len()
         );
-        let banded = merge(scans.len(), &read, &track, &cfg, &bands, &mut |_, _| {}).unwrap();
+        let banded = merge(
+            scans.len(),
+            &read,
+            &track,
+            &[],
+            &cfg,
+            &bands,
+            &mut |_, _| {},
+        )
+        .unwrap();
         assert_eq!(banded.len(), whole.len());
         // The same voxels with the same contents (each band's cloud is moved onto the first's
         // origin, which rounds the f32 offsets differently).

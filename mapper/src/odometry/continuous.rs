@@ -3,7 +3,8 @@
 //! from the pose interpolated at its own time. A walker who stops or starts to turn changes
 //! velocity within a sweep; deskewing with the last sweeps' velocity then bends the scan by
 //! degrees, while the two-pose model follows the change. Both poses are left to the points; a
-//! faint constant-velocity prior only keeps a sweep that sees little structure well posed.
+//! faint constant-velocity prior, on where the sweep begins and on how it moves, only keeps a
+//! sweep that sees little structure well posed.
 
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, SMatrix, SVector, Vector3, Vector6};
 use rayon::prelude::*;
@@ -42,21 +43,26 @@ impl SweepPoses {
     }
 }
 
-/// Weight of the constant-velocity prior on the sweep's translation, per matched point, per m²:
-/// a regularizer for sweeps that see too little structure (tested on the simulated walk:
-/// anything stronger holds the end back when the walker stops).
+/// Weight of the constant-velocity prior on the sweep's translation, per matched point, per m²
+/// (about 1.3 per m², a σ of 0.9 m, for a frame of 1300 points): a regularizer for sweeps that
+/// see too little structure. On the end it holds the sweep's motion (tested on the simulated
+/// walk: anything stronger holds the end back when the walker stops); on the begin, the
+/// position along a street whose walls leave it nearly free. Without it there, a walk kept at
+/// 2 Hz slid 1.6 to 2.8 m along the street at corners from its fifth lap on, and every slip
+/// left its points in the local map for the next to lock onto.
 const TRANSLATION_WEIGHT: f64 = 1e-3;
 /// Weight of the constant-velocity prior on the sweep's rotation, per matched point, per rad².
 const ROTATION_WEIGHT: f64 = 1e-3;
 
-/// Point-to-plane Gauss–Newton over both poses with a Geman–McClure kernel of `kernel_m`.
+/// Point-to-plane Gauss–Newton over both poses with a Geman–McClure kernel of `kernel_m`,
+/// from `guess`, held faintly to `predicted` (the constant-velocity model's poses).
 /// Returns the poses, iterations and the matched points of the last iteration.
 #[allow(clippy::too_many_arguments)]
 pub(super) fn register_sweep(
     target: &LocalTarget,
     source: &[TimedPoint],
     guess: SweepPoses,
-    motion_prior: &Isometry3<f64>,
+    predicted: &SweepPoses,
     max_d_m: f64,
     kernel_m: f64,
     max_iterations: usize,
@@ -66,6 +72,7 @@ pub(super) fn register_sweep(
     let max_d2 = max_d_m * max_d_m;
     let mut inliers = 0;
     let mut nearest = vec![KeptNearest::default(); source.len()];
+    let motion_prior = predicted.begin.inverse() * predicted.end;
     for iteration in 1..=max_iterations {
         let rel = poses.begin.inverse() * poses.end;
         let sums: Vec<(Matrix12, Vector12, usize)> = source
@@ -109,10 +116,11 @@ pub(super) fn register_sweep(
         if inliers < 12 {
             return (poses, iteration, inliers);
         }
-        // The constant-velocity prior on the end, given the begin.
+        // The constant-velocity prior: on the begin, and on the end given the begin.
         let scale = inliers as f64;
-        let predicted_end = poses.begin * motion_prior;
         let weights = (TRANSLATION_WEIGHT * scale, ROTATION_WEIGHT * scale);
+        add_prior(&mut h, &mut g, 0, &poses.begin, &predicted.begin, weights);
+        let predicted_end = poses.begin * motion_prior;
         add_prior(&mut h, &mut g, 6, &poses.end, &predicted_end, weights);
         let Some(delta) = h.cholesky().map(|c| -c.solve(&g)) else {
             return (poses, iteration, inliers);

@@ -300,7 +300,7 @@ impl Odometry {
                 &target,
                 &source,
                 guess,
-                &motion_prior,
+                &predicted,
                 max_d_m,
                 kernel_m,
                 self.cfg.max_iterations,

@@ -31,6 +31,13 @@ pub struct Args {
     /// Write the optimized sensor poses here (TUM: stamp tx ty tz qx qy qz qw).
     #[arg(long)]
     pub poses_out: Option<PathBuf>,
+    /// Write the odometry's poses here (TUM), before loop closure and refinement.
+    #[arg(long)]
+    pub odometry_poses_out: Option<PathBuf>,
+    /// Write the pose graph's poses here (TUM): odometry and loop closures, before
+    /// refinement.
+    #[arg(long)]
+    pub graph_poses_out: Option<PathBuf>,
     /// A stereo (or RGB-D) cloud of the same place, in its own frame: co-registered to the
     /// LiDAR map, whose points then take its colours.
     #[arg(long)]
@@ -195,8 +202,14 @@ pub fn run(args: Args) -> Result<()> {
         "georeference, colour, write",
         finishing_started,
     ));
-    if let Some(path) = &args.poses_out {
-        write_tum(path, &summary.poses)?;
+    for (path, poses) in [
+        (&args.poses_out, &summary.poses),
+        (&args.odometry_poses_out, &summary.odometry_poses),
+        (&args.graph_poses_out, &summary.graph_poses),
+    ] {
+        if let Some(path) = path {
+            write_tum(path, poses)?;
+        }
     }
     let [odometry_s, optimize_s, merge_s] = summary.seconds;
     if args.json {

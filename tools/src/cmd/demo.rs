@@ -83,6 +83,8 @@ pub fn run(args: Args) -> Result<()> {
             scans: vec![p("walk/scans")],
             out: p("map"),
             poses_out: Some(p("walk/estimate.tum")),
+            odometry_poses_out: None,
+            graph_poses_out: None,
             stereo: None,
             stereo_transform_out: None,
             origin: Some(origin),
