@@ -248,6 +248,34 @@ fn a_walk_twice_round_the_junction_closes_its_loops_at_the_defaults() {
     assert!(rmse <= 0.1, "ATE rmse {rmse:.4} m");
 }
 
+#[test]
+fn a_walk_kept_at_2_hz_twice_round_builds_within_7_cm_ate_at_the_defaults() {
+    // Every fifth 10 Hz sweep: 0.6 m and up to a stop and a 90° turn between scans. The
+    // refinement deskews each sweep with the motion the odometry measured over it (the chord
+    // to a scan 0.5 s later misses the turns within it: 8.0 cm ATE rmse, where the poses
+    // before refinement were at 6.1 cm).
+    let dir = tempfile::tempdir().unwrap();
+    simulate_walk(dir.path(), &["--laps", "2", "--keep-every", "5"]);
+    let graph = dir.path().join("graph.tum");
+    build_walk(dir.path(), &["--graph-poses-out", graph.to_str().unwrap()]);
+    let truth = read_tum(&dir.path().join("walk/poses.tum")).unwrap();
+    let rmse = |path: &std::path::Path| {
+        let est = read_tum(path).unwrap();
+        assert_eq!(truth.len(), est.len());
+        rms_m(&aligned_errors(&est, &truth).1)
+    };
+    let (before, after) = (rmse(&graph), rmse(&dir.path().join("est.tum")));
+    println!(
+        "2 Hz walk twice round: ATE rmse {before:.4} m before refinement, {after:.4} m after, over {} scans",
+        truth.len()
+    );
+    assert!(after <= 0.07, "ATE rmse {after:.4} m after refinement");
+    assert!(
+        after <= before + 0.005,
+        "refinement worsened ATE rmse from {before:.4} m to {after:.4} m"
+    );
+}
+
 /// A row-major 4×4 rigid transform, as `priormap build --stereo-transform-out` and the
 /// simulator write it.
 fn read_rows(path: &str) -> nalgebra::Isometry3<f64> {
