@@ -322,17 +322,28 @@ pub fn build_map(
         })?;
         let target = prepare(&map, &cfg.refine_registration);
         guide = (map, cfg.refine_map_voxel_m);
-        for i in 0..count {
-            let motion = sweep_motion(&track, &sweeps, i);
-            let scan = deskewed(&read(i)?, track[i].0, motion, cfg);
-            let source = prepare_source(&sensor_cloud(&scan), &cfg.refine_registration);
-            let r = register_prepared(&source, &target, &track[i].1, &cfg.refine_registration);
-            if r.converged {
-                track[i].1 = r.target_from_source;
+        // Scans a batch at a time in parallel (each against the same map, from the poses
+        // of the round before: the same answer whatever the threads).
+        for first in (0..count).step_by(REFINE_BATCH) {
+            let refined: Vec<Option<Isometry3<f64>>> = (first..(first + REFINE_BATCH).min(count))
+                .into_par_iter()
+                .map(|i| {
+                    let motion = sweep_motion(&track, &sweeps, i);
+                    let scan = deskewed(&read(i)?, track[i].0, motion, cfg);
+                    let source = prepare_source(&sensor_cloud(&scan), &cfg.refine_registration);
+                    let r =
+                        register_prepared(&source, &target, &track[i].1, &cfg.refine_registration);
+                    Ok(r.converged.then_some(r.target_from_source))
+                })
+                .collect::<Result<_, FormatError>>()?;
+            for (k, pose) in refined.into_iter().enumerate() {
+                if let Some(pose) = pose {
+                    track[first + k].1 = pose;
+                }
             }
             progress(
                 &format!("refine {}/{}", round + 1, cfg.refine_rounds),
-                i + 1,
+                (first + REFINE_BATCH).min(count),
                 count,
             );
         }
@@ -555,6 +566,9 @@ fn map_samples(
         })
         .collect()
 }
+
+/// Scans refined at a time, in parallel.
+const REFINE_BATCH: usize = 16;
 
 /// The motion over a sweep: `sensor_first ← sensor_last`, and the nanoseconds between.
 type SweepMotion = (Isometry3<f64>, i64);
