@@ -18,7 +18,10 @@ for laps in 1 "$LAPS"; do
     "$PRIORMAP" simulate lidar-walk --scene "$work/scene" --out "$work/walk$laps" \
         --keep-every 5 --laps "$laps" 2>/dev/null
     "$PRIORMAP" build "$work/walk$laps/scans" --out "$work/map$laps" --json \
-        > "$work/summary$laps.json" 2>/dev/null
+        --poses-out "$work/est$laps.tum" > "$work/summary$laps.json" 2>/dev/null
+    # A memory figure counts only from a build that is right: its ATE against the truth.
+    "$PRIORMAP" eval --gt "$work/walk$laps/poses.tum" --est "$work/est$laps.tum" --align \
+        --json > "$work/ate$laps.json"
     rm -rf "$work/walk$laps/scans" "$work/map$laps"
 done
 python3 - "$work" "$LAPS" <<'PY'
@@ -26,10 +29,11 @@ import json, sys
 work, laps = sys.argv[1], sys.argv[2]
 one = json.load(open(f"{work}/summary1.json"))
 many = json.load(open(f"{work}/summary{laps}.json"))
-for name, s in (("1 lap", one), (f"{laps} laps", many)):
+for name, s, n in (("1 lap", one, 1), (f"{laps} laps", many, laps)):
+    ate = json.load(open(f"{work}/ate{n}.json"))["ate"]
     print(f"{name}: {s['scans']} scans, {s['points']} map points, {s['keyframes']} keyframes, "
           f"{s['loop_closures']} loop closures, peak RSS {s['peak_rss_mb']:.0f} MB, "
-          f"odometry {s['scans_per_s']:.1f} scans/s")
+          f"odometry {s['scans_per_s']:.1f} scans/s, ATE rmse {ate['rmse_m'] * 100:.1f} cm")
 print(f"scans x{many['scans'] / one['scans']:.1f}, map points x{many['points'] / one['points']:.2f}, "
       f"peak RSS x{many['peak_rss_mb'] / one['peak_rss_mb']:.2f}")
 PY
