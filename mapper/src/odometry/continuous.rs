@@ -48,7 +48,7 @@ impl SweepPoses {
 /// see too little structure. On the end it holds the sweep's motion (tested on the simulated
 /// walk: anything stronger holds the end back when the walker stops); on the begin, the
 /// position along a street whose walls leave it nearly free. Without it there, a walk kept at
-/// 2 Hz slid 1.6 to 2.8 m along the street at corners from its fifth lap on, and every slip
+/// 2 Hz slid 1.6 to 2.8 m along the street at corners from its sixth lap on, and every slip
 /// left its points in the local map for the next to lock onto.
 const TRANSLATION_WEIGHT: f64 = 1e-3;
 /// Weight of the constant-velocity prior on the sweep's rotation, per matched point, per rad².
