@@ -23,7 +23,7 @@ use priormap_formats::{ClassId, FormatError, PointCloud};
 use rayon::prelude::*;
 
 use crate::geometry::{floor_i32, to_f64};
-use crate::odometry::{deskew, Odometry, OdometryConfig, OdometryStep};
+use crate::odometry::{deskew, Odometry, OdometryConfig};
 use crate::pose_graph::{isotropic_information, optimize, Edge};
 use crate::preprocess::voxel_downsample;
 use crate::registration::{
@@ -191,12 +191,13 @@ pub fn build_map(
         let stamp = reference_stamp(&scan, i);
         let step = odometry.register_scan_with_motion(&scan, stamp, sweep_motion);
         let pose = step.map_from_sensor;
-        sweeps.push((step.end_stamp_ns > stamp).then(|| {
+        let sweep = (step.end_stamp_ns > stamp).then(|| {
             (
                 pose.inverse() * step.map_from_sensor_end,
                 step.end_stamp_ns - stamp,
             )
-        }));
+        });
+        sweeps.push(sweep);
         if let Some((_, last)) = poses.last() {
             travelled_m += (pose.translation.vector - last.translation.vector).norm();
             edges.push(Edge {
@@ -224,7 +225,7 @@ pub fn build_map(
                 .map(|k| (k.node, &k.cloud));
         }
         if let Some((node, target)) = revisit {
-            let near_points = near_sensor(&scan, stamp, &step, cfg);
+            let near_points = near_sensor(&scan, stamp, sweep, cfg);
             let cloud = prepare_source(&sensor_cloud(&near_points), &cfg.loop_registration);
             {
                 let guess = poses[node].1.inverse() * pose;
@@ -250,7 +251,7 @@ pub fn build_map(
                 >= cfg.keyframe_scan_spacing_m
         });
         if spaced || new_ground {
-            let points = near_sensor(&scan, stamp, &step, cfg);
+            let points = near_sensor(&scan, stamp, sweep, cfg);
             let thinned = voxel_downsample(
                 &sensor_cloud(&points),
                 0.5 * cfg.loop_registration.voxel_size_m,
@@ -405,15 +406,11 @@ fn deskewed(
 fn near_sensor(
     scan: &PointCloud,
     reference_ns: i64,
-    step: &OdometryStep,
+    sweep: Option<SweepMotion>,
     cfg: &BuildConfig,
 ) -> Vec<Vector3<f64>> {
-    let motion = (
-        step.map_from_sensor.inverse() * step.map_from_sensor_end,
-        step.end_stamp_ns - reference_ns,
-    );
     let range_m = cfg.odometry.min_range_m..=cfg.keyframe_radius_m;
-    let mut points = deskewed(scan, reference_ns, Some(motion), cfg);
+    let mut points = deskewed(scan, reference_ns, sweep, cfg);
     points.retain(|p| range_m.contains(&p.norm()));
     points
 }
