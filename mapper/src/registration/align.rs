@@ -52,9 +52,10 @@ fn prepare_as(cloud: &PointCloud, cfg: &RegistrationConfig, source_only: bool) -
     let mut voxels: Vec<f64> = cfg.coarse_levels.iter().map(|l| l.0).collect();
     voxels.push(cfg.voxel_size_m);
     let fine = voxels.len() - 1;
+    // The levels side by side: each one's downsampling and tree building run on one thread.
     Prepared {
         levels: voxels
-            .into_iter()
+            .into_par_iter()
             .enumerate()
             .map(|(k, v)| {
                 let method = if k == fine {
@@ -125,12 +126,18 @@ pub fn register(
     guess: &Isometry3<f64>,
     cfg: &RegistrationConfig,
 ) -> RegistrationResult {
-    register_prepared(
-        &prepare_source(source, cfg),
-        &prepare(target, cfg),
-        guess,
-        cfg,
-    )
+    let (source, target) = prepare_pair(source, target, cfg);
+    register_prepared(&source, &target, guess, cfg)
+}
+
+/// [`prepare_source`] of `source` and [`prepare`] of `target`, side by side (the parts of
+/// each that run on one thread overlap).
+pub fn prepare_pair(
+    source: &PointCloud,
+    target: &PointCloud,
+    cfg: &RegistrationConfig,
+) -> (Prepared, Prepared) {
+    rayon::join(|| prepare_source(source, cfg), || prepare(target, cfg))
 }
 
 #[derive(Default, Clone)]

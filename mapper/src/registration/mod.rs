@@ -6,7 +6,9 @@ mod align;
 mod global;
 pub mod shade;
 
-pub use align::{prepare, prepare_source, register, register_prepared, Level, Prepared};
+pub use align::{
+    prepare, prepare_pair, prepare_source, register, register_prepared, Level, Prepared,
+};
 pub use global::{
     align_features, align_global, features, kabsch, Features, GlobalConfig, GlobalResult, FPFH_DIM,
 };

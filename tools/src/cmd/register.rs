@@ -8,8 +8,7 @@ use nalgebra::{Isometry3, Matrix4, Translation3, UnitQuaternion, Vector3};
 use priormap_formats::io::{read_cloud, ReadOptions};
 use priormap_formats::transform::{from_rows, to_rows};
 use priormap_mapper::registration::{
-    align_global, prepare, prepare_source, register_prepared, GlobalConfig, Method,
-    RegistrationConfig,
+    align_global, prepare_pair, register_prepared, GlobalConfig, Method, RegistrationConfig,
 };
 use serde_json::json;
 
@@ -108,7 +107,7 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         guess
     };
-    let (ps, pt) = (prepare_source(&source, &cfg), prepare(&target, &cfg));
+    let (ps, pt) = prepare_pair(&source, &target, &cfg);
     let r = register_prepared(&ps, &pt, &guess, &cfg);
     let elapsed_s = t.elapsed().as_secs_f64();
     let rows = to_rows(&r.target_from_source);
