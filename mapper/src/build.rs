@@ -67,7 +67,9 @@ pub struct BuildConfig {
     pub loop_registration: RegistrationConfig,
     /// Rounds of refinement: each scan registered to the map the current poses make.
     pub refine_rounds: usize,
-    /// Voxel size of that map, metres.
+    /// Voxel size of that map, metres: the registration's own (a finer map was only
+    /// downsampled to it again, at twice the merge's cost; merged at 10 cm, the first-corner
+    /// walk's ATE was 2.6 cm, at 20 cm 2.4).
     pub refine_map_voxel_m: f64,
     /// The registration of each scan to it.
     pub refine_registration: RegistrationConfig,
@@ -78,9 +80,9 @@ pub struct BuildConfig {
 }
 
 impl Default for BuildConfig {
-    /// Odometry defaults, one pass; two rounds of refinement; 5 cm map voxels, merged at most
-    /// two million at a time (about 140 MB); keyframes every
-    /// 3 m, each holding the points within 30 m of the last 10 scans 50 cm apart; loops within
+    /// Odometry defaults, one pass; two rounds of refinement against 20 cm maps; 5 cm map
+    /// voxels, merged at most two million at a time (about 140 MB); keyframes every 3 m,
+    /// each holding the points within 30 m of the last 10 scans 50 cm apart; loops within
     /// 8 m after 20 m of walking, a scan registered to the keyframe (GICP on 20 cm voxels,
     /// last window 30 cm) accepted at RMSE ≤ 15 cm and ≥ 50% of its points within 30 m
     /// matched; odometry edges 2 cm / 0.1°, loop edges 1 cm / 0.05°.
@@ -105,7 +107,7 @@ impl Default for BuildConfig {
             loop_min_overlap: 0.5,
             loop_registration,
             refine_rounds: 2,
-            refine_map_voxel_m: 0.1,
+            refine_map_voxel_m: 0.2,
             refine_registration: RegistrationConfig {
                 voxel_size_m: 0.2,
                 correspondence_schedule_m: vec![0.5, 0.2],

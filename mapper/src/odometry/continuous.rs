@@ -9,7 +9,7 @@
 use nalgebra::{Isometry3, Matrix3, Matrix6, Point3, SMatrix, SVector, Vector3, Vector6};
 use rayon::prelude::*;
 
-use super::deskew::scale_motion;
+use super::deskew::{scale_motion, ScaledMotion};
 use super::LocalTarget;
 use crate::geometry::skew;
 use crate::neighbors::KeptNearest;
@@ -74,7 +74,7 @@ pub(super) fn register_sweep(
     let mut nearest = vec![KeptNearest::default(); source.len()];
     let motion_prior = predicted.begin.inverse() * predicted.end;
     for iteration in 1..=max_iterations {
-        let rel = poses.begin.inverse() * poses.end;
+        let rel = ScaledMotion::new(&(poses.begin.inverse() * poses.end));
         let sums: Vec<(Matrix12, Vector12, usize)> = source
             .par_chunks(512)
             .zip(nearest.par_chunks_mut(512))
@@ -83,7 +83,7 @@ pub(super) fn register_sweep(
                 let mut g = Vector12::zeros();
                 let mut n = 0;
                 for ((p, s), last) in chunk.iter().zip(nearest) {
-                    let q = (poses.begin * scale_motion(&rel, *s) * Point3::from(*p)).coords;
+                    let q = (poses.begin * rel.at(*s) * Point3::from(*p)).coords;
                     let Some((j, m, d2)) = target.nearest_from(&q, last) else {
                         continue;
                     };
@@ -178,11 +178,11 @@ pub(super) fn sweep_fit(
     poses: &SweepPoses,
     d_m: f64,
 ) -> f64 {
-    let rel = poses.begin.inverse() * poses.end;
+    let rel = ScaledMotion::new(&(poses.begin.inverse() * poses.end));
     let near = source
         .par_iter()
         .filter(|(p, s)| {
-            let q = poses.begin * scale_motion(&rel, *s) * Point3::from(*p);
+            let q = poses.begin * rel.at(*s) * Point3::from(*p);
             target
                 .nearest(&q.coords)
                 .is_some_and(|(_, _, d2)| d2 <= d_m * d_m)

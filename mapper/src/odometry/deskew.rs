@@ -8,8 +8,33 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 /// whose change over `dt` is `delta`, at the fraction `s` (rotation and translation scaled
 /// alike: exact for constant twists that turn little, as a sweep does).
 pub fn scale_motion(delta: &Isometry3<f64>, s: f64) -> Isometry3<f64> {
-    let rotation = UnitQuaternion::from_scaled_axis(delta.rotation.scaled_axis() * s);
-    Isometry3::from_parts(Translation3::from(delta.translation.vector * s), rotation)
+    ScaledMotion::new(delta).at(s)
+}
+
+/// A constant-velocity motion to be scaled many times ([`scale_motion`] at each fraction),
+/// its rotation's axis and angle taken once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScaledMotion {
+    /// The whole rotation as axis × angle, radians.
+    axis_rad: Vector3<f64>,
+    /// The whole translation, metres.
+    translation_m: Vector3<f64>,
+}
+
+impl ScaledMotion {
+    /// The motion whose change over the whole interval is `delta`.
+    pub fn new(delta: &Isometry3<f64>) -> ScaledMotion {
+        ScaledMotion {
+            axis_rad: delta.rotation.scaled_axis(),
+            translation_m: delta.translation.vector,
+        }
+    }
+
+    /// Its pose change at fraction `s` of the interval.
+    pub fn at(&self, s: f64) -> Isometry3<f64> {
+        let rotation = UnitQuaternion::from_scaled_axis(self.axis_rad * s);
+        Isometry3::from_parts(Translation3::from(self.translation_m * s), rotation)
+    }
 }
 
 /// Moves points taken at `stamps_ns` into the sensor frame at `reference_ns`, for a sensor
@@ -24,12 +49,23 @@ pub fn deskew(
     if delta_ns <= 0 {
         return points.to_vec();
     }
+    let motion = ScaledMotion::new(delta);
+    // A spinning sensor stamps its points in runs (a column of lasers fires at once): the
+    // pose change is made once per stamp.
+    let mut last: Option<(i64, Isometry3<f64>)> = None;
     points
         .iter()
         .zip(stamps_ns)
         .map(|(p, &t)| {
-            let s = (t - reference_ns) as f64 / delta_ns as f64;
-            (scale_motion(delta, s) * Point3::from(*p)).coords
+            let change = match last {
+                Some((stamp, change)) if stamp == t => change,
+                _ => {
+                    let change = motion.at((t - reference_ns) as f64 / delta_ns as f64);
+                    last = Some((t, change));
+                    change
+                }
+            };
+            (change * Point3::from(*p)).coords
         })
         .collect()
 }
