@@ -88,4 +88,29 @@ mod tests {
         );
         assert!((out[0] - Vector3::new(5.5, 0.0, 0.0)).norm() < 1e-12);
     }
+
+    #[test]
+    fn points_sharing_a_stamp_move_as_each_would_alone() {
+        // A turning, moving sensor; stamps in runs (columns of lasers) and one out of order.
+        let delta = Isometry3::new(
+            Vector3::new(0.15, -0.02, 0.01),
+            Vector3::new(0.0, 0.01, 0.2),
+        );
+        let points: Vec<Vector3<f64>> = (0..40)
+            .map(|i| {
+                Vector3::new(
+                    5.0 + i as f64 * 0.1,
+                    (i % 7) as f64 - 3.0,
+                    0.3 * (i % 3) as f64,
+                )
+            })
+            .collect();
+        let mut stamps: Vec<i64> = (0..40).map(|i| 1_000 + (i / 4) * 2_500_000).collect();
+        stamps[17] = 3_000;
+        let out = deskew(&points, &stamps, 1_000, &delta, 100_000_000);
+        for ((p, &t), q) in points.iter().zip(&stamps).zip(&out) {
+            let alone = scale_motion(&delta, (t - 1_000) as f64 / 1e8) * Point3::from(*p);
+            assert_eq!(alone.coords, *q);
+        }
+    }
 }
