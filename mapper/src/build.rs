@@ -497,12 +497,13 @@ impl Bands {
 }
 
 /// Bands of about `max_voxels` voxels of `voxel_m`, predicted from `guide` (the map merged
-/// before, at `guide_voxel_m`): each of its voxels stands for (guide_voxel_m / voxel_m)^1.5
+/// before, at `guide_voxel_m`): each of its voxels stands for (guide_voxel_m / voxel_m)^1.75
 /// finer ones, between a densely seen surface's square and sparse returns' one to one (the
-/// simulated walks' 10 cm maps predict their 5 cm ones at 2.5-2.7 each; too many is the
-/// safe side).
+/// simulated walks' 5 cm maps hold 2.5-2.7 voxels for each of their 10 cm maps' and 9.8-10.9
+/// for each of their 20 cm maps', a power of about 1.7; too many is the safe side: at 1.5,
+/// the ten-lap walk's 20 cm map predicted too few, and its merge peaked at 563 MB, not 375).
 fn plan_bands(guide: &PointCloud, guide_voxel_m: f64, voxel_m: f64, max_voxels: usize) -> Bands {
-    let per_guide_voxel = (guide_voxel_m / voxel_m).powf(1.5);
+    let per_guide_voxel = (guide_voxel_m / voxel_m).powf(1.75);
     // The guide's voxels per metre of x, in whole-metre columns of this map's voxels.
     let column_voxels = (1.0 / voxel_m).round().max(1.0) as i32;
     let per_metre: Vec<(i32, f64)> = guide
@@ -698,7 +699,7 @@ mod tests {
         let bands = plan_bands(&guide, 0.2, voxel_m, whole.len() / 4);
         assert!(bands.cuts.len() >= 3, "{} bands", bands.cuts.len() + 1);
         assert!(bands.cuts.windows(2).all(|w| w[0] < w[1]));
-        // Sparse random returns: about one voxel for each of the guide's, predicted 2.8.
+        // Sparse random returns: about one voxel for each of the guide's, predicted 3.4.
         let predicted = bands.predicted_voxels as f64 / whole.len() as f64;
         assert!((1.0..4.0).contains(&predicted), "predicted ×{predicted:.2}");
         let mut sizes = vec![0usize; bands.cuts.len() + 1];
