@@ -68,8 +68,8 @@ pub struct BuildConfig {
     /// Rounds of refinement: each scan registered to the map the current poses make.
     pub refine_rounds: usize,
     /// Voxel size of that map, metres: the registration's own (a finer map was only
-    /// downsampled to it again, at twice the merge's cost; merged at 10 cm, the first-corner
-    /// walk's ATE was 2.6 cm, at 20 cm 2.4).
+    /// downsampled to it again; merged at 10 cm, the map took 1.3-1.4 times as long and the
+    /// first-corner walk's ATE was 2.6 cm, at 20 cm 2.4).
     pub refine_map_voxel_m: f64,
     /// The registration of each scan to it.
     pub refine_registration: RegistrationConfig,
@@ -501,7 +501,7 @@ impl Bands {
 /// finer ones, between a densely seen surface's square and sparse returns' one to one (the
 /// simulated walks' 5 cm maps hold 2.5-2.7 voxels for each of their 10 cm maps' and 9.8-10.9
 /// for each of their 20 cm maps', a power of about 1.7; too many is the safe side: at 1.5,
-/// the ten-lap walk's 20 cm map predicted too few, and its merge peaked at 563 MB, not 375).
+/// the ten-lap walk's 20 cm map predicted too few, and its merge peaked at 563 MB, now 410).
 fn plan_bands(guide: &PointCloud, guide_voxel_m: f64, voxel_m: f64, max_voxels: usize) -> Bands {
     let per_guide_voxel = (guide_voxel_m / voxel_m).powf(1.75);
     // The guide's voxels per metre of x, in whole-metre columns of this map's voxels.
