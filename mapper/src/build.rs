@@ -67,11 +67,13 @@ pub struct BuildConfig {
     pub loop_registration: RegistrationConfig,
     /// Rounds of refinement: each scan registered to the map the current poses make.
     pub refine_rounds: usize,
-    /// Voxel size of that map, metres: the registration's own (a finer map was only
-    /// downsampled to it again; merged at 10 cm, the map took 1.3-1.4 times as long and the
-    /// first-corner walk's ATE was 2.6 cm, at 20 cm 2.4).
+    /// Voxel size of that map, metres; the registration takes it as it is (merged at 10 cm
+    /// and downsampled to 20 cm, the map took 1.3-1.4 times as long and the first-corner
+    /// walk's ATE was 2.6 cm; merged at 20 cm, 2.4).
     pub refine_map_voxel_m: f64,
-    /// The registration of each scan to it.
+    /// The registration of each scan to it; its `voxel_size_m` is the scans' (at 30 cm
+    /// instead of 20, refinement takes 10-15% less of the build's time and the simulated
+    /// walks' ATE moves by 0.3 mm or less).
     pub refine_registration: RegistrationConfig,
     /// Odometry edge uncertainty per axis: translation m, rotation rad.
     pub odometry_sigma: (f64, f64),
@@ -80,12 +82,13 @@ pub struct BuildConfig {
 }
 
 impl Default for BuildConfig {
-    /// Odometry defaults, one pass; two rounds of refinement against 20 cm maps; 5 cm map
-    /// voxels, merged at most two million at a time (about 140 MB); keyframes every 3 m,
-    /// each holding the points within 30 m of the last 10 scans 50 cm apart; loops within
-    /// 8 m after 20 m of walking, a scan registered to the keyframe (GICP on 20 cm voxels,
-    /// last window 30 cm) accepted at RMSE ≤ 15 cm and ≥ 50% of its points within 30 m
-    /// matched; odometry edges 2 cm / 0.1°, loop edges 1 cm / 0.05°.
+    /// Odometry defaults, one pass; two rounds of refinement (scans at 30 cm voxels,
+    /// point-to-plane, windows 50 then 20 cm) against 20 cm maps; 5 cm map voxels, merged at
+    /// most two million at a time (about 140 MB); keyframes every 3 m, each holding the
+    /// points within 30 m of the last 10 scans 50 cm apart; loops within 8 m after 20 m of
+    /// walking, a scan registered to the keyframe (GICP on 20 cm voxels, last window 30 cm)
+    /// accepted at RMSE ≤ 15 cm and ≥ 50% of its points within 30 m matched; odometry edges
+    /// 2 cm / 0.1°, loop edges 1 cm / 0.05°.
     fn default() -> Self {
         let mut loop_registration = RegistrationConfig::for_method(Method::Gicp);
         loop_registration.voxel_size_m = 0.2;
@@ -109,7 +112,7 @@ impl Default for BuildConfig {
             refine_rounds: 2,
             refine_map_voxel_m: 0.2,
             refine_registration: RegistrationConfig {
-                voxel_size_m: 0.2,
+                voxel_size_m: 0.3,
                 correspondence_schedule_m: vec![0.5, 0.2],
                 coarse_levels: Vec::new(),
                 symmetry: Symmetry::None,
@@ -323,7 +326,13 @@ pub fn build_map(
                 t,
             )
         })?;
-        let target = prepare(&map, &cfg.refine_registration);
+        let target = prepare(
+            &map,
+            &RegistrationConfig {
+                voxel_size_m: cfg.refine_map_voxel_m,
+                ..cfg.refine_registration.clone()
+            },
+        );
         guide = (map, cfg.refine_map_voxel_m);
         // Scans a batch at a time in parallel (each against the same map, from the poses
         // of the round before: the same answer whatever the threads).
