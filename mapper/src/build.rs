@@ -72,8 +72,8 @@ pub struct BuildConfig {
     /// walk's ATE was 2.6 cm; merged at 20 cm, 2.4).
     pub refine_map_voxel_m: f64,
     /// The registration of each scan to it; its `voxel_size_m` is the scans' (at 30 cm
-    /// instead of 20, refinement takes 10-15% less of the build's time and the simulated
-    /// walks' ATE moves by 0.3 mm or less).
+    /// instead of 20, a build takes 8-15% less CPU and the simulated walks' ATE moves by
+    /// 0.3 mm or less).
     pub refine_registration: RegistrationConfig,
     /// Odometry edge uncertainty per axis: translation m, rotation rad.
     pub odometry_sigma: (f64, f64),
@@ -602,7 +602,7 @@ fn sweep_motion(
 
 /// The motion over scan `i`'s sweep: towards the next scan (back from the previous one for
 /// the last), as (`sensor_i ← sensor_next`, nanoseconds between them).
-fn forward_motion(track: &[(i64, Isometry3<f64>)], i: usize) -> Option<(Isometry3<f64>, i64)> {
+fn forward_motion(track: &[(i64, Isometry3<f64>)], i: usize) -> Option<SweepMotion> {
     let (a, b) = if i + 1 < track.len() {
         (i, i + 1)
     } else if i > 0 {
