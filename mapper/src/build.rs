@@ -10,7 +10,11 @@
 //!    scans make;
 //! 4. merge: every scan deskewed with the final motion, moved by its pose and averaged into a
 //!    voxel grid (centroid, mean intensity, majority class), ready to be written as map
-//!    format v1 tiles ([`crate::tiling::write_map`]).
+//!    format v1 tiles ([`crate::tiling::write_map`], or band by band with
+//!    [`crate::spill::TileSpill`]).
+//!
+//! [`build_poses`] makes steps 1 to 3 and [`merge_map`] step 4, handing the map on a band at a
+//! time; [`build_map`] makes both and puts the bands together.
 //!
 //! Each map of steps 3 and 4 is merged in bands along x when the map before it (first a coarse
 //! survey) predicts it larger than [`BuildConfig::merge_band_voxels`].
@@ -162,6 +166,59 @@ pub fn build_map(
     cfg: &BuildConfig,
     progress: Progress,
 ) -> Result<(PointCloud, BuildSummary), FormatError> {
+    let walk = build_poses(count, read, cfg, progress)?;
+    merge_whole(count, read, walk, cfg, progress)
+}
+
+/// [`merge_map`] with the bands put together into one cloud.
+pub fn merge_whole(
+    count: usize,
+    read: ReadScan,
+    walk: WalkPoses,
+    cfg: &BuildConfig,
+    progress: Progress,
+) -> Result<(PointCloud, BuildSummary), FormatError> {
+    let mut cloud = PointCloud::default();
+    let summary = merge_map(count, read, walk, cfg, progress, &mut |part, predicted| {
+        if cloud.is_empty() {
+            cloud = part;
+            // The whole map's size is known from the plan: room for it once.
+            let more = predicted.saturating_sub(cloud.len());
+            cloud.xyz.reserve(more);
+            if let Some(v) = cloud.intensity.as_mut() {
+                v.reserve(more);
+            }
+            if let Some(l) = cloud.labels.as_mut() {
+                l.ids.reserve(more);
+            }
+        } else {
+            cloud.append(&part);
+        }
+        Ok(())
+    })?;
+    Ok((cloud, summary))
+}
+
+/// A walk's poses, ready for the merge: what [`build_poses`] gives [`merge_map`].
+pub struct WalkPoses {
+    /// The build so far: the final poses; the merge's seconds not yet counted.
+    pub summary: BuildSummary,
+    /// Stamp and pose of every scan.
+    track: Vec<(i64, Isometry3<f64>)>,
+    /// The odometry's motion over each sweep.
+    sweeps: Vec<Option<SweepMotion>>,
+    /// The last map merged and its voxel size, which predicts the final map's size.
+    guide: (PointCloud, f64),
+    started: std::time::Instant,
+}
+
+/// Steps 1 to 3 of the module text: the poses of every scan of a walk.
+pub fn build_poses(
+    count: usize,
+    read: ReadScan,
+    cfg: &BuildConfig,
+    progress: Progress,
+) -> Result<WalkPoses, FormatError> {
     let started = std::time::Instant::now();
     // 1. Odometry, keyframes, loop closures.
     // A first pass measures each sweep's motion for the second to deskew with.
@@ -360,7 +417,50 @@ pub fn build_map(
             );
         }
     }
-    // 4. Merge.
+    let stamped = |p: &(i64, Isometry3<f64>), pose: Isometry3<f64>| StampedPose {
+        stamp_ns: p.0,
+        map_from_body: pose,
+    };
+    let summary = BuildSummary {
+        poses: track.iter().map(|p| stamped(p, p.1)).collect(),
+        odometry_poses: poses.iter().map(|p| stamped(p, p.1)).collect(),
+        graph_poses: graph_track.iter().map(|p| stamped(p, p.1)).collect(),
+        keyframes: keyframe_count,
+        loop_closures: loops,
+        seconds: [
+            odometry_s,
+            optimize_s,
+            started.elapsed().as_secs_f64() - odometry_s - optimize_s,
+        ],
+    };
+    Ok(WalkPoses {
+        summary,
+        track,
+        sweeps,
+        guide,
+        started,
+    })
+}
+
+/// Step 4 of the module text: the map of `walk` ([`build_poses`]'s), handed to `on_band` a
+/// band at a time in order along x (with the voxels the whole map is predicted to hold when
+/// it comes in more than one band, else 0), so that a caller may write each and keep none.
+/// Returns the build's summary.
+pub fn merge_map(
+    count: usize,
+    read: ReadScan,
+    walk: WalkPoses,
+    cfg: &BuildConfig,
+    progress: Progress,
+    on_band: &mut dyn FnMut(PointCloud, usize) -> Result<(), FormatError>,
+) -> Result<BuildSummary, FormatError> {
+    let WalkPoses {
+        mut summary,
+        track,
+        sweeps,
+        guide,
+        started,
+    } = walk;
     let bands = plan_bands(
         &guide.0,
         guide.1,
@@ -368,28 +468,23 @@ pub fn build_map(
         cfg.merge_band_voxels,
     );
     drop(guide);
-    let cloud = merge(count, read, &track, &sweeps, cfg, &bands, &mut |d, t| {
-        progress("merge", d, t)
-    })?;
-    let nodes: Vec<Isometry3<f64>> = track.iter().map(|t| t.1).collect();
-    let merge_s = started.elapsed().as_secs_f64() - odometry_s - optimize_s;
-    let stamped = |p: &(i64, Isometry3<f64>), pose: Isometry3<f64>| StampedPose {
-        stamp_ns: p.0,
-        map_from_body: pose,
+    let predicted = if bands.cuts.is_empty() {
+        0
+    } else {
+        bands.predicted_voxels
     };
-    let summary = BuildSummary {
-        poses: poses
-            .iter()
-            .zip(&nodes)
-            .map(|(p, n)| stamped(p, *n))
-            .collect(),
-        odometry_poses: poses.iter().map(|p| stamped(p, p.1)).collect(),
-        graph_poses: graph_track.iter().map(|p| stamped(p, p.1)).collect(),
-        keyframes: keyframe_count,
-        loop_closures: loops,
-        seconds: [odometry_s, optimize_s, merge_s],
-    };
-    Ok((cloud, summary))
+    merge_bands(
+        count,
+        read,
+        &track,
+        &sweeps,
+        cfg,
+        &bands,
+        &mut |d, t| progress("merge", d, t),
+        &mut |part| on_band(part, predicted),
+    )?;
+    summary.seconds[2] = started.elapsed().as_secs_f64() - summary.seconds[0] - summary.seconds[1];
+    Ok(summary)
 }
 
 /// A scan's points in its sensor frame at `reference_ns`, deskewed with `motion` (the sweep's
@@ -428,7 +523,7 @@ fn near_sensor(
 
 /// Every scan moved by `track` into voxel grids of `bands.voxel_m`, one band at a time:
 /// centroid, mean intensity, majority class; dynamic classes and out-of-range returns left
-/// out.
+/// out. The bands put together.
 fn merge(
     count: usize,
     read: ReadScan,
@@ -439,6 +534,38 @@ fn merge(
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<PointCloud, FormatError> {
     let mut cloud = PointCloud::default();
+    merge_bands(
+        count,
+        read,
+        track,
+        sweeps,
+        cfg,
+        bands,
+        progress,
+        &mut |part| {
+            if cloud.is_empty() {
+                cloud = part;
+            } else {
+                cloud.append(&part);
+            }
+            Ok(())
+        },
+    )?;
+    Ok(cloud)
+}
+
+/// As [`merge`], each band (but empty ones) handed to `on_band` as it is made.
+#[allow(clippy::too_many_arguments)]
+fn merge_bands(
+    count: usize,
+    read: ReadScan,
+    track: &[(i64, Isometry3<f64>)],
+    sweeps: &[Option<SweepMotion>],
+    cfg: &BuildConfig,
+    bands: &Bands,
+    progress: &mut dyn FnMut(usize, usize),
+    on_band: &mut dyn FnMut(PointCloud) -> Result<(), FormatError>,
+) -> Result<(), FormatError> {
     let passes = bands.cuts.len() + 1;
     for band in 0..passes {
         let mut grid = VoxelGrid::new(bands.voxel_m);
@@ -458,25 +585,11 @@ fn merge(
             }
         }
         let part = grid.into_cloud();
-        if part.is_empty() {
-            continue;
-        }
-        if cloud.is_empty() && passes > 1 {
-            cloud = part;
-            // The whole map's size is known from the plan: room for it once.
-            let more = bands.predicted_voxels.saturating_sub(cloud.len());
-            cloud.xyz.reserve(more);
-            if let Some(v) = cloud.intensity.as_mut() {
-                v.reserve(more);
-            }
-            if let Some(l) = cloud.labels.as_mut() {
-                l.ids.reserve(more);
-            }
-        } else {
-            cloud.append(&part);
+        if !part.is_empty() {
+            on_band(part)?;
         }
     }
-    Ok(cloud)
+    Ok(())
 }
 
 /// Bands of the map along x, merged one at a time.

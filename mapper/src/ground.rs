@@ -10,6 +10,7 @@
 
 use std::collections::VecDeque;
 
+use priormap_formats::cloud::Aabb;
 use priormap_formats::PointCloud;
 
 /// Settings of [`segment`], with units in their names.
@@ -118,137 +119,209 @@ impl GroundSurface {
 /// assert_eq!(seg.is_ground.iter().filter(|g| **g).count(), 1600);
 /// ```
 pub fn segment(cloud: &PointCloud, cfg: &GroundConfig) -> GroundSegmentation {
-    let bounds = cloud.bounds();
-    if cloud.is_empty() {
-        return GroundSegmentation {
-            surface: GroundSurface {
+    let mut cells = LowestCells::new(cloud.bounds(), cfg);
+    cells.add(cloud);
+    let surface = cells.surface(cfg);
+    let is_ground = surface.classify(cloud, cfg);
+    GroundSegmentation { surface, is_ground }
+}
+
+/// The lowest point of every cell over a known extent, gathered from clouds one at a time
+/// (a map too large to hold whole is segmented so, tile by tile).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LowestCells {
+    origin_xy_m: [f64; 2],
+    cell_m: f64,
+    width: usize,
+    height: usize,
+    lowest: Vec<f32>,
+}
+
+impl LowestCells {
+    /// Cells of `cfg.cell_m` covering `bounds` (map frame, metres), none seen yet.
+    pub fn new(bounds: Aabb, cfg: &GroundConfig) -> LowestCells {
+        if bounds.is_empty() {
+            return LowestCells {
                 origin_xy_m: [0.0; 2],
                 cell_m: cfg.cell_m,
                 width: 0,
                 height: 0,
-                height_m: Vec::new(),
-            },
-            is_ground: Vec::new(),
-        };
-    }
-    let origin_xy_m = [
-        (bounds.min[0] / cfg.cell_m).floor() * cfg.cell_m,
-        (bounds.min[1] / cfg.cell_m).floor() * cfg.cell_m,
-    ];
-    let width = ((bounds.max[0] - origin_xy_m[0]) / cfg.cell_m).floor() as usize + 1;
-    let height = ((bounds.max[1] - origin_xy_m[1]) / cfg.cell_m).floor() as usize + 1;
-    let cell_of = |p: [f64; 3]| {
-        let x = (((p[0] - origin_xy_m[0]) / cfg.cell_m) as usize).min(width - 1);
-        let y = (((p[1] - origin_xy_m[1]) / cfg.cell_m) as usize).min(height - 1);
-        y * width + x
-    };
-
-    // 1. The lowest point of every cell.
-    let mut lowest = vec![f32::INFINITY; width * height];
-    for i in 0..cloud.len() {
-        let p = cloud.point(i);
-        let c = cell_of(p);
-        lowest[c] = lowest[c].min(p[2] as f32);
-    }
-
-    // 2. Seeds: the lowest cell of every block.
-    let block = ((cfg.seed_block_m / cfg.cell_m).round() as usize).max(1);
-    let mut ground = vec![f32::NAN; width * height];
-    let mut queue = VecDeque::new();
-    for by in (0..height).step_by(block) {
-        for bx in (0..width).step_by(block) {
-            let mut seed: Option<usize> = None;
-            for y in by..(by + block).min(height) {
-                for x in bx..(bx + block).min(width) {
-                    let c = y * width + x;
-                    if lowest[c].is_finite() && seed.is_none_or(|s| lowest[c] < lowest[s]) {
-                        seed = Some(c);
-                    }
-                }
-            }
-            if let Some(s) = seed {
-                queue.push_back(s);
-            }
+                lowest: Vec::new(),
+            };
         }
-    }
-
-    // 3. Growth over small steps (8-connected, breadth first, one component per seed: the
-    //    same input gives the same surface).
-    let step = cfg.max_step_m as f32;
-    let mut component = vec![u32::MAX; width * height];
-    let mut seeds: Vec<usize> = queue.drain(..).collect();
-    seeds.sort_by(|a, b| lowest[*a].total_cmp(&lowest[*b]).then(a.cmp(b)));
-    let mut components = 0u32;
-    for seed in seeds {
-        if component[seed] != u32::MAX {
-            continue;
-        }
-        component[seed] = components;
-        queue.push_back(seed);
-        while let Some(c) = queue.pop_front() {
-            for n in neighbours(c, width, height) {
-                if component[n] == u32::MAX && (lowest[n] - lowest[c]).abs() <= step {
-                    component[n] = components;
-                    queue.push_back(n);
-                }
-            }
-        }
-        components += 1;
-    }
-
-    // 4. A component that stands above what surrounds it (a roof, a bench seat, a canopy with
-    //    nothing seen under it) is not ground: a quarter or more of its edge drops by more
-    //    than a step (roofs may meet taller roofs on other sides). The largest component is
-    //    the street and always ground.
-    let mut drops = vec![(0u32, 0u32); components as usize];
-    for c in 0..width * height {
-        let k = component[c];
-        if k == u32::MAX {
-            continue;
-        }
-        for n in neighbours(c, width, height) {
-            if component[n] != k && lowest[n].is_finite() {
-                let d = &mut drops[k as usize];
-                d.1 += 1;
-                if lowest[c] - lowest[n] > step {
-                    d.0 += 1;
-                }
-            }
-        }
-    }
-    let mut size = vec![0usize; components as usize];
-    for &k in component.iter().filter(|k| **k != u32::MAX) {
-        size[k as usize] += 1;
-    }
-    let largest = (0..components as usize).max_by_key(|&k| (size[k], std::cmp::Reverse(k)));
-    let raised = |k: usize| Some(k) != largest && drops[k].0 * 4 >= drops[k].1.max(1);
-    for c in 0..width * height {
-        let k = component[c];
-        if k != u32::MAX && !raised(k as usize) {
-            ground[c] = lowest[c];
-        }
-    }
-
-    // 5. Points within the band above their cell's surface or a neighbour's.
-    let band = cfg.band_m as f32;
-    let near = |h: f32, z: f32| !h.is_nan() && z >= h - band && z <= h + band;
-    let is_ground = (0..cloud.len())
-        .map(|i| {
-            let p = cloud.point(i);
-            let c = cell_of(p);
-            let z = p[2] as f32;
-            near(ground[c], z) || neighbours(c, width, height).any(|n| near(ground[n], z))
-        })
-        .collect();
-    GroundSegmentation {
-        surface: GroundSurface {
+        let origin_xy_m = [
+            (bounds.min[0] / cfg.cell_m).floor() * cfg.cell_m,
+            (bounds.min[1] / cfg.cell_m).floor() * cfg.cell_m,
+        ];
+        let width = ((bounds.max[0] - origin_xy_m[0]) / cfg.cell_m).floor() as usize + 1;
+        let height = ((bounds.max[1] - origin_xy_m[1]) / cfg.cell_m).floor() as usize + 1;
+        LowestCells {
             origin_xy_m,
             cell_m: cfg.cell_m,
             width,
             height,
-            height_m: ground,
-        },
-        is_ground,
+            lowest: vec![f32::INFINITY; width * height],
+        }
+    }
+
+    /// Lowers each cell to the lowest point of `cloud` in it (points outside the extent go to
+    /// the nearest edge cell).
+    pub fn add(&mut self, cloud: &PointCloud) {
+        if self.lowest.is_empty() {
+            return;
+        }
+        let grid = self.grid();
+        for i in 0..cloud.len() {
+            let p = cloud.point(i);
+            let c = grid.cell_of(p);
+            self.lowest[c] = self.lowest[c].min(p[2] as f32);
+        }
+    }
+
+    fn grid(&self) -> Grid {
+        Grid {
+            origin_xy_m: self.origin_xy_m,
+            cell_m: self.cell_m,
+            width: self.width,
+            height: self.height,
+        }
+    }
+
+    /// The ground surface these cells make (steps 2 to 4 of the module text).
+    pub fn surface(&self, cfg: &GroundConfig) -> GroundSurface {
+        let (width, height, lowest) = (self.width, self.height, &self.lowest);
+        let surface = |height_m: Vec<f32>| GroundSurface {
+            origin_xy_m: self.origin_xy_m,
+            cell_m: self.cell_m,
+            width,
+            height,
+            height_m,
+        };
+        if lowest.is_empty() {
+            return surface(Vec::new());
+        }
+        // 2. Seeds: the lowest cell of every block.
+        let block = ((cfg.seed_block_m / cfg.cell_m).round() as usize).max(1);
+        let mut ground = vec![f32::NAN; width * height];
+        let mut queue = VecDeque::new();
+        for by in (0..height).step_by(block) {
+            for bx in (0..width).step_by(block) {
+                let mut seed: Option<usize> = None;
+                for y in by..(by + block).min(height) {
+                    for x in bx..(bx + block).min(width) {
+                        let c = y * width + x;
+                        if lowest[c].is_finite() && seed.is_none_or(|s| lowest[c] < lowest[s]) {
+                            seed = Some(c);
+                        }
+                    }
+                }
+                if let Some(s) = seed {
+                    queue.push_back(s);
+                }
+            }
+        }
+
+        // 3. Growth over small steps (8-connected, breadth first, one component per seed: the
+        //    same input gives the same surface).
+        let step = cfg.max_step_m as f32;
+        let mut component = vec![u32::MAX; width * height];
+        let mut seeds: Vec<usize> = queue.drain(..).collect();
+        seeds.sort_by(|a, b| lowest[*a].total_cmp(&lowest[*b]).then(a.cmp(b)));
+        let mut components = 0u32;
+        for seed in seeds {
+            if component[seed] != u32::MAX {
+                continue;
+            }
+            component[seed] = components;
+            queue.push_back(seed);
+            while let Some(c) = queue.pop_front() {
+                for n in neighbours(c, width, height) {
+                    if component[n] == u32::MAX && (lowest[n] - lowest[c]).abs() <= step {
+                        component[n] = components;
+                        queue.push_back(n);
+                    }
+                }
+            }
+            components += 1;
+        }
+
+        // 4. A component that stands above what surrounds it (a roof, a bench seat, a canopy with
+        //    nothing seen under it) is not ground: a quarter or more of its edge drops by more
+        //    than a step (roofs may meet taller roofs on other sides). The largest component is
+        //    the street and always ground.
+        let mut drops = vec![(0u32, 0u32); components as usize];
+        for c in 0..width * height {
+            let k = component[c];
+            if k == u32::MAX {
+                continue;
+            }
+            for n in neighbours(c, width, height) {
+                if component[n] != k && lowest[n].is_finite() {
+                    let d = &mut drops[k as usize];
+                    d.1 += 1;
+                    if lowest[c] - lowest[n] > step {
+                        d.0 += 1;
+                    }
+                }
+            }
+        }
+        let mut size = vec![0usize; components as usize];
+        for &k in component.iter().filter(|k| **k != u32::MAX) {
+            size[k as usize] += 1;
+        }
+        let largest = (0..components as usize).max_by_key(|&k| (size[k], std::cmp::Reverse(k)));
+        let raised = |k: usize| Some(k) != largest && drops[k].0 * 4 >= drops[k].1.max(1);
+        for c in 0..width * height {
+            let k = component[c];
+            if k != u32::MAX && !raised(k as usize) {
+                ground[c] = lowest[c];
+            }
+        }
+        surface(ground)
+    }
+}
+
+/// The cell grid of a surface.
+struct Grid {
+    origin_xy_m: [f64; 2],
+    cell_m: f64,
+    width: usize,
+    height: usize,
+}
+
+impl Grid {
+    /// The cell of `p` (map frame, metres), clamped to the grid.
+    fn cell_of(&self, p: [f64; 3]) -> usize {
+        let x = (((p[0] - self.origin_xy_m[0]) / self.cell_m) as usize).min(self.width - 1);
+        let y = (((p[1] - self.origin_xy_m[1]) / self.cell_m) as usize).min(self.height - 1);
+        y * self.width + x
+    }
+}
+
+impl GroundSurface {
+    /// Whether each point of `cloud` is ground: within `cfg.band_m` above its cell's surface
+    /// or a neighbour's (step 5 of the module text; false everywhere for an empty surface).
+    pub fn classify(&self, cloud: &PointCloud, cfg: &GroundConfig) -> Vec<bool> {
+        if self.height_m.is_empty() {
+            return vec![false; cloud.len()];
+        }
+        let grid = Grid {
+            origin_xy_m: self.origin_xy_m,
+            cell_m: self.cell_m,
+            width: self.width,
+            height: self.height,
+        };
+        let (ground, width, height) = (&self.height_m, self.width, self.height);
+        let band = cfg.band_m as f32;
+        let near = |h: f32, z: f32| !h.is_nan() && z >= h - band && z <= h + band;
+        (0..cloud.len())
+            .map(|i| {
+                let p = cloud.point(i);
+                let c = grid.cell_of(p);
+                let z = p[2] as f32;
+                near(ground[c], z) || neighbours(c, width, height).any(|n| near(ground[n], z))
+            })
+            .collect()
     }
 }
 

@@ -15,6 +15,7 @@
 //! - [`rasters`]: a tile's bird's-eye rasters (labels, ground height, intensity).
 //! - [`transfer`]: point labels voted from segmented camera images with known poses.
 //! - [`tiling`]: splitting a cloud in the map frame into the tiles of map format v1.
+//! - [`spill`]: a map written from parts that arrive one at a time, never whole in memory.
 //! - [`georeference`]: clouds that carry a CRS into a map's ENU frame.
 //! - [`import`]: clouds (any label scheme, any georeference) into a tiled map.
 
@@ -34,6 +35,7 @@ pub mod pose_graph;
 pub mod preprocess;
 pub mod rasters;
 pub mod registration;
+pub mod spill;
 pub mod tiling;
 pub mod transfer;
 mod voxel_grid;

@@ -23,7 +23,7 @@ use priormap_formats::{ClassId, PointCloud};
 
 use crate::annotation::AreaIndex;
 
-use crate::ground::GroundSegmentation;
+use crate::ground::GroundSurface;
 
 /// Settings of the rasters, metres.
 #[derive(Debug, Clone, PartialEq)]
@@ -45,14 +45,15 @@ impl Default for RasterConfig {
 
 /// The rasters of the square `min_xy_m` .. `min_xy_m + size_m` from the points `indices` of
 /// `cloud` (with their map classes `classes`, of the whole cloud, when it is labelled), whose
-/// ground is `seg` (computed over the whole cloud), with the annotation `areas` (none for a
-/// map not yet annotated).
+/// ground is `surface` (computed over the whole map) and `is_ground` (a flag per point of
+/// `cloud`), with the annotation `areas` (none for a map not yet annotated).
 #[allow(clippy::too_many_arguments)]
 pub fn square_rasters(
     cloud: &PointCloud,
     classes: Option<&[ClassId]>,
     indices: &[usize],
-    seg: &GroundSegmentation,
+    surface: &GroundSurface,
+    is_ground: &[bool],
     areas: &AreaIndex,
     min_xy_m: [f64; 2],
     size_m: f64,
@@ -72,7 +73,7 @@ pub fn square_rasters(
             continue;
         }
         let cell = fy as usize * n + fx as usize;
-        if seg.is_ground[i] {
+        if is_ground[i] {
             let h = &mut height_sum[cell];
             *h = (h.0 + p[2], h.1 + 1);
             if let Some(v) = &cloud.intensity {
@@ -82,8 +83,7 @@ pub fn square_rasters(
         }
         if let Some(c) = classes.map(|c| c[i]) {
             if c.is_static_labelled()
-                && seg
-                    .surface
+                && surface
                     .height_at([p[0], p[1]], 1.0)
                     .is_some_and(|g| p[2] - g <= cfg.max_height_m)
             {
@@ -108,7 +108,7 @@ pub fn square_rasters(
             // Ground classes need mapped ground under them; a drawn footprint (a building)
             // holds its class even where no point was seen inside it.
             let is_ground = c.info().is_some_and(|i| i.kind == ClassKind::Ground);
-            if !is_ground || seg.surface.height_at(xy, cfg.resolution_m).is_some() {
+            if !is_ground || surface.height_at(xy, cfg.resolution_m).is_some() {
                 *label = c.0;
             }
         }
@@ -128,7 +128,7 @@ pub fn square_rasters(
             if *count > 0 {
                 return (sum / *count as f64) as f32;
             }
-            seg.surface
+            surface
                 .height_at(centre(cell), 0.0)
                 .map_or(f32::NAN, |h| h as f32)
         })

@@ -115,7 +115,8 @@ impl<'a> TileMaker<'a> {
             self.cloud,
             self.classes.as_deref(),
             indices,
-            self.seg,
+            &self.seg.surface,
+            &self.seg.is_ground,
             &self.index,
             min_xy_m,
             self.tile_size_m,
@@ -127,7 +128,7 @@ impl<'a> TileMaker<'a> {
 
 /// The indices of the points of each tile, by tile id. Counted first, so that each tile's list
 /// is allocated once at its size (a list grown by doubling holds up to twice the indices).
-fn tile_members(cloud: &PointCloud, tile_size_m: f64) -> BTreeMap<TileId, Vec<usize>> {
+pub(crate) fn tile_members(cloud: &PointCloud, tile_size_m: f64) -> BTreeMap<TileId, Vec<usize>> {
     let tile = |i: usize| {
         let p = cloud.point(i);
         TileId::containing(p[0], p[1], tile_size_m)
@@ -148,7 +149,8 @@ fn tile_members(cloud: &PointCloud, tile_size_m: f64) -> BTreeMap<TileId, Vec<us
     members
 }
 
-fn tile_of(cloud: &PointCloud, id: TileId, indices: &[usize], tile_size_m: f64) -> Tile {
+/// Tile `id` of the points `indices` of `cloud`, at the tile's origin (no rasters).
+pub(crate) fn tile_of(cloud: &PointCloud, id: TileId, indices: &[usize], tile_size_m: f64) -> Tile {
     let mut points = cloud.select(indices);
     points.set_origin([
         id.x as f64 * tile_size_m,

@@ -9,10 +9,11 @@ use priormap_formats::georef::{Georef, Wgs84};
 use priormap_formats::gps::read_fixes;
 use priormap_formats::io::{read_cloud, ReadOptions};
 use priormap_formats::trajectory::write_tum;
-use priormap_mapper::build::{build_map, BuildConfig};
+use priormap_mapper::build::{build_poses, merge_map, merge_whole, BuildConfig};
 use priormap_mapper::colorize::{colorize, coregister};
 use priormap_mapper::georeference::anchor_to_fixes;
 use priormap_mapper::registration::{Method, RegistrationConfig};
+use priormap_mapper::spill::TileSpill;
 use priormap_mapper::tiling::write_map;
 use serde_json::json;
 
@@ -114,7 +115,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut stages: Vec<StageReport> = Vec::new();
     let mut stage_started = Instant::now();
     let peak_mb = || crate::memory::peak_rss_bytes() as f64 / 1e6;
-    let (mut cloud, summary) = build_map(paths.len(), &read, &cfg, &mut |what, done, total| {
+    let mut on_progress = |what: &str, done: usize, total: usize| {
         if stage != what {
             if !stage.is_empty() {
                 stages.push(StageReport::ended(&stage, stage_started));
@@ -125,11 +126,9 @@ pub fn run(args: Args) -> Result<()> {
             progress_bar.set_length(total as u64);
         }
         progress_bar.set_position(done as u64);
-    })?;
-    progress_bar.finish_and_clear();
-    stages.push(StageReport::ended(&stage, stage_started));
-    let finishing_started = Instant::now();
-    let mut summary = summary;
+    };
+    let walk = build_poses(paths.len(), &read, &cfg, &mut on_progress)?;
+    // GPS fixes anchor the walk's frame to WGS84 (from the poses, before the map is merged).
     let mut origin = args.origin;
     let mut anchor_report = None;
     if let Some(path) = &args.gps {
@@ -140,23 +139,40 @@ pub fn run(args: Args) -> Result<()> {
         let georef = Georef {
             origin: *origin.get_or_insert(first.position),
         };
-        let anchor = anchor_to_fixes(&summary.poses, &fixes, &georef)
+        let anchor = anchor_to_fixes(&walk.summary.poses, &fixes, &georef)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        cloud.transform(&anchor.map_from_odometry);
-        for p in summary.poses.iter_mut() {
-            p.map_from_body = anchor.map_from_odometry * p.map_from_body;
-        }
         anchor_report = Some(anchor);
     }
+    let map_from_odometry = anchor_report
+        .as_ref()
+        .map_or_else(Isometry3::identity, |a| a.map_from_odometry);
+    let name = args.name.clone().unwrap_or_else(|| {
+        args.out
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "map".into())
+    });
+    let georef = origin.map(|origin| Georef { origin });
+    let tile_bar = bar(0, "tiles");
+    let mut on_tile = |done: usize, total: usize| {
+        tile_bar.set_length(total as u64);
+        tile_bar.set_position(done as u64);
+    };
     let mut stereo_report = None;
-    if let Some(path) = &args.stereo {
+    let (mut summary, points, tiles) = if let Some(path) = &args.stereo {
+        // Colouring needs the whole map at once.
+        let (mut cloud, summary) = merge_whole(paths.len(), &read, walk, &cfg, &mut on_progress)?;
+        progress_bar.finish_and_clear();
+        stages.push(StageReport::ended(&stage, stage_started));
+        let finishing_started = Instant::now();
+        cloud.transform(&map_from_odometry);
         let stereo = read_cloud(path, &ReadOptions::default())?;
         let reg = RegistrationConfig::for_method(Method::Colored);
         // The rigs started together: the stereo frame lies about where the first scan's does.
         let start = summary
             .poses
             .first()
-            .map_or_else(Isometry3::identity, |p| p.map_from_body);
+            .map_or_else(Isometry3::identity, |p| map_from_odometry * p.map_from_body);
         let Some(r) = coregister(&stereo, &cloud, &start, &reg) else {
             bail!(
                 "{}: could not align the stereo cloud to the LiDAR map (neither from where the \
@@ -176,32 +192,50 @@ pub fn run(args: Args) -> Result<()> {
             .with_context(|| format!("writing {}", out.display()))?;
         }
         stereo_report = Some((r, coloured));
-    }
-    let name = args.name.clone().unwrap_or_else(|| {
-        args.out
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "map".into())
-    });
-    let georef = origin.map(|origin| Georef { origin });
-    let tile_bar = bar(0, "tiles");
-    let (_, tiles) = write_map(
-        &args.out,
-        &cloud,
-        &name,
-        georef,
-        args.tile_size_m,
-        &mut |done, total| {
-            tile_bar.set_length(total as u64);
-            tile_bar.set_position(done as u64);
-        },
-    )
-    .with_context(|| format!("writing the map {}", args.out.display()))?;
+        let (_, tiles) = write_map(
+            &args.out,
+            &cloud,
+            &name,
+            georef,
+            args.tile_size_m,
+            &mut on_tile,
+        )
+        .with_context(|| format!("writing the map {}", args.out.display()))?;
+        stages.push(StageReport::ended(
+            "georeference, colour, write",
+            finishing_started,
+        ));
+        (summary, cloud.len(), tiles)
+    } else {
+        // Each band of the merge goes to its tiles' files as it is made: the whole map is
+        // never in memory.
+        let mut spill = TileSpill::new(&args.out, args.tile_size_m)
+            .with_context(|| format!("writing the map {}", args.out.display()))?;
+        let summary = merge_map(
+            paths.len(),
+            &read,
+            walk,
+            &cfg,
+            &mut on_progress,
+            &mut |mut band, _| {
+                band.transform(&map_from_odometry);
+                spill.add(&band)
+            },
+        )?;
+        progress_bar.finish_and_clear();
+        stages.push(StageReport::ended(&stage, stage_started));
+        let finishing_started = Instant::now();
+        let points = spill.points();
+        let (_, tiles) = spill
+            .write_map(&args.out, &name, georef, &mut on_tile)
+            .with_context(|| format!("writing the map {}", args.out.display()))?;
+        stages.push(StageReport::ended("write", finishing_started));
+        (summary, points, tiles)
+    };
     tile_bar.finish_and_clear();
-    stages.push(StageReport::ended(
-        "georeference, colour, write",
-        finishing_started,
-    ));
+    for p in summary.poses.iter_mut() {
+        p.map_from_body = map_from_odometry * p.map_from_body;
+    }
     for (path, poses) in [
         (&args.poses_out, &summary.poses),
         (&args.odometry_poses_out, &summary.odometry_poses),
@@ -215,7 +249,7 @@ pub fn run(args: Args) -> Result<()> {
     if args.json {
         let mut v = json!({
             "scans": paths.len(),
-            "points": cloud.len(),
+            "points": points,
             "tiles": tiles,
             "keyframes": summary.keyframes,
             "loop_closures": summary.loop_closures,
@@ -258,7 +292,7 @@ pub fn run(args: Args) -> Result<()> {
              memory {:.0} MB",
             args.out.display(),
             paths.len(),
-            cloud.len(),
+            points,
             tiles,
             summary.keyframes,
             summary.loop_closures,
