@@ -130,10 +130,7 @@ pub fn segment(cloud: &PointCloud, cfg: &GroundConfig) -> GroundSegmentation {
 /// (a map too large to hold whole is segmented so, tile by tile).
 #[derive(Debug, Clone, PartialEq)]
 pub struct LowestCells {
-    origin_xy_m: [f64; 2],
-    cell_m: f64,
-    width: usize,
-    height: usize,
+    grid: Grid,
     lowest: Vec<f32>,
 }
 
@@ -142,10 +139,12 @@ impl LowestCells {
     pub fn new(bounds: Aabb, cfg: &GroundConfig) -> LowestCells {
         if bounds.is_empty() {
             return LowestCells {
-                origin_xy_m: [0.0; 2],
-                cell_m: cfg.cell_m,
-                width: 0,
-                height: 0,
+                grid: Grid {
+                    origin_xy_m: [0.0; 2],
+                    cell_m: cfg.cell_m,
+                    width: 0,
+                    height: 0,
+                },
                 lowest: Vec::new(),
             };
         }
@@ -156,10 +155,12 @@ impl LowestCells {
         let width = ((bounds.max[0] - origin_xy_m[0]) / cfg.cell_m).floor() as usize + 1;
         let height = ((bounds.max[1] - origin_xy_m[1]) / cfg.cell_m).floor() as usize + 1;
         LowestCells {
-            origin_xy_m,
-            cell_m: cfg.cell_m,
-            width,
-            height,
+            grid: Grid {
+                origin_xy_m,
+                cell_m: cfg.cell_m,
+                width,
+                height,
+            },
             lowest: vec![f32::INFINITY; width * height],
         }
     }
@@ -170,29 +171,19 @@ impl LowestCells {
         if self.lowest.is_empty() {
             return;
         }
-        let grid = self.grid();
         for i in 0..cloud.len() {
             let p = cloud.point(i);
-            let c = grid.cell_of(p);
+            let c = self.grid.cell_of(p);
             self.lowest[c] = self.lowest[c].min(p[2] as f32);
-        }
-    }
-
-    fn grid(&self) -> Grid {
-        Grid {
-            origin_xy_m: self.origin_xy_m,
-            cell_m: self.cell_m,
-            width: self.width,
-            height: self.height,
         }
     }
 
     /// The ground surface these cells make (steps 2 to 4 of the module text).
     pub fn surface(&self, cfg: &GroundConfig) -> GroundSurface {
-        let (width, height, lowest) = (self.width, self.height, &self.lowest);
+        let (width, height, lowest) = (self.grid.width, self.grid.height, &self.lowest);
         let surface = |height_m: Vec<f32>| GroundSurface {
-            origin_xy_m: self.origin_xy_m,
-            cell_m: self.cell_m,
+            origin_xy_m: self.grid.origin_xy_m,
+            cell_m: self.grid.cell_m,
             width,
             height,
             height_m,
@@ -282,6 +273,7 @@ impl LowestCells {
 }
 
 /// The cell grid of a surface.
+#[derive(Debug, Clone, PartialEq)]
 struct Grid {
     origin_xy_m: [f64; 2],
     cell_m: f64,

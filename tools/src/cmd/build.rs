@@ -153,11 +153,6 @@ pub fn run(args: Args) -> Result<()> {
             .unwrap_or_else(|| "map".into())
     });
     let georef = origin.map(|origin| Georef { origin });
-    let tile_bar = bar(0, "tiles");
-    let mut on_tile = |done: usize, total: usize| {
-        tile_bar.set_length(total as u64);
-        tile_bar.set_position(done as u64);
-    };
     let mut stereo_report = None;
     let (mut summary, points, tiles) = if let Some(path) = &args.stereo {
         // Colouring needs the whole map at once.
@@ -198,7 +193,7 @@ pub fn run(args: Args) -> Result<()> {
             &name,
             georef,
             args.tile_size_m,
-            &mut on_tile,
+            &mut tile_progress(),
         )
         .with_context(|| format!("writing the map {}", args.out.display()))?;
         stages.push(StageReport::ended(
@@ -227,12 +222,11 @@ pub fn run(args: Args) -> Result<()> {
         let finishing_started = Instant::now();
         let points = spill.points();
         let (_, tiles) = spill
-            .write_map(&args.out, &name, georef, &mut on_tile)
+            .write_map(&args.out, &name, georef, &mut tile_progress())
             .with_context(|| format!("writing the map {}", args.out.display()))?;
         stages.push(StageReport::ended("write", finishing_started));
         (summary, points, tiles)
     };
-    tile_bar.finish_and_clear();
     for p in summary.poses.iter_mut() {
         p.map_from_body = map_from_odometry * p.map_from_body;
     }
@@ -317,6 +311,18 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// A bar of the tiles written, cleared once the last is.
+fn tile_progress() -> impl FnMut(usize, usize) {
+    let tile_bar = bar(0, "tiles");
+    move |done, total| {
+        tile_bar.set_length(total as u64);
+        tile_bar.set_position(done as u64);
+        if done == total {
+            tile_bar.finish_and_clear();
+        }
+    }
 }
 
 /// One stage of a build as the report gives it.
