@@ -179,33 +179,19 @@ pub fn build_map(
     progress: Progress,
 ) -> Result<(PointCloud, BuildSummary), FormatError> {
     let walk = build_poses(count, read, cfg, progress)?;
-    merge_whole(count, read, walk, cfg, progress)
+    merge_whole(read, walk, cfg, progress)
 }
 
 /// [`merge_map`] with the bands put together into one cloud.
 pub fn merge_whole(
-    count: usize,
     read: ReadScan,
     walk: WalkPoses,
     cfg: &BuildConfig,
     progress: Progress,
 ) -> Result<(PointCloud, BuildSummary), FormatError> {
     let mut cloud = PointCloud::default();
-    let summary = merge_map(count, read, walk, cfg, progress, &mut |part, predicted| {
-        if cloud.is_empty() {
-            cloud = part;
-            // The whole map's size is known from the plan: room for it once.
-            let more = predicted.saturating_sub(cloud.len());
-            cloud.xyz.reserve(more);
-            if let Some(v) = cloud.intensity.as_mut() {
-                v.reserve(more);
-            }
-            if let Some(l) = cloud.labels.as_mut() {
-                l.ids.reserve(more);
-            }
-        } else {
-            cloud.append(&part);
-        }
+    let summary = merge_map(read, walk, cfg, progress, &mut |part, predicted| {
+        gather(&mut cloud, part, predicted);
         Ok(())
     })?;
     Ok((cloud, summary))
@@ -376,7 +362,7 @@ pub fn build_poses(
     const SURVEY_VOXEL_M: f64 = 0.4;
     let survey = Bands::whole(SURVEY_VOXEL_M);
     let mut guide = (
-        merge(count, read, &track, &sweeps, cfg, &survey, &mut |d, t| {
+        merge(read, &track, &sweeps, cfg, &survey, &mut |d, t| {
             progress("survey", d, t)
         })?,
         SURVEY_VOXEL_M,
@@ -388,7 +374,7 @@ pub fn build_poses(
             cfg.refine_map_voxel_m,
             cfg.merge_band_voxels,
         );
-        let map = merge(count, read, &track, &sweeps, cfg, &bands, &mut |d, t| {
+        let map = merge(read, &track, &sweeps, cfg, &bands, &mut |d, t| {
             progress(
                 &format!("refine {}/{} map", round + 1, cfg.refine_rounds),
                 d,
@@ -475,7 +461,6 @@ pub fn build_poses(
 /// it comes in more than one band, else 0), so that a caller may write each and keep none.
 /// Returns the build's summary.
 pub fn merge_map(
-    count: usize,
     read: ReadScan,
     walk: WalkPoses,
     cfg: &BuildConfig,
@@ -496,20 +481,14 @@ pub fn merge_map(
         cfg.merge_band_voxels,
     );
     drop(guide);
-    let predicted = if bands.cuts.is_empty() {
-        0
-    } else {
-        bands.predicted_voxels
-    };
     merge_bands(
-        count,
         read,
         &track,
         &sweeps,
         cfg,
         &bands,
         &mut |d, t| progress("merge", d, t),
-        &mut |part| on_band(part, predicted),
+        on_band,
     )?;
     summary.seconds[2] = started.elapsed().as_secs_f64() - summary.seconds[0] - summary.seconds[1];
     Ok(summary)
@@ -575,7 +554,6 @@ fn near_sensor(
 /// centroid, mean intensity, majority class; dynamic classes and out-of-range returns left
 /// out. The bands put together.
 fn merge(
-    count: usize,
     read: ReadScan,
     track: &[(i64, Isometry3<f64>)],
     sweeps: &[Option<SweepMotion>],
@@ -585,38 +563,38 @@ fn merge(
 ) -> Result<PointCloud, FormatError> {
     let mut cloud = PointCloud::default();
     merge_bands(
-        count,
         read,
         track,
         sweeps,
         cfg,
         bands,
         progress,
-        &mut |part| {
-            if cloud.is_empty() {
-                cloud = part;
-            } else {
-                cloud.append(&part);
-            }
+        &mut |part, predicted| {
+            gather(&mut cloud, part, predicted);
             Ok(())
         },
     )?;
     Ok(cloud)
 }
 
-/// As [`merge`], each band (but empty ones) handed to `on_band` as it is made.
-#[allow(clippy::too_many_arguments)]
+/// As [`merge`], each band (but empty ones) handed to `on_band` as it is made, with the
+/// voxels the whole map is predicted to hold when it comes in more than one band (else 0).
 fn merge_bands(
-    count: usize,
     read: ReadScan,
     track: &[(i64, Isometry3<f64>)],
     sweeps: &[Option<SweepMotion>],
     cfg: &BuildConfig,
     bands: &Bands,
     progress: &mut dyn FnMut(usize, usize),
-    on_band: &mut dyn FnMut(PointCloud) -> Result<(), FormatError>,
+    on_band: &mut dyn FnMut(PointCloud, usize) -> Result<(), FormatError>,
 ) -> Result<(), FormatError> {
+    let count = track.len();
     let passes = bands.cuts.len() + 1;
+    let predicted = if passes > 1 {
+        bands.predicted_voxels
+    } else {
+        0
+    };
     for band in 0..passes {
         let mut grid = VoxelGrid::new(bands.voxel_m);
         // Scans are read and moved a batch at a time in parallel, then added in walking
@@ -636,10 +614,28 @@ fn merge_bands(
         }
         let part = grid.into_cloud();
         if !part.is_empty() {
-            on_band(part)?;
+            on_band(part, predicted)?;
         }
     }
     Ok(())
+}
+
+/// Puts band `part` into `cloud`: the first band becomes it, with room reserved for the
+/// `predicted_voxels` of the whole map (0: none), later ones are appended.
+fn gather(cloud: &mut PointCloud, part: PointCloud, predicted_voxels: usize) {
+    if !cloud.is_empty() {
+        cloud.append(&part);
+        return;
+    }
+    *cloud = part;
+    let more = predicted_voxels.saturating_sub(cloud.len());
+    cloud.xyz.reserve(more);
+    if let Some(v) = cloud.intensity.as_mut() {
+        v.reserve(more);
+    }
+    if let Some(l) = cloud.labels.as_mut() {
+        l.ids.reserve(more);
+    }
 }
 
 /// Bands of the map along x, merged one at a time.
@@ -882,7 +878,6 @@ mod tests {
         let cfg = BuildConfig::default();
         let voxel_m = 0.1;
         let whole = merge(
-            scans.len(),
             &read,
             &track,
             &[],
@@ -892,16 +887,7 @@ mod tests {
         )
         .unwrap();
         // A coarser map of the same scans predicts the finer one's size along x.
-        let guide = merge(
-            scans.len(),
-            &read,
-            &track,
-            &[],
-            &cfg,
-            &Bands::whole(0.2),
-            &mut |_, _| {},
-        )
-        .unwrap();
+        let guide = merge(&read, &track, &[], &cfg, &Bands::whole(0.2), &mut |_, _| {}).unwrap();
         let bands = plan_bands(&guide, 0.2, voxel_m, whole.len() / 4);
         assert!(bands.cuts.len() >= 3, "{} bands", bands.cuts.len() + 1);
         assert!(bands.cuts.windows(2).all(|w| w[0] < w[1]));
@@ -917,16 +903,7 @@ mod tests {
             "band sizes {sizes:?} of {}",
             whole.len()
         );
-        let banded = merge(
-            scans.len(),
-            &read,
-            &track,
-            &[],
-            &cfg,
-            &bands,
-            &mut |_, _| {},
-        )
-        .unwrap();
+        let banded = merge(&read, &track, &[], &cfg, &bands, &mut |_, _| {}).unwrap();
         assert_eq!(banded.len(), whole.len());
         // The same voxels with the same contents (each band's cloud is moved onto the first's
         // origin, which rounds the f32 offsets differently).

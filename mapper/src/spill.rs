@@ -94,7 +94,8 @@ impl TileSpill {
         georef: Option<Georef>,
         on_tile: &mut dyn FnMut(usize, usize),
     ) -> Result<(Map, usize), FormatError> {
-        // 1. The ground over the whole map, from each tile's lowest points.
+        // 1. The ground over the whole map, from each tile's lowest points. (Each tile's parts
+        //    are read twice: the ground must be whole before any tile's rasters are made.)
         let ground_cfg = GroundConfig::default();
         let mut cells = LowestCells::new(self.bounds, &ground_cfg);
         for &id in self.parts.keys() {

@@ -156,7 +156,7 @@ pub fn run(args: Args) -> Result<()> {
     let mut stereo_report = None;
     let (mut summary, points, tiles) = if let Some(path) = &args.stereo {
         // Colouring needs the whole map at once.
-        let (mut cloud, summary) = merge_whole(paths.len(), &read, walk, &cfg, &mut on_progress)?;
+        let (mut cloud, summary) = merge_whole(&read, walk, &cfg, &mut on_progress)?;
         progress_bar.finish_and_clear();
         stages.push(StageReport::ended(&stage, stage_started));
         let finishing_started = Instant::now();
@@ -206,17 +206,10 @@ pub fn run(args: Args) -> Result<()> {
         // never in memory.
         let mut spill = TileSpill::new(&args.out, args.tile_size_m)
             .with_context(|| format!("writing the map {}", args.out.display()))?;
-        let summary = merge_map(
-            paths.len(),
-            &read,
-            walk,
-            &cfg,
-            &mut on_progress,
-            &mut |mut band, _| {
-                band.transform(&map_from_odometry);
-                spill.add(&band)
-            },
-        )?;
+        let summary = merge_map(&read, walk, &cfg, &mut on_progress, &mut |mut band, _| {
+            band.transform(&map_from_odometry);
+            spill.add(&band)
+        })?;
         progress_bar.finish_and_clear();
         stages.push(StageReport::ended(&stage, stage_started));
         let finishing_started = Instant::now();
