@@ -14,14 +14,39 @@ use crate::neighbors::{local_shapes, Neighbors};
 /// mean intensity and mean colour, carrying the other fields (labels, rings, stamps, normals)
 /// of the voxel's first point. Output order follows first occurrence.
 pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
+    voxel_downsample_weighted(cloud, None, voxel_m).cloud
+}
+
+/// A downsampled cloud, and how many input points each of its points stands for.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Downsampled {
+    /// One point per occupied voxel.
+    pub cloud: PointCloud,
+    /// The input points each stands for.
+    pub counts: Vec<u32>,
+}
+
+/// [`voxel_downsample`] of a cloud whose points stand for `counts` points each (`None`: one
+/// each), the means weighted by them. A finer downsampling's output, with its counts, gives
+/// the same centroids as the points it came from where the voxels nest (a voxel side a whole
+/// multiple of the finer one's, on the same grid), reading far fewer points.
+pub fn voxel_downsample_weighted(
+    cloud: &PointCloud,
+    counts: Option<&[u32]>,
+    voxel_m: f64,
+) -> Downsampled {
+    let count_of = |i: usize| counts.and_then(|c| c.get(i).copied()).unwrap_or(1);
     if voxel_m <= 0.0 || cloud.is_empty() {
-        return cloud.clone();
+        return Downsampled {
+            cloud: cloud.clone(),
+            counts: (0..cloud.len()).map(count_of).collect(),
+        };
     }
     let inv = 1.0 / voxel_m;
     let mut slot: HashMap<VoxelKey<i64>, usize, FixedState> =
         HashMap::with_capacity_and_hasher(cloud.len() / 4, FixedState::default());
     let mut firsts: Vec<usize> = Vec::new();
-    // Per voxel: sums of x, y, z, intensity, r, g, b, and the point count.
+    // Per voxel: weighted sums of x, y, z, intensity, r, g, b, and the points it stands for.
     let mut sums: Vec<([f64; 7], u32)> = Vec::new();
     for (i, p) in cloud.xyz.iter().enumerate() {
         // Voxels on the offsets, shifted by the origin's own voxel phase, so the grid is the
@@ -33,23 +58,25 @@ pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
             sums.push(([0.0; 7], 0));
             firsts.len() - 1
         });
+        let n = count_of(i);
+        let w = n as f64;
         let sum = &mut sums[s];
         for (acc, v) in sum.0.iter_mut().zip(p) {
-            *acc += *v as f64;
+            *acc += w * *v as f64;
         }
         if let Some(intensity) = &cloud.intensity {
-            sum.0[3] += intensity[i] as f64;
+            sum.0[3] += w * intensity[i] as f64;
         }
         if let Some(rgb) = &cloud.rgb {
             for (acc, c) in sum.0[4..].iter_mut().zip(rgb[i]) {
-                *acc += c as f64;
+                *acc += w * c as f64;
             }
         }
-        sum.1 += 1;
+        sum.1 += n;
     }
     let mut out = cloud.select(&firsts);
     for (k, (sum, n)) in sums.iter().enumerate() {
-        let n = *n as f64;
+        let n = (*n).max(1) as f64;
         out.xyz[k] = std::array::from_fn(|a| (sum[a] / n) as f32);
         if let Some(intensity) = out.intensity.as_mut() {
             intensity[k] = (sum[3] / n) as f32;
@@ -58,7 +85,10 @@ pub fn voxel_downsample(cloud: &PointCloud, voxel_m: f64) -> PointCloud {
             rgb[k] = std::array::from_fn(|a| (sum[4 + a] / n).round() as u8);
         }
     }
-    out
+    Downsampled {
+        cloud: out,
+        counts: sums.iter().map(|s| s.1).collect(),
+    }
 }
 
 /// Drops points whose mean distance to their `k` nearest neighbours exceeds the cloud's mean
@@ -172,6 +202,29 @@ mod tests {
             [0.0; 3],
             (0..n * n).map(|i| [(i % n) as f64 * spacing, (i / n) as f64 * spacing, 0.0]),
         )
+    }
+
+    #[test]
+    fn a_finer_downsampling_with_its_counts_gives_the_coarse_centroids() {
+        // An uneven cloud (points denser towards one corner), 0.25 m then 1 m voxels.
+        let c = PointCloud::from_points(
+            [0.3, -0.7, 0.1],
+            (0..4000).map(|i| {
+                let t = i as f64 * 0.618_034;
+                let r = (i as f64 / 4000.0).powi(2) * 3.0;
+                [r * t.cos(), r * t.sin(), 0.2 * (t * 0.37).sin()]
+            }),
+        );
+        let fine = voxel_downsample_weighted(&c, None, 0.25);
+        assert_eq!(fine.counts.iter().sum::<u32>(), 4000);
+        let coarse = voxel_downsample_weighted(&fine.cloud, Some(&fine.counts), 1.0);
+        let direct = voxel_downsample_weighted(&c, None, 1.0);
+        assert_eq!(coarse.counts, direct.counts);
+        for (a, b) in coarse.cloud.xyz.iter().zip(&direct.cloud.xyz) {
+            for k in 0..3 {
+                assert!((a[k] - b[k]).abs() < 1e-5, "{a:?} against {b:?}");
+            }
+        }
     }
 
     #[test]

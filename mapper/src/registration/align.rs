@@ -8,7 +8,7 @@ use super::shade::{gradients, shades, ShadeMap, ShadeMoments};
 use super::{Method, RegistrationConfig, RegistrationResult, Symmetry};
 use crate::geometry::skew;
 use crate::neighbors::{local_shapes, local_shapes_map, KeptNearest, Neighbors};
-use crate::preprocess::voxel_downsample;
+use crate::preprocess::{voxel_downsample, voxel_downsample_weighted};
 
 /// A cloud made ready for registration: one [`Level`] per coarse level and the fine one.
 /// Prepare a target once to register many sources against it.
@@ -52,7 +52,10 @@ fn prepare_as(cloud: &PointCloud, cfg: &RegistrationConfig, source_only: bool) -
     let mut voxels: Vec<f64> = cfg.coarse_levels.iter().map(|l| l.0).collect();
     voxels.push(cfg.voxel_size_m);
     let fine = voxels.len() - 1;
-    // The levels side by side: each one's downsampling and tree building run on one thread.
+    // The fine level first: a coarse level whose voxels nest in its voxels is downsampled
+    // from it (its points weighted by the points they stand for), not from the whole cloud.
+    let fine_down = voxel_downsample_weighted(cloud, None, cfg.voxel_size_m);
+    // The levels side by side: each one's tree building and local shapes run on one thread.
     Prepared {
         levels: voxels
             .into_par_iter()
@@ -63,25 +66,37 @@ fn prepare_as(cloud: &PointCloud, cfg: &RegistrationConfig, source_only: bool) -
                 } else {
                     cfg.coarse_method
                 };
+                let down = if k == fine {
+                    fine_down.cloud.clone()
+                } else if nests(v, cfg.voxel_size_m) {
+                    voxel_downsample_weighted(&fine_down.cloud, Some(&fine_down.counts), v).cloud
+                } else {
+                    voxel_downsample(cloud, v)
+                };
                 let shaded = k == fine && cfg.method == Method::Colored;
-                prepare_level(cloud, v, cfg.neighbors, method, shaded, source_only)
+                prepare_level(down, cfg.neighbors, method, shaded, source_only)
             })
             .collect(),
     }
 }
 
-/// One level of `cloud` at `voxel_m`, with the local shapes `method` reads: normals on a
-/// point-to-plane or coloured target, covariances for GICP (both clouds), shade gradients
-/// on a `shaded` target; the others are left empty.
+/// Whether voxels of `coarse_m` are each a whole number of voxels of `fine_m` (on the same
+/// grid, anchored at zero).
+fn nests(coarse_m: f64, fine_m: f64) -> bool {
+    let ratio = coarse_m / fine_m;
+    ratio >= 1.0 && (ratio - ratio.round()).abs() < 1e-9
+}
+
+/// One level of the downsampled cloud `down`, with the local shapes `method` reads: normals
+/// on a point-to-plane or coloured target, covariances for GICP (both clouds), shade
+/// gradients on a `shaded` target; the others are left empty.
 fn prepare_level(
-    cloud: &PointCloud,
-    voxel_m: f64,
+    down: PointCloud,
     neighbors: usize,
     method: Method,
     shaded: bool,
     source_only: bool,
 ) -> Level {
-    let down = voxel_downsample(cloud, voxel_m);
     let nn = Neighbors::new(down.xyz.clone());
     let planar = !source_only && matches!(method, Method::PointToPlane | Method::Colored);
     let shades = shaded.then(|| shades(&down)).flatten().unwrap_or_default();
