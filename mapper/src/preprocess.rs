@@ -206,7 +206,7 @@ mod tests {
 
     #[test]
     fn a_finer_downsampling_with_its_counts_gives_the_coarse_centroids() {
-        // An uneven cloud (points denser towards one corner), 0.25 m then 1 m voxels.
+        // An uneven cloud (a spiral, denser towards its centre), 0.25 m then 1 m voxels.
         let c = PointCloud::from_points(
             [0.3, -0.7, 0.1],
             (0..4000).map(|i| {
