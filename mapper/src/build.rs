@@ -33,7 +33,7 @@ use crate::preprocess::voxel_downsample;
 use crate::registration::{
     prepare, prepare_source, register_prepared, Method, Prepared, RegistrationConfig, Symmetry,
 };
-use crate::voxel_grid::VoxelGrid;
+use crate::voxel_grid::{ShardedPoints, VoxelGrid};
 
 /// How a map is built. Lengths in metres.
 #[derive(Debug, Clone)]
@@ -246,10 +246,29 @@ pub fn build_poses(
     // deskew with it (a chord to the next scan misses the turns within a sweep when scans
     // are kept far apart).
     let mut sweeps: Vec<Option<SweepMotion>> = Vec::with_capacity(count);
+    // A survey of the map at 40 cm voxels (a small part of the finer maps' memory), which
+    // predicts how large the maps of the later steps will be: each scan merged from the
+    // odometry's poses two scans behind the odometry (once the chord over its sweep is known),
+    // on the side while the next scan is read and this one registered.
+    let mut survey = VoxelGrid::new(SURVEY_VOXEL_M);
+    let mut unsurveyed: VecDeque<PointCloud> = VecDeque::new();
+    let mut ahead = if count > 0 { Some(read(0)?) } else { None };
     for (i, &sweep_motion) in sweep_motions.iter().enumerate() {
-        let scan = read(i)?;
+        let Some(scan) = ahead.take() else { break };
         let stamp = reference_stamp(&scan, i);
-        let step = odometry.register_scan_with_motion(&scan, stamp, sweep_motion);
+        let (next, step) = rayon::join(
+            || {
+                if unsurveyed.len() == 2 {
+                    add_scan(&mut survey, &unsurveyed[0], &poses, &sweeps, i - 2, cfg);
+                }
+                (i + 1 < count).then(|| read(i + 1)).transpose()
+            },
+            || odometry.register_scan_with_motion(&scan, stamp, sweep_motion),
+        );
+        ahead = next?;
+        if unsurveyed.len() == 2 {
+            unsurveyed.pop_front();
+        }
         let pose = step.map_from_sensor;
         let sweep = (step.end_stamp_ns > stamp).then(|| {
             (
@@ -341,8 +360,21 @@ pub fn build_poses(
                 cloud: prepare(&sensor_cloud(&around), &cfg.loop_registration),
             });
         }
+        unsurveyed.push_back(scan);
         progress("odometry", i + 1, count);
     }
+    let first_unsurveyed = poses.len() - unsurveyed.len();
+    for (k, scan) in unsurveyed.iter().enumerate() {
+        add_scan(
+            &mut survey,
+            scan,
+            &poses,
+            &sweeps,
+            first_unsurveyed + k,
+            cfg,
+        );
+    }
+    drop(unsurveyed);
     let odometry_s = started.elapsed().as_secs_f64();
     // The keyframes' clouds are not needed past the loop closures.
     let keyframe_count = keyframes.len();
@@ -358,15 +390,9 @@ pub fn build_poses(
         poses.iter().zip(&nodes).map(|(p, n)| (p.0, *n)).collect();
     let graph_track = track.clone();
     // The last map made (and its voxel size), which predicts how large the next one will
-    // be. First a survey: the map at 40 cm voxels, a small part of the finer maps' memory.
-    const SURVEY_VOXEL_M: f64 = 0.4;
-    let survey = Bands::whole(SURVEY_VOXEL_M);
-    let mut guide = (
-        merge(read, &track, &sweeps, cfg, &survey, &mut |d, t| {
-            progress("survey", d, t)
-        })?,
-        SURVEY_VOXEL_M,
-    );
+    // be: first the survey (from the odometry's poses: the loop closures move them too little
+    // to matter to a prediction).
+    let mut guide = (survey.into_cloud(), SURVEY_VOXEL_M);
     for round in 0..cfg.refine_rounds {
         let bands = plan_bands(
             &guide.0,
@@ -597,18 +623,25 @@ fn merge_bands(
     };
     for band in 0..passes {
         let mut grid = VoxelGrid::new(bands.voxel_m);
-        // Scans are read and moved a batch at a time in parallel, then added in walking
-        // order (the same grid whatever the thread timing).
+        // Scans are read, moved and sorted by grid shard a batch at a time in parallel, then
+        // added shard by shard in parallel, each shard in walking order (the same grid
+        // whatever the thread timing).
         const BATCH: usize = 8;
         for first in (0..count).step_by(BATCH) {
-            let moved: Vec<Vec<Sample>> = (first..(first + BATCH).min(count))
+            let moved: Vec<ShardedPoints> = (first..(first + BATCH).min(count))
                 .into_par_iter()
-                .map(|i| Ok(map_samples(&read(i)?, track, sweeps, i, cfg)))
+                .map(|i| {
+                    let samples = map_samples(&read(i)?, track, sweeps, i, cfg);
+                    Ok(grid.prepare(
+                        samples
+                            .into_iter()
+                            .filter(|s| bands.of(s.point_m.x) == band)
+                            .map(|s| (s.point_m, s.intensity, s.class)),
+                    ))
+                })
                 .collect::<Result<_, FormatError>>()?;
-            for (k, samples) in moved.iter().enumerate() {
-                for s in samples.iter().filter(|s| bands.of(s.point_m.x) == band) {
-                    grid.add(&s.point_m, s.intensity, s.class);
-                }
+            grid.add_prepared(&moved);
+            for k in 0..moved.len() {
                 progress(band * count + first + k + 1, passes * count);
             }
         }
@@ -649,6 +682,7 @@ struct Bands {
 
 impl Bands {
     /// The whole map as one band of `voxel_m` voxels.
+    #[cfg(test)]
     fn whole(voxel_m: f64) -> Bands {
         Bands {
             voxel_m,
@@ -699,6 +733,27 @@ fn plan_bands(guide: &PointCloud, guide_voxel_m: f64, voxel_m: f64, max_voxels: 
         cuts,
         predicted_voxels: total as usize,
     }
+}
+
+/// Voxel size of the survey, metres.
+const SURVEY_VOXEL_M: f64 = 0.4;
+
+/// Adds scan `i` (deskewed, moved by `track`, as [`map_samples`]) to `grid`.
+fn add_scan(
+    grid: &mut VoxelGrid,
+    scan: &PointCloud,
+    track: &[(i64, Isometry3<f64>)],
+    sweeps: &[Option<SweepMotion>],
+    i: usize,
+    cfg: &BuildConfig,
+) {
+    let samples = map_samples(scan, track, sweeps, i, cfg);
+    let prepared = grid.prepare(
+        samples
+            .into_iter()
+            .map(|s| (s.point_m, s.intensity, s.class)),
+    );
+    grid.add_prepared(std::slice::from_ref(&prepared));
 }
 
 /// A map point of one scan.

@@ -7,6 +7,7 @@ use foldhash::fast::FixedState;
 use nalgebra::Vector3;
 use priormap_formats::cloud::Labels;
 use priormap_formats::{ClassId, LabelScheme, PointCloud};
+use rayon::prelude::*;
 
 use crate::geometry::{floor_i32, VoxelKey};
 
@@ -51,38 +52,79 @@ impl VoxelGrid {
     }
 
     /// Adds a point (metres) with its intensity and class, where it has them.
+    #[cfg(test)]
     pub(crate) fn add(&mut self, p: &Vector3<f64>, intensity: Option<f32>, class: Option<ClassId>) {
+        let point = self.grid_point(p, intensity, class);
+        add_to(&mut self.shards[shard(&point.key)], &point);
+    }
+
+    /// A point (metres) as the grid takes it: its voxel, and its offset from the voxel's
+    /// corner.
+    fn grid_point(
+        &self,
+        p: &Vector3<f64>,
+        intensity: Option<f32>,
+        class: Option<ClassId>,
+    ) -> GridPoint {
         // Saturating casts: a wild coordinate lands in an edge voxel, it cannot wrap.
         let key = [p.x, p.y, p.z].map(|v| floor_i32(v / self.voxel_m));
         let corner = self.corner_m(&key);
-        let c = self.shards[shard(&key)]
-            .entry(VoxelKey(key))
-            .or_insert(Cell {
-                offset_sum_m: [0.0; 3],
-                count: 0,
-                intensity_sum: 0.0,
-                intensity_count: 0,
-                class: None,
-                votes: 0,
+        GridPoint {
+            key,
+            offset_m: [0, 1, 2].map(|k| (p[k] - corner[k]) as f32),
+            intensity,
+            class,
+        }
+    }
+
+    /// Points (metres, with their intensity and class where they have them) made ready to
+    /// add: each one's voxel worked out and the points sorted by shard, in their order within
+    /// each. This is the part of adding that may run apart from the grid, in parallel.
+    pub(crate) fn prepare(
+        &self,
+        points: impl Iterator<Item = (Vector3<f64>, Option<f32>, Option<ClassId>)>,
+    ) -> ShardedPoints {
+        let unsorted: Vec<(u8, GridPoint)> = points
+            .map(|(p, intensity, class)| {
+                let point = self.grid_point(&p, intensity, class);
+                (shard(&point.key) as u8, point)
+            })
+            .collect();
+        // A counting sort by shard, stable.
+        let mut starts = vec![0u32; SHARDS + 1];
+        for (s, _) in &unsorted {
+            starts[*s as usize + 1] += 1;
+        }
+        for k in 0..SHARDS {
+            starts[k + 1] += starts[k];
+        }
+        let mut next = starts.clone();
+        let mut sorted = vec![GridPoint::default(); unsorted.len()];
+        for (s, point) in unsorted {
+            let at = &mut next[s as usize];
+            sorted[*at as usize] = point;
+            *at += 1;
+        }
+        ShardedPoints {
+            points: sorted,
+            starts,
+        }
+    }
+
+    /// Adds prepared points, `batch` in order: the shards in parallel, each taking its points
+    /// in the batch's order, so the grid is the same as from adding them one by one.
+    pub(crate) fn add_prepared(&mut self, batch: &[ShardedPoints]) {
+        self.shards
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(s, cells)| {
+                for part in batch {
+                    let (from, to) = (part.starts[s] as usize, part.starts[s + 1] as usize);
+                    for point in &part.points[from..to] {
+                        add_to(cells, point);
+                    }
+                }
             });
-        for ((s, v), o) in c.offset_sum_m.iter_mut().zip([p.x, p.y, p.z]).zip(corner) {
-            *s += (v - o) as f32;
-        }
-        c.count += 1;
-        if let Some(i) = intensity {
-            c.intensity_sum += i;
-            c.intensity_count += 1;
-        }
-        if let Some(class) = class {
-            if c.votes == 0 {
-                c.class = Some(class);
-                c.votes = 1;
-            } else if c.class == Some(class) {
-                c.votes += 1;
-            } else {
-                c.votes -= 1;
-            }
-        }
     }
 
     /// The voxels as a cloud about the whole metres below the lowest voxel corner, shard by
@@ -123,6 +165,54 @@ impl VoxelGrid {
             }
         }
         cloud
+    }
+}
+
+/// A point made ready for the grid ([`VoxelGrid::prepare`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct GridPoint {
+    key: [i32; 3],
+    /// Offset from the voxel's corner, metres.
+    offset_m: [f32; 3],
+    intensity: Option<f32>,
+    class: Option<ClassId>,
+}
+
+/// Points made ready for the grid, sorted by shard.
+pub(crate) struct ShardedPoints {
+    points: Vec<GridPoint>,
+    /// Where each shard's points begin in `points` (and, last, their count).
+    starts: Vec<u32>,
+}
+
+/// Adds `point` to the cells of its shard: its voxel's running sums and class vote.
+#[inline]
+fn add_to(cells: &mut HashMap<VoxelKey<i32>, Cell, FixedState>, point: &GridPoint) {
+    let c = cells.entry(VoxelKey(point.key)).or_insert(Cell {
+        offset_sum_m: [0.0; 3],
+        count: 0,
+        intensity_sum: 0.0,
+        intensity_count: 0,
+        class: None,
+        votes: 0,
+    });
+    for (s, o) in c.offset_sum_m.iter_mut().zip(point.offset_m) {
+        *s += o;
+    }
+    c.count += 1;
+    if let Some(i) = point.intensity {
+        c.intensity_sum += i;
+        c.intensity_count += 1;
+    }
+    if let Some(class) = point.class {
+        if c.votes == 0 {
+            c.class = Some(class);
+            c.votes = 1;
+        } else if c.class == Some(class) {
+            c.votes += 1;
+        } else {
+            c.votes -= 1;
+        }
     }
 }
 

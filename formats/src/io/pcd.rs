@@ -300,21 +300,22 @@ fn decode_records(body: &[u8], record: usize, cols: &mut [(usize, Column)]) {
             col.values
                 .extend(recs.map(|rec| ty.read_bits(&rec[*offset..], false) as f64));
         } else {
-            col.values
-                .extend(recs.map(|rec| ty.read(&rec[*offset..], false)));
+            ty.read_column(body, record, *offset, false, &mut col.values);
         }
     }
 }
 
 fn decode_block(block: &[u8], size: usize, col: &mut Column) {
-    let packed = fields::is_packed_rgb(&col.name);
-    col.values.extend(block.chunks_exact(size).map(|b| {
-        if packed {
-            col.ty.read_bits(b, false) as f64
-        } else {
-            col.ty.read(b, false)
-        }
-    }));
+    if fields::is_packed_rgb(&col.name) {
+        let ty = col.ty;
+        col.values.extend(
+            block
+                .chunks_exact(size)
+                .map(|b| ty.read_bits(b, false) as f64),
+        );
+    } else {
+        col.ty.read_column(block, size, 0, false, &mut col.values);
+    }
 }
 
 fn read_ascii(

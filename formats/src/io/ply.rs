@@ -189,11 +189,7 @@ fn read_binary(
         }
         // Column by column: each inner loop has one type and one stride.
         for (c, &o) in cols.iter_mut().zip(&offsets) {
-            let ty = c.ty;
-            c.values.extend(
-                body.chunks_exact(record.max(1))
-                    .map(|rec| ty.read(&rec[o..], be)),
-            );
+            c.ty.read_column(body, record, o, be, &mut c.values);
         }
     } else {
         for i in 0..el.count {

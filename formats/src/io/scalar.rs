@@ -73,6 +73,46 @@ impl Scalar {
         }
     }
 
+    /// Decodes the value at `offset` of every `stride`-byte record of `records` onto `out`
+    /// (a whole column at once: one loop per type, with nothing to decide per value).
+    pub fn read_column(
+        self,
+        records: &[u8],
+        stride: usize,
+        offset: usize,
+        big_endian: bool,
+        out: &mut Vec<f64>,
+    ) {
+        let recs = records.chunks_exact(stride.max(1));
+        out.reserve(recs.len());
+        macro_rules! column {
+            ($t:ty, $n:literal) => {{
+                let value = |rec: &[u8]| {
+                    let mut a = [0u8; $n];
+                    a.copy_from_slice(&rec[offset..offset + $n]);
+                    a
+                };
+                if big_endian {
+                    out.extend(recs.map(|rec| <$t>::from_be_bytes(value(rec)) as f64));
+                } else {
+                    out.extend(recs.map(|rec| <$t>::from_le_bytes(value(rec)) as f64));
+                }
+            }};
+        }
+        match self {
+            Scalar::I8 => out.extend(recs.map(|rec| rec[offset] as i8 as f64)),
+            Scalar::U8 => out.extend(recs.map(|rec| rec[offset] as f64)),
+            Scalar::I16 => column!(i16, 2),
+            Scalar::U16 => column!(u16, 2),
+            Scalar::I32 => column!(i32, 4),
+            Scalar::U32 => column!(u32, 4),
+            Scalar::I64 => column!(i64, 8),
+            Scalar::U64 => column!(u64, 8),
+            Scalar::F32 => column!(f32, 4),
+            Scalar::F64 => column!(f64, 8),
+        }
+    }
+
     /// Decodes one value as raw bits (for packed colours), zero-extended.
     #[inline]
     pub fn read_bits(self, b: &[u8], big_endian: bool) -> u64 {
@@ -222,6 +262,38 @@ mod tests {
             assert_eq!(t.read(&out, false), v, "{t:?}");
             let be: Vec<u8> = out.iter().rev().copied().collect();
             assert_eq!(t.read(&be, true), v, "{t:?} big-endian");
+        }
+    }
+
+    #[test]
+    fn a_column_reads_as_its_values_one_by_one() {
+        // Records of a padding byte, then the value, then two more bytes, in both byte orders.
+        for t in [
+            Scalar::I8,
+            Scalar::U8,
+            Scalar::I16,
+            Scalar::U16,
+            Scalar::I32,
+            Scalar::U32,
+            Scalar::I64,
+            Scalar::U64,
+            Scalar::F32,
+            Scalar::F64,
+        ] {
+            let stride = t.size() + 3;
+            let records: Vec<u8> = (0..5 * stride).map(|b| (b * 37 % 251) as u8).collect();
+            for big_endian in [false, true] {
+                let mut column = vec![-1.0];
+                t.read_column(&records, stride, 1, big_endian, &mut column);
+                let one_by_one: Vec<f64> = records
+                    .chunks_exact(stride)
+                    .map(|rec| t.read(&rec[1..], big_endian))
+                    .collect();
+                assert_eq!(column[0], -1.0, "appended");
+                // Bit for bit (a NaN from random bytes compares unequal).
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&column[1..]), bits(&one_by_one), "{t:?} {big_endian}");
+            }
         }
     }
 
