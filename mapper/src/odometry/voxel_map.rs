@@ -15,8 +15,11 @@ pub struct VoxelMap {
     voxel_size_m: f64,
     max_points_per_voxel: usize,
     /// A fixed hasher: the same scans give the same iteration order, so the same map.
-    voxels: HashMap<VoxelKey<i32>, Vec<(Vector3<f64>, Option<Vector3<f64>>)>, FixedState>,
+    voxels: HashMap<VoxelKey<i32>, Vec<MapPoint>, FixedState>,
 }
+
+/// A point of the map (metres) and its normal, once fitted.
+type MapPoint = (Vector3<f64>, Option<Vector3<f64>>);
 
 impl VoxelMap {
     /// An empty map of `voxel_size_m` voxels holding at most `max_points_per_voxel` each.
