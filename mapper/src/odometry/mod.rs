@@ -266,7 +266,7 @@ impl Odometry {
     /// Registers a sweep after the last one: both its poses, each point at its time.
     /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
     fn register_continuous(
-        &mut self,
+        &self,
         frame: &[TimedPoint],
         reference_ns: i64,
         span_ns: i64,
@@ -346,7 +346,6 @@ impl Odometry {
             }
         }
         let (sweep, iterations, inliers) = best.1;
-        self.map.keep_normals(target.fitted_normals());
         (
             sweep,
             iterations,
@@ -358,7 +357,7 @@ impl Odometry {
     /// Registers a sweep deskewed with a known or the constant-velocity motion.
     /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
     fn register_deskewed(
-        &mut self,
+        &self,
         raw: &[Vector3<f64>],
         stamps: Option<&Vec<i64>>,
         reference_ns: i64,
@@ -426,7 +425,6 @@ impl Odometry {
                     }
                 }
             }
-            self.map.keep_normals(target.fitted_normals());
             best.1
         };
         // The points were deskewed to the first stamp: the sweep's poses follow the motion.
@@ -573,10 +571,7 @@ impl LocalTarget {
                 [d.x as f32, d.y as f32, d.z as f32]
             })
             .collect();
-        let normals = map
-            .normals()
-            .map(|n| n.map_or_else(OnceLock::new, OnceLock::from))
-            .collect();
+        let normals = (0..points.len()).map(|_| OnceLock::new()).collect();
         LocalTarget {
             center,
             tree: Neighbors::new(points),
@@ -603,11 +598,6 @@ impl LocalTarget {
             .nearest_kept([d.x as f32, d.y as f32, d.z as f32], kept)?;
         let m = to_f64(&self.tree.points[j]) + self.center;
         Some((j, m, (m - q).norm_squared()))
-    }
-
-    /// The normals fitted so far, in the map's order.
-    fn fitted_normals(&self) -> impl Iterator<Item = Option<Vector3<f64>>> + '_ {
-        self.normals.iter().map(|n| n.get().copied())
     }
 
     /// The unit normal of the map around point `j`.

@@ -9,17 +9,13 @@ use nalgebra::Vector3;
 
 use crate::geometry::{floor_i32, VoxelKey};
 
-/// Points of the map frame (metres), a bounded number per voxel, each with the normal of the
-/// map around it once one has been fitted.
+/// Points of the map frame (metres), a bounded number per voxel.
 pub struct VoxelMap {
     voxel_size_m: f64,
     max_points_per_voxel: usize,
     /// A fixed hasher: the same scans give the same iteration order, so the same map.
-    voxels: HashMap<VoxelKey<i32>, Vec<MapPoint>, FixedState>,
+    voxels: HashMap<VoxelKey<i32>, Vec<Vector3<f64>>, FixedState>,
 }
-
-/// A point of the map (metres) and its normal, once fitted.
-type MapPoint = (Vector3<f64>, Option<Vector3<f64>>);
 
 impl VoxelMap {
     /// An empty map of `voxel_size_m` voxels holding at most `max_points_per_voxel` each.
@@ -51,7 +47,7 @@ impl VoxelMap {
             let key = self.key(p);
             let voxel = self.voxels.entry(VoxelKey(key)).or_default();
             if voxel.len() < self.max_points_per_voxel {
-                voxel.push((*p, None));
+                voxel.push(*p);
             }
         }
     }
@@ -61,7 +57,7 @@ impl VoxelMap {
         let r2 = range_m * range_m;
         self.voxels.retain(|_, pts| {
             pts.first()
-                .is_some_and(|p| (p.0 - center).norm_squared() <= r2)
+                .is_some_and(|p| (p - center).norm_squared() <= r2)
         });
     }
 
@@ -75,7 +71,7 @@ impl VoxelMap {
                     let Some(pts) = self.voxels.get(&VoxelKey([kx + dx, ky + dy, kz + dz])) else {
                         continue;
                     };
-                    for (p, _) in pts {
+                    for p in pts {
                         let d2 = (p - q).norm_squared();
                         if best.is_none_or(|b| d2 < b.1) {
                             best = Some((*p, d2));
@@ -87,25 +83,9 @@ impl VoxelMap {
         best
     }
 
-    /// Every point held, in no particular order (the same order until the map changes).
+    /// Every point held, in no particular order.
     pub fn points(&self) -> impl Iterator<Item = &Vector3<f64>> {
-        self.voxels.values().flatten().map(|(p, _)| p)
-    }
-
-    /// The normal kept with each point, in the order of [`VoxelMap::points`].
-    pub fn normals(&self) -> impl Iterator<Item = Option<Vector3<f64>>> + '_ {
-        self.voxels.values().flatten().map(|(_, n)| *n)
-    }
-
-    /// Keeps `normals` (in the order of [`VoxelMap::points`], the map unchanged since) with
-    /// the points that have none yet: a point's normal is fitted once, when a scan is first
-    /// matched to it.
-    pub fn keep_normals(&mut self, normals: impl Iterator<Item = Option<Vector3<f64>>>) {
-        for ((_, kept), normal) in self.voxels.values_mut().flatten().zip(normals) {
-            if kept.is_none() {
-                *kept = normal;
-            }
-        }
+        self.voxels.values().flatten()
     }
 }
 
