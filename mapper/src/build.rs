@@ -17,7 +17,7 @@
 //! time; [`build_map`] makes both and puts the bands together.
 //!
 //! Each map of steps 3 and 4 is merged in bands along x when the map before it (first a coarse
-//! survey) predicts it larger than [`BuildConfig::merge_band_voxels`].
+//! survey of the odometry's thinned frames) predicts it larger than [`BuildConfig::merge_band_voxels`].
 
 use std::collections::VecDeque;
 
@@ -47,8 +47,8 @@ pub struct BuildConfig {
     /// Voxel size of the merged map, metres.
     pub map_voxel_size_m: f64,
     /// The merge holds about this many voxels at most (some 70 bytes each with the table's
-    /// slack): a map predicted larger (from the map merged before it, or a first coarse
-    /// survey of 40 cm voxels) is merged a band of it at a time, each band one more read of
+    /// slack): a map predicted larger (from the map merged before it, or first from the
+    /// odometry's thinned frames at 50 cm voxels) is merged a band of it at a time, each band one more read of
     /// the scans. So the merge's memory does not grow with the walk.
     pub merge_band_voxels: usize,
     /// A scan becomes a keyframe when no keyframe lies within this distance, metres.
@@ -246,29 +246,23 @@ pub fn build_poses(
     // deskew with it (a chord to the next scan misses the turns within a sweep when scans
     // are kept far apart).
     let mut sweeps: Vec<Option<SweepMotion>> = Vec::with_capacity(count);
-    // A survey of the map at 40 cm voxels (a small part of the finer maps' memory), which
-    // predicts how large the maps of the later steps will be: each scan merged from the
-    // odometry's poses two scans behind the odometry (once the chord over its sweep is known),
-    // on the side while the next scan is read and this one registered.
-    let mut survey = VoxelGrid::new(SURVEY_VOXEL_M);
-    let mut unsurveyed: VecDeque<PointCloud> = VecDeque::new();
+    // A survey of the map (the odometry's thinned frames at 50 cm voxels, a small part of the
+    // finer maps' memory), which predicts how large the maps of the later steps will be.
+    // (No finer than the frames: coarser odometry voxels thin them more.)
+    let survey_voxel_m = SURVEY_VOXEL_M.max(0.5 * cfg.odometry.voxel_size_m);
+    let mut survey = VoxelGrid::new(survey_voxel_m);
     let mut ahead = if count > 0 { Some(read(0)?) } else { None };
     for (i, &sweep_motion) in sweep_motions.iter().enumerate() {
         let Some(scan) = ahead.take() else { break };
         let stamp = reference_stamp(&scan, i);
+        // The next scan is read while this one is registered.
         let (next, step) = rayon::join(
-            || {
-                if unsurveyed.len() == 2 {
-                    add_scan(&mut survey, &unsurveyed[0], &poses, &sweeps, i - 2, cfg);
-                }
-                (i + 1 < count).then(|| read(i + 1)).transpose()
-            },
+            || (i + 1 < count).then(|| read(i + 1)).transpose(),
             || odometry.register_scan_with_motion(&scan, stamp, sweep_motion),
         );
         ahead = next?;
-        if unsurveyed.len() == 2 {
-            unsurveyed.pop_front();
-        }
+        let frame = survey.prepare(step.frame_in_map_m.iter().map(|p| (*p, None, None)));
+        survey.add_prepared(std::slice::from_ref(&frame));
         let pose = step.map_from_sensor;
         let sweep = (step.end_stamp_ns > stamp).then(|| {
             (
@@ -360,21 +354,8 @@ pub fn build_poses(
                 cloud: prepare(&sensor_cloud(&around), &cfg.loop_registration),
             });
         }
-        unsurveyed.push_back(scan);
         progress("odometry", i + 1, count);
     }
-    let first_unsurveyed = poses.len() - unsurveyed.len();
-    for (k, scan) in unsurveyed.iter().enumerate() {
-        add_scan(
-            &mut survey,
-            scan,
-            &poses,
-            &sweeps,
-            first_unsurveyed + k,
-            cfg,
-        );
-    }
-    drop(unsurveyed);
     let odometry_s = started.elapsed().as_secs_f64();
     // The keyframes' clouds are not needed past the loop closures.
     let keyframe_count = keyframes.len();
@@ -392,7 +373,7 @@ pub fn build_poses(
     // The last map made (and its voxel size), which predicts how large the next one will
     // be: first the survey (from the odometry's poses: the loop closures move them too little
     // to matter to a prediction).
-    let mut guide = (survey.into_cloud(), SURVEY_VOXEL_M);
+    let mut guide = (survey.into_cloud(), survey_voxel_m);
     for round in 0..cfg.refine_rounds {
         let bands = plan_bands(
             &guide.0,
@@ -631,13 +612,8 @@ fn merge_bands(
             let moved: Vec<ShardedPoints> = (first..(first + BATCH).min(count))
                 .into_par_iter()
                 .map(|i| {
-                    let samples = map_samples(&read(i)?, track, sweeps, i, cfg);
-                    Ok(grid.prepare(
-                        samples
-                            .into_iter()
-                            .filter(|s| bands.of(s.point_m.x) == band)
-                            .map(|s| (s.point_m, s.intensity, s.class)),
-                    ))
+                    let in_band = |p: &Vector3<f64>| bands.of(p.x) == band;
+                    Ok(prepared(&grid, &read(i)?, track, sweeps, i, cfg, in_band))
                 })
                 .collect::<Result<_, FormatError>>()?;
             grid.add_prepared(&moved);
@@ -735,25 +711,27 @@ fn plan_bands(guide: &PointCloud, guide_voxel_m: f64, voxel_m: f64, max_voxels: 
     }
 }
 
-/// Voxel size of the survey, metres.
-const SURVEY_VOXEL_M: f64 = 0.4;
+/// Voxel size of the survey, metres (at the default 1 m odometry voxels, its frames hold a
+/// point per 50 cm voxel).
+const SURVEY_VOXEL_M: f64 = 0.5;
 
-/// Adds scan `i` (deskewed, moved by `track`, as [`map_samples`]) to `grid`.
-fn add_scan(
-    grid: &mut VoxelGrid,
+/// The map points of scan `i` ([`map_samples`]) that `keep` keeps, made ready for `grid`.
+fn prepared(
+    grid: &VoxelGrid,
     scan: &PointCloud,
     track: &[(i64, Isometry3<f64>)],
     sweeps: &[Option<SweepMotion>],
     i: usize,
     cfg: &BuildConfig,
-) {
+    keep: impl Fn(&Vector3<f64>) -> bool,
+) -> ShardedPoints {
     let samples = map_samples(scan, track, sweeps, i, cfg);
-    let prepared = grid.prepare(
+    grid.prepare(
         samples
             .into_iter()
+            .filter(|s| keep(&s.point_m))
             .map(|s| (s.point_m, s.intensity, s.class)),
-    );
-    grid.add_prepared(std::slice::from_ref(&prepared));
+    )
 }
 
 /// A map point of one scan.

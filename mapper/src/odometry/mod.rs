@@ -88,6 +88,9 @@ pub struct OdometryStep {
     pub iterations: usize,
     /// Source points with a correspondence in the last iteration.
     pub inliers: usize,
+    /// The scan as the local map took it: one point per half voxel, each moved by the pose
+    /// at its own time (map frame, metres).
+    pub frame_in_map_m: Vec<Vector3<f64>>,
 }
 
 /// The running odometry: local map, last poses and the adaptive threshold.
@@ -236,6 +239,7 @@ impl Odometry {
             threshold_m: 3.0 * self.threshold_m(),
             iterations,
             inliers,
+            frame_in_map_m: joined,
         }
     }
 
