@@ -1,5 +1,6 @@
 //! The grid a map is merged into: a running average per voxel (centroid, mean intensity,
-//! majority class), held in shards so that its memory grows smoothly with the voxels.
+//! majority class), held in shards so that its memory grows smoothly with the voxels, and
+//! filled shard by shard in parallel.
 
 use std::collections::HashMap;
 
@@ -15,6 +16,9 @@ use crate::geometry::{floor_i32, VoxelKey};
 /// table and the new one at once: one table of all the voxels would peak at about three
 /// times its size, 256 shards each grow on their own, so the peak stays near the grid's size.
 const SHARDS: usize = 256;
+
+// A point's shard travels as a byte.
+const _: () = assert!(SHARDS <= 256);
 
 /// Voxels per side of the blocks a shard is chosen by: neighbouring voxels share a shard,
 /// and so share cache lines as a scan's points arrive.
@@ -252,5 +256,40 @@ mod tests {
         );
         assert_eq!(cloud.intensity.as_ref().unwrap()[i], 10.0);
         assert_eq!(classes[1 - i], ClassId(2));
+    }
+
+    #[test]
+    fn a_grid_filled_shard_by_shard_in_parallel_is_the_grid_filled_point_by_point() {
+        // Three batches of points over a few hundred voxels of many shards, voxels shared
+        // between batches, with intensities and classes whose votes depend on the order.
+        let point = |k: usize| {
+            let t = k as f64 * 0.618_034;
+            let p = Vector3::new(
+                (t * 7.3).sin() * 9.0,
+                (t * 3.1).cos() * 9.0,
+                (t * 1.7).sin() * 2.0,
+            );
+            (p, Some(k as f32 * 0.5), Some(ClassId((k % 3) as u8 + 1)))
+        };
+        let batches: Vec<Vec<_>> = (0..3)
+            .map(|b| (0..2000).map(|k| point(b * 2000 + k)).collect())
+            .collect();
+        let mut one_by_one = VoxelGrid::new(0.5);
+        for (p, i, c) in batches.iter().flatten() {
+            one_by_one.add(p, *i, *c);
+        }
+        let mut parallel = VoxelGrid::new(0.5);
+        let prepared: Vec<ShardedPoints> = batches
+            .iter()
+            .map(|b| parallel.prepare(b.iter().copied()))
+            .collect();
+        parallel.add_prepared(&prepared[..2]);
+        parallel.add_prepared(&prepared[2..]);
+        let (a, b) = (one_by_one.into_cloud(), parallel.into_cloud());
+        assert!(a.len() > 300, "{} voxels", a.len());
+        assert_eq!(a.origin, b.origin);
+        assert_eq!(a.xyz, b.xyz);
+        assert_eq!(a.intensity, b.intensity);
+        assert_eq!(a.labels, b.labels);
     }
 }
