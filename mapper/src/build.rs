@@ -17,7 +17,8 @@
 //! time; [`build_map`] makes both and puts the bands together.
 //!
 //! Each map of steps 3 and 4 is merged in bands along x when the map before it (first a coarse
-//! survey of the odometry's thinned frames) predicts it larger than [`BuildConfig::merge_band_voxels`].
+//! survey of the odometry's thinned frames) predicts it larger than
+//! [`BuildConfig::merge_band_voxels`].
 
 use std::collections::VecDeque;
 
@@ -48,8 +49,8 @@ pub struct BuildConfig {
     pub map_voxel_size_m: f64,
     /// The merge holds about this many voxels at most (some 70 bytes each with the table's
     /// slack): a map predicted larger (from the map merged before it, or first from the
-    /// odometry's thinned frames at 50 cm voxels) is merged a band of it at a time, each band one more read of
-    /// the scans. So the merge's memory does not grow with the walk.
+    /// odometry's thinned frames at 50 cm voxels) is merged a band of it at a time, each band
+    /// one more read of the scans. So the merge's memory does not grow with the walk.
     pub merge_band_voxels: usize,
     /// A scan becomes a keyframe when no keyframe lies within this distance, metres.
     pub keyframe_spacing_m: f64,
