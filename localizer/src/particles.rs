@@ -85,6 +85,18 @@ pub struct ParticleConfig {
     pub plausible_margin: f64,
     /// A plausible spread wider than this (metres, radians of yaw; 1σ) is `ambiguous`.
     pub max_ok_sigma: (f64, f64),
+    /// The neighbourhood check: poses this far from the estimate in eight level directions,
+    /// every 45° from straight ahead (metres; the estimate's own angles to start from) …
+    pub probe_m: f64,
+    /// … each with its angles, height and place across its direction searched by this many
+    /// particles; …
+    pub probe_particles: usize,
+    /// … one that scores within this of the best makes the answer `ambiguous` (the image
+    /// does not pin the position to `probe_m`). Over 100 simulated frames on each of two
+    /// presets (`priormap bench particles`), 7 of 185 `ok` answers were off by more than
+    /// 30 cm or 3° without the check; at 0.02 it made 4 of those 7 `ambiguous`, and 26 of
+    /// the 178 right ones; at 0.03, 5 and 63.
+    pub probe_margin: f64,
     /// A best score below this is `ambiguous`: the map explains too little of the image to
     /// trust the match (right answers score 0.55–0.75 with 10% of the segmentation wrong; a
     /// frame mostly hidden by a truck matched 9 m off at 0.32).
@@ -100,9 +112,9 @@ impl Default for ParticleConfig {
     /// detail up to a pixel apart at both); classes
     /// from 0.5% of the scored pixels; at least 5% of the image labelled; the estimate from
     /// the best 20; plausible poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15°
-    /// away scores within 0.02, the plausible poses spread wider than 30 cm or 3°, or the
-    /// estimate itself scores more than 0.03 below the best particle, or the best scores under
-    /// 0.4.
+    /// away scores within 0.02, the best of 8 × 80 particles 30 cm away does, the plausible
+    /// poses spread wider than 30 cm or 3°, or the estimate itself scores more than 0.03 below
+    /// the best particle, or the best scores under 0.4.
     fn default() -> Self {
         ParticleConfig {
             first_round: 2000,
@@ -124,6 +136,9 @@ impl Default for ParticleConfig {
             ambiguity_margin: 0.02,
             plausible_margin: 0.03,
             max_ok_sigma: (0.3, 3f64.to_radians()),
+            probe_m: 0.3,
+            probe_particles: 80,
+            probe_margin: 0.02,
             min_ok_score: 0.4,
             seed: 1,
         }
@@ -168,6 +183,8 @@ pub struct ParticleEstimate {
     pub particles_scored: usize,
     /// Share of the scoring image holding a scored class.
     pub labelled_share: f64,
+    /// The best score of the neighbourhood check (`probe_m` away; 0 where it did not run).
+    pub neighbour_score: f64,
 }
 
 /// Localizes a camera seeing `segmentation` against `view` from `prior`, scoring on the CPU.
@@ -303,7 +320,98 @@ pub fn localize_with<S: ParticleScorer>(
             estimate.status = Status::Ambiguous;
         }
     }
+    // 5. The neighbourhood check: the best pose `probe_m` away (in eight directions, each
+    //    with its angles searched) must score clearly below the best, or the image does
+    //    not pin the position that closely (a view along a blank front, or across a wide road
+    //    where a step forward and a tilt explain the far kerb alike).
+    if estimate.status == Status::Ok && cfg.probe_particles > 0 {
+        let probes = neighbours(&estimate, ground, prior, cfg);
+        let at = estimate.map_from_camera.translation.vector;
+        let count = &mut estimate.particles_scored;
+        let best = best_of_probes(scorer, &fine, &at, probes, cfg, count, &mut rng)?;
+        estimate.neighbour_score = best;
+        if best >= estimate.score - cfg.probe_margin {
+            estimate.status = Status::Ambiguous;
+        }
+    }
     Ok(estimate)
+}
+
+/// The eight neighbours of the estimate `cfg.probe_m` away, level, every 45° from straight
+/// ahead, each at the estimate's height over the ground and its angles.
+fn neighbours(
+    estimate: &ParticleEstimate,
+    ground: &GroundGrid,
+    prior: &Prior,
+    cfg: &ParticleConfig,
+) -> Vec<Particle> {
+    let (yaw, pitch, roll) = yaw_pitch_roll(&estimate.map_from_camera);
+    let p = estimate.map_from_camera.translation.vector;
+    let over = ground
+        .height_at([p.x, p.y])
+        .map_or(prior.camera_height_m, |g| p.z - g);
+    (0..8)
+        .filter_map(|k| {
+            let a = yaw + k as f64 * std::f64::consts::FRAC_PI_4;
+            let xy = [p.x + cfg.probe_m * a.cos(), p.y + cfg.probe_m * a.sin()];
+            let z = ground.height_at(xy)? + over;
+            Some(Particle {
+                position_m: Vector3::new(xy[0], xy[1], z),
+                angles_rad: [yaw, pitch, roll],
+                score: 0.0,
+            })
+        })
+        .collect()
+}
+
+/// The best score of poses at the `probes`' distances, their angles, height and place across
+/// the probe's direction searched: half of `cfg.probe_particles` each drawn around the probe
+/// (1.5° of yaw, 0.5° of tilt and roll, 3 cm of height, 5 cm across, at most 12 cm), then two
+/// rounds of a quarter around its best eight, the spread halving.
+fn best_of_probes<S: ParticleScorer>(
+    scorer: &S,
+    at: &Resolution,
+    estimate: &Vector3<f64>,
+    probes: Vec<Particle>,
+    cfg: &ParticleConfig,
+    count: &mut usize,
+    rng: &mut ChaCha8Rng,
+) -> Result<f64, S::Error> {
+    let mut best = 0.0f64;
+    let mut elites: Vec<Vec<Particle>> = probes.iter().map(|p| vec![*p]).collect();
+    let mut spread = [1.5f64.to_radians(), 0.5f64.to_radians(), 0.03, 0.05];
+    for round in 0..3 {
+        let n = (cfg.probe_particles / if round == 0 { 2 } else { 4 }).max(1);
+        let mut batch = Vec::new();
+        for (probe, elite) in probes.iter().zip(&elites) {
+            let out = (probe.position_m - estimate).xy().normalize();
+            let across = Vector3::new(-out.y, out.x, 0.0);
+            let offset_of = |p: &Particle| (p.position_m - probe.position_m).dot(&across);
+            for k in 0..n {
+                let parent = &elite[k % elite.len()];
+                let [yaw, pitch, roll] = parent.angles_rad;
+                let slide = (offset_of(parent) + spread[3] * gauss(rng)).clamp(-0.12, 0.12);
+                let mut p = *parent;
+                p.position_m = probe.position_m + across * slide;
+                p.position_m.z = parent.position_m.z + spread[2] * gauss(rng);
+                p.angles_rad = [
+                    yaw + spread[0] * gauss(rng),
+                    pitch + spread[1] * gauss(rng),
+                    roll + spread[1] * gauss(rng),
+                ];
+                batch.push(p);
+            }
+        }
+        let scored = score_all(scorer, at, batch, cfg, count)?;
+        for (elite, chunk) in elites.iter_mut().zip(scored.chunks(n)) {
+            elite.extend_from_slice(chunk);
+            elite.sort_by(|a, b| b.score.total_cmp(&a.score));
+            elite.truncate(8);
+            best = best.max(elite[0].score);
+        }
+        spread = spread.map(|s| s * 0.5);
+    }
+    Ok(best)
 }
 
 /// A scoring resolution: the camera and the segmentation at one scale, and the renderer.
@@ -393,6 +501,7 @@ fn summarize(
             best: still,
             particles_scored: 0,
             labelled_share,
+            neighbour_score: 0.0,
         };
     };
     let apart = |p: &Particle| apart(p, &best, cfg.separation);
@@ -467,6 +576,7 @@ fn summarize(
         best,
         particles_scored,
         labelled_share,
+        neighbour_score: 0.0,
     }
 }
 

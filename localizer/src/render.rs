@@ -367,23 +367,88 @@ fn draw_with(
             }
         }
     }
-    // e. The classes of the image (the low byte of each key) without the margin.
-    out.class.clear();
-    out.class.reserve((w * h) as usize);
-    for v in 0..h {
-        let start = ((v + margin) * pitch + margin) as usize;
-        let row = &keys[start..start + w as usize];
-        out.class.extend(row.iter().map(|&k| {
-            if k == u32::MAX {
-                ClassId::UNLABELED.0
-            } else {
-                k as u8
-            }
-        }));
-    }
+    // e. The classes of the image (the low byte of each key) without the margin, with the
+    //    holes between a surface's points closed (see [`fill_holes`]).
+    fill_holes(
+        keys,
+        pitch_usize,
+        margin as usize,
+        w as usize,
+        h as usize,
+        &mut out.class,
+    );
     (out.pitch, out.margin) = (pitch as usize, margin as usize);
     out.points_drawn = drawn;
     out.splat_pixels = splat_pixels;
+}
+
+/// The classes of the `w × h` image held in `keys` (rows `pitch` apart, behind a margin of
+/// `margin` pixels; `u32::MAX` where empty) into `class`. A splat covers only the pixel
+/// centres in its point's footprint, so a surface sampled unevenly leaves empty pixels between
+/// its points, a fifth of them or more, and fewer where its points lie closer together: an
+/// image that holes more at one pose than at another would pull the best score towards the
+/// poses that draw denser. So an empty pixel whose neighbours on two opposite sides (left and
+/// right, above and below, or either diagonal) are drawn takes the class of its nearest
+/// neighbour (smallest key): the holes close, and a silhouette, with drawn neighbours on one
+/// side only, does not grow. Neighbours outside the image count as empty, as on the GPU (the
+/// ring of pixels around the image is cleared for it: `margin` must be at least 1).
+fn fill_holes(
+    keys: &mut [u32],
+    pitch: usize,
+    margin: usize,
+    w: usize,
+    h: usize,
+    class: &mut Vec<u8>,
+) {
+    const EMPTY: u32 = u32::MAX;
+    // The ring around the image, empty.
+    let first = margin * pitch + margin;
+    for v in [margin - 1, margin + h] {
+        let row = v * pitch + margin - 1;
+        keys[row..row + w + 2].fill(EMPTY);
+    }
+    for v in 0..h {
+        keys[first + v * pitch - 1] = EMPTY;
+        keys[first + v * pitch + w] = EMPTY;
+    }
+    class.clear();
+    class.resize(w * h, ClassId::UNLABELED.0);
+    let unlabeled = ClassId::UNLABELED.0;
+    for (v, out) in class.chunks_exact_mut(w).enumerate() {
+        // The row and the rows above and below it, each from one pixel left of the image to
+        // one right of it.
+        let at = |dv: usize| {
+            let start = first + (v + dv) * pitch - pitch - 1;
+            &keys[start..start + w + 2]
+        };
+        let (above, row, below) = (at(0), at(1), at(2));
+        let (l, c, r) = (&row[..w], &row[1..w + 1], &row[2..]);
+        let (ul, u, ur) = (&above[..w], &above[1..w + 1], &above[2..]);
+        let (dl, d, dr) = (&below[..w], &below[1..w + 1], &below[2..]);
+        for i in 0..w {
+            let drawn = |k: u32| k != EMPTY;
+            let between = (drawn(l[i]) & drawn(r[i]))
+                | (drawn(u[i]) & drawn(d[i]))
+                | (drawn(ul[i]) & drawn(dr[i]))
+                | (drawn(ur[i]) & drawn(dl[i]));
+            let nearest = l[i]
+                .min(r[i])
+                .min(u[i])
+                .min(d[i])
+                .min(ul[i])
+                .min(dr[i])
+                .min(ur[i])
+                .min(dl[i]);
+            let k = if drawn(c[i]) {
+                c[i]
+            } else if between {
+                nearest
+            } else {
+                EMPTY
+            };
+            out[i] = if k == EMPTY { unlabeled } else { k as u8 };
+        }
+    }
 }
 
 /// The visibility key of a point at depth `z_m` (metres, within the range) of `class`: the

@@ -4,10 +4,16 @@
 //! (unlabeled pixels and dynamic classes such as person or car are ignored, so a car in front
 //! of the camera does not drag the score down), for each class c present in either image,
 //! IoU_c = |seg = c ∧ render = c| / |seg = c ∨ render = c|; empty rendered pixels belong to no
-//! class. A class counts when it covers at least `min_share` of the scored pixels in the two
-//! images together (a few stray pixels of segmentation noise are not a class the camera
-//! sees). mIoU is the mean of IoU_c over the classes that count; the weighted variant is
-//! Σ w_c IoU_c / Σ w_c over the same classes.
+//! class. A class counts in full when it covers at least `min_share` of the scored pixels in
+//! one of the two images (the larger of its two counts), and in proportion below that, so
+//! that a few stray pixels of segmentation noise weigh little. mIoU is the weighted mean
+//! Σ a_c IoU_c / Σ a_c of the classes' IoU with these weights a_c = min(1, n_c / (min_share ·
+//! scored pixels)), n_c the larger count; the weighted variant multiplies a_c by the class's
+//! weight w_c. The weights change continuously with the counts, and the segmentation's own
+//! count bounds a class's weight from below: a class the camera sees cannot leave the score
+//! by not being rendered. (A threshold on the two counts together would make a small class
+//! that renders poorly, such as a pole a pixel wide, drop out of the mean at poses where it
+//! is drawn smaller, and those poses would score higher.)
 //!
 //! ```
 //! use priormap_localizer::score::{Segmentation, miou};
@@ -108,8 +114,10 @@ fn scored(c: u8) -> bool {
 pub struct Confusion {
     /// Scored pixels of the segmentation.
     pub scored: u32,
-    /// Pixels of class c in the segmentation plus those in the rendering.
-    pub present: [u32; CLASS_SLOTS],
+    /// Pixels of class c in the segmentation.
+    pub segmented: [u32; CLASS_SLOTS],
+    /// Scored pixels of class c in the rendering.
+    pub rendered: [u32; CLASS_SLOTS],
     /// Pixels where both images hold class c.
     pub intersection: [u32; CLASS_SLOTS],
     /// Pixels where either does.
@@ -169,7 +177,8 @@ pub fn confusion(seg: &[u8], rendered: &[u8]) -> Confusion {
     let union = std::array::from_fn(|c| seg_n[c] + ren_n[c] - inter[c]);
     Confusion {
         scored: seg_n.iter().sum(),
-        present: std::array::from_fn(|c| seg_n[c] + ren_n[c]),
+        segmented: seg_n,
+        rendered: ren_n,
         intersection: inter,
         union,
     }
@@ -184,10 +193,11 @@ impl Confusion {
         let min_pixels = (min_share * self.scored as f64).max(1.0);
         let (mut sum, mut total) = (0.0, 0.0);
         for c in 0..CLASS_SLOTS {
-            if self.union[c] == 0 || (self.present[c] as f64) < min_pixels {
+            if self.union[c] == 0 {
                 continue;
             }
-            let w = weights.map_or(1.0, |w| w[c]);
+            let seen = self.segmented[c].max(self.rendered[c]) as f64;
+            let w = weights.map_or(1.0, |w| w[c]) * (seen / min_pixels).min(1.0);
             sum += w * self.intersection[c] as f64 / self.union[c] as f64;
             total += w;
         }
@@ -253,7 +263,8 @@ mod tests {
         assert_eq!(c.intersection, inter);
         assert_eq!(c.scored, seg_n.iter().sum::<u32>());
         for k in 0..CLASS_SLOTS {
-            assert_eq!(c.present[k], seg_n[k] + ren_n[k]);
+            assert_eq!(c.segmented[k], seg_n[k]);
+            assert_eq!(c.rendered[k], ren_n[k]);
             assert_eq!(c.union[k], seg_n[k] + ren_n[k] - inter[k]);
         }
     }

@@ -2,8 +2,9 @@
 //   draw:   one workgroup per run of points (one chunk at its level of detail, culled on the
 //           CPU for one particle); each point projected, its splat resolved in the particle's
 //           z-buffer by atomicMax of the inverted depth key (nearest wins, in any order);
-//   reduce: one workgroup per particle; its image counted against the segmentation into
-//           per-class segmentation, rendering and intersection counts (96 numbers back).
+//   reduce: one workgroup per particle; its image, holes between drawn pixels closed,
+//           counted against the segmentation into per-class segmentation, rendering and
+//           intersection counts (96 numbers back).
 // Every step mirrors `render::draw` and `score::confusion` operation for operation.
 
 struct Params {
@@ -132,6 +133,41 @@ fn draw(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index
 // Per class: segmentation pixels, rendered pixels (on scored pixels), intersection.
 var<workgroup> tally: array<atomic<u32>, 96>;
 
+// The inverted key of pixel `i` of the image at `image` (0 where empty), or where it is empty
+// but both neighbours of an opposite pair (left and right, above and below, either diagonal)
+// are drawn, its nearest neighbour's: `render::fill_holes`, neighbours outside the image
+// empty.
+fn filled(image: u32, i: u32) -> u32 {
+    let stored = rendered[image + i];
+    if (stored != 0u) {
+        return stored;
+    }
+    let w = i32(params.width);
+    let h = i32(params.height);
+    let u = i32(i % params.width);
+    let v = i32(i / params.width);
+    var n: array<u32, 8>;
+    var du = array<i32, 8>(-1, 1, 0, 0, -1, 1, 1, -1);
+    var dv = array<i32, 8>(0, 0, -1, 1, -1, 1, -1, 1);
+    var nearest = 0u;
+    for (var k = 0; k < 8; k += 1) {
+        let x = u + du[k];
+        let y = v + dv[k];
+        var key = 0u;
+        if (x >= 0 && y >= 0 && x < w && y < h) {
+            key = rendered[image + u32(y * w + x)];
+        }
+        n[k] = key;
+        nearest = max(nearest, key);
+    }
+    let between = (n[0] != 0u && n[1] != 0u) || (n[2] != 0u && n[3] != 0u)
+        || (n[4] != 0u && n[5] != 0u) || (n[6] != 0u && n[7] != 0u);
+    if (between) {
+        return nearest;
+    }
+    return 0u;
+}
+
 @compute @workgroup_size(256)
 fn reduce(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) lane: u32) {
     let particle = group.x;
@@ -147,7 +183,7 @@ fn reduce(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_ind
             continue;
         }
         atomicAdd(&tally[s], 1u);
-        let stored = rendered[image + i];
+        let stored = filled(image, i);
         if (stored == 0u) {
             continue;
         }

@@ -417,7 +417,8 @@ fn confusion_of(words: &[u32]) -> Confusion {
     let (ren_n, inter) = rest.split_at(CLASS_SLOTS);
     Confusion {
         scored: seg_n.iter().sum(),
-        present: std::array::from_fn(|c| seg_n[c] + ren_n[c]),
+        segmented: std::array::from_fn(|c| seg_n[c]),
+        rendered: std::array::from_fn(|c| ren_n[c]),
         intersection: std::array::from_fn(|c| inter[c]),
         union: std::array::from_fn(|c| seg_n[c] + ren_n[c] - inter[c]),
     }

@@ -27,6 +27,9 @@ pub struct Args {
     /// `particles`, `bev`: simulated queries to localize.
     #[arg(long, default_value_t = 5)]
     pub queries: usize,
+    /// `particles`, `bev`: share of pixels the simulated segmentation network gets wrong.
+    #[arg(long, default_value_t = 0.1)]
+    pub seg_error_rate: f64,
     /// Points in the synthetic cloud.
     #[arg(long, default_value_t = 1_000_000)]
     pub points: usize,
@@ -90,14 +93,27 @@ pub fn run(args: Args) -> Result<()> {
     match args.what.as_str() {
         "formats" => formats(args),
         "particles" => {
-            let report = super::bench_particles::run(&args.preset, args.queries, args.backend)?;
+            let report = super::bench_particles::run(
+                &args.preset,
+                args.queries,
+                args.backend,
+                &query_config(&args),
+            )?;
             print_report(&report, args.json)
         }
         "bev" => {
-            let report = super::bench_bev::run(&args.preset, args.queries)?;
+            let report = super::bench_bev::run(&args.preset, args.queries, &query_config(&args))?;
             print_report(&report, args.json)
         }
         other => bail!("unknown benchmark {other:?}; expected: formats, particles, bev"),
+    }
+}
+
+/// The simulated queries' settings from the arguments.
+fn query_config(args: &Args) -> crate::sim::queries::QueryConfig {
+    crate::sim::queries::QueryConfig {
+        seg_error_rate: args.seg_error_rate,
+        ..Default::default()
     }
 }
 

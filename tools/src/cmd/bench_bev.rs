@@ -28,8 +28,9 @@ use crate::sim::queries::{queries, QueryConfig};
 use crate::sim::scene::Scene;
 use crate::sim::session::CAMERA_HEIGHT_M;
 
-/// Runs the benchmark on `preset` with `count` queries; returns the JSON report.
-pub fn run(preset: &str, count: usize) -> Result<Value> {
+/// Runs the benchmark on `preset` with `count` queries drawn as `query_cfg` says; returns the
+/// JSON report.
+pub fn run(preset: &str, count: usize, query_cfg: &QueryConfig) -> Result<Value> {
     let Some(params) = SceneParams::preset(preset) else {
         bail!("unknown preset {preset:?}");
     };
@@ -54,7 +55,7 @@ pub fn run(preset: &str, count: usize) -> Result<Value> {
     let (mut fast_ms, mut estimate_ms, mut coarse_ms, mut agree) =
         (Vec::new(), Vec::new(), Vec::new(), true);
     let mut prepare_all_ms = Vec::new();
-    for q in queries(&scene, count.max(1), &QueryConfig::default()) {
+    for q in queries(&scene, count.max(1), query_cfg) {
         let patch = BevPatch::from_frame(
             &q.labels,
             &q.depth_m,

@@ -15,7 +15,7 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use priormap_localizer::camera::Camera;
-use priormap_localizer::estimate::Status;
+use priormap_localizer::estimate::{angle_diff, yaw_pitch_roll, Status};
 use priormap_localizer::ground::GroundGrid;
 use priormap_localizer::particles::{ParticleConfig, ParticleEstimate};
 use priormap_localizer::render::{cull, draw, RenderBuffers, RenderConfig};
@@ -33,9 +33,10 @@ use priormap_localizer::scorer::ParticleScorer;
 /// Spacing of the sampled map, metres.
 const MAP_SPACING_M: f64 = 0.07;
 
-/// Runs the benchmark on `preset` with `count` queries, scoring on `backend`; returns the
-/// JSON report. On a GPU the same searches also run on the CPU, for the ratio.
-pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
+/// Runs the benchmark on `preset` with `count` queries drawn as `query_cfg` says, scoring on
+/// `backend`; returns the JSON report. On a GPU the same searches also run on the CPU, for
+/// the ratio.
+pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig) -> Result<Value> {
     let Some(params) = SceneParams::preset(preset) else {
         bail!("unknown preset {preset:?}");
     };
@@ -46,7 +47,7 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
     let view_build_s = t.elapsed().as_secs_f64();
     let ground = GroundGrid::new(&cloud, 1.0);
     let cfg = ParticleConfig::default();
-    let queries = queries(&scene, count.max(1), &QueryConfig::default());
+    let queries = queries(&scene, count.max(1), query_cfg);
     // 1. Whole searches, all cores (or the GPU).
     let scoring = backend.open()?;
     let scorer = scoring.scorer(&view)?;
@@ -57,13 +58,29 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
         let cpu = Scoring::Cpu;
         Some(searches(&cpu.scorer(&view)?, &ground, &queries, &cfg)?)
     };
-    let (mut within, mut wrong_ok) = (0usize, 0usize);
+    let (mut within, mut wrong_ok, mut ok, mut ok_within) = (0usize, 0usize, 0usize, 0usize);
     let mut results = Vec::new();
     for (q, e) in queries.iter().zip(&searched.estimates) {
         let d = e.map_from_camera.inverse() * q.map_from_camera;
         let (error_m, error_deg) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
-        within += usize::from(error_m <= 0.3 && error_deg <= 3.0);
+        // The position error along the true viewing direction (level) and across it.
+        let offset = e.map_from_camera.translation.vector - q.map_from_camera.translation.vector;
+        let ahead = (q.map_from_camera.rotation * Vector3::z()).xy().normalize();
+        let along_m = offset.xy().dot(&ahead);
+        let across_m = offset.x * -ahead.y + offset.y * ahead.x;
+        let (yaw, pitch, roll) = yaw_pitch_roll(&e.map_from_camera);
+        let (true_yaw, true_pitch, true_roll) = yaw_pitch_roll(&q.map_from_camera);
+        let angle_errors_deg = [
+            angle_diff(yaw, true_yaw),
+            angle_diff(pitch, true_pitch),
+            angle_diff(roll, true_roll),
+        ]
+        .map(f64::to_degrees);
+        let right = error_m <= 0.3 && error_deg <= 3.0;
+        within += usize::from(right);
         wrong_ok += usize::from(error_m > 1.0 && e.status == Status::Ok);
+        ok += usize::from(e.status == Status::Ok);
+        ok_within += usize::from(right && e.status == Status::Ok);
         let score_at = |pose: &nalgebra::Isometry3<f64>| {
             let cam = q.camera.scaled(cfg.scoring_scale);
             let seg = q.segmentation.downsampled(cam.width, cam.height);
@@ -76,11 +93,15 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
             "sigma_xy_m": e.covariance.fixed_view::<2, 2>(0, 0).symmetric_eigenvalues().max().max(0.0).sqrt(),
             "sigma_yaw_deg": e.covariance[(3, 3)].max(0.0).sqrt().to_degrees(),
             "runner_up": e.runner_up_score,
+            "neighbour_score": e.neighbour_score,
             "best_score": score_at(&e.best.map_from_camera()),
             "t_s": q.t_s,
             "status": e.status.name(),
             "error_m": error_m,
             "error_deg": error_deg,
+            "error_ahead_m": along_m,
+            "error_left_m": across_m,
+            "error_yaw_pitch_roll_deg": angle_errors_deg,
             "score": e.score,
         }));
     }
@@ -115,6 +136,7 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
     Ok(json!({
         "benchmark": "particles",
         "preset": preset,
+        "seg_error_rate": query_cfg.seg_error_rate,
         "backend": scorer.name(),
         "versus_cpu_same_run": versus_cpu,
         "map_points": cloud.len(),
@@ -133,6 +155,9 @@ pub fn run(preset: &str, count: usize, backend: Backend) -> Result<Value> {
         "peak_rss_bytes": crate::memory::peak_rss_bytes(),
         "within_30cm_3deg": within as f64 / queries.len() as f64,
         "ok_over_1m": wrong_ok,
+        "ok_share": ok as f64 / queries.len() as f64,
+        "ok_and_within_30cm_3deg": ok_within as f64 / queries.len() as f64,
+        "ok_off_over_30cm_3deg": ok - ok_within,
         "queries": results,
     }))
 }

@@ -84,18 +84,44 @@ pub const CAMERA_HEIGHT_M: f64 = 1.6;
 pub const CAMERA_PITCH_DEG: f64 = 15.0;
 
 /// The pedestrian's walk: for each crossing of the loop, approach the start plate, stand
-/// facing the crossing (waiting for the signal), cross, and turn to the next.
+/// facing the crossing (waiting for the signal), cross, and turn to the next; the loop
+/// repeated until it lasts `duration_s`.
 pub fn pedestrian_walk(scene: &Scene, duration_s: f64) -> Walk {
+    let one = pedestrian_loop_legs(scene);
+    let lap_s = pedestrian_lap_s(scene);
+    let laps = if lap_s > 0.0 {
+        ((duration_s + 10.0) / lap_s).ceil().max(1.0) as usize
+    } else {
+        1
+    };
+    let legs: Vec<Leg> = (0..laps).flat_map(|_| one.iter().copied()).collect();
+    pedestrian_walk_of(scene, &legs)
+}
+
+/// How long one loop of [`pedestrian_walk`] lasts, seconds (its first lap).
+pub fn pedestrian_lap_s(scene: &Scene) -> f64 {
+    pedestrian_walk_of(scene, &pedestrian_loop_legs(scene)).duration_s()
+}
+
+/// The walk along `legs` from the first crossing's start, facing +y.
+fn pedestrian_walk_of(scene: &Scene, legs: &[Leg]) -> Walk {
+    let start = crossing_loop(scene).first().map_or([0.0, 0.0], |c| c.0);
+    Walk::new(
+        [start[0], start[1], std::f64::consts::FRAC_PI_2],
+        legs,
+        1.25,
+        CAMERA_HEIGHT_M,
+        0.4,
+    )
+}
+
+/// The legs of one loop of the pedestrian's walk.
+fn pedestrian_loop_legs(scene: &Scene) -> Vec<Leg> {
     let hw = scene.plan.half_road_m;
     // Stand on the start plate (its middle), facing the crossing.
     let stand = hw + scene.params.tactile_plate_depth_m / 2.0;
     let mut legs = Vec::new();
-    let crossings = crossing_loop(scene);
-    let start = crossings.first().map_or([0.0, 0.0], |c| c.0);
-    let mut t = 0.0;
-    let mut k = 0;
-    while t < duration_s + 10.0 && !crossings.is_empty() {
-        let (from, to) = crossings[k % crossings.len()];
+    for (from, to) in crossing_loop(scene) {
         let dir = [
             (to[0] - from[0]).signum() * ((to[0] - from[0]).abs() > 1e-9) as i32 as f64,
             (to[1] - from[1]).signum() * ((to[1] - from[1]).abs() > 1e-9) as i32 as f64,
@@ -127,16 +153,8 @@ pub fn pedestrian_walk(scene: &Scene, duration_s: f64) -> Walk {
         legs.push(Leg::To(to));
         let c = hw + scene.params.sidewalk_width_m / 2.0;
         legs.push(Leg::To([to[0].signum() * c, to[1].signum() * c]));
-        t = Walk::new([start[0], start[1], 0.0], &legs, 1.25, CAMERA_HEIGHT_M, 0.4).duration_s();
-        k += 1;
     }
-    Walk::new(
-        [start[0], start[1], std::f64::consts::FRAC_PI_2],
-        &legs,
-        1.25,
-        CAMERA_HEIGHT_M,
-        0.4,
-    )
+    legs
 }
 
 /// The dynamic occluders at time `t_s`: pedestrians on the sidewalks and cars on the road.
