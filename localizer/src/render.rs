@@ -21,7 +21,8 @@ use crate::scoring_view::ScoringView;
 /// Depth and class buffers of one rendering, reused between particles.
 #[derive(Debug, Clone, Default)]
 pub struct RenderBuffers {
-    /// Class per pixel (`ClassId::UNLABELED` where empty), row by row.
+    /// Class per pixel (`ClassId::UNLABELED` where empty), row by row, the holes between a
+    /// surface's points closed ([`fill_holes`]).
     pub class: Vec<u8>,
     /// Points projected by the last rendering.
     pub points_drawn: usize,
@@ -39,7 +40,8 @@ pub struct RenderBuffers {
 }
 
 impl RenderBuffers {
-    /// The [`depth_key`] per pixel of the last rendering, row by row (`u32::MAX` where empty).
+    /// The [`depth_key`] per pixel of the last rendering, row by row (`u32::MAX` where empty;
+    /// the splats' own keys, holes left empty).
     pub fn depth_keys(&self) -> Vec<u32> {
         let w = self.pitch.saturating_sub(2 * self.margin);
         let h = self.class.len() / w.max(1);
@@ -588,6 +590,28 @@ mod tests {
             &mut out,
         );
         out.class
+    }
+
+    #[test]
+    fn holes_between_drawn_pixels_close_and_silhouettes_do_not_grow() {
+        // A 5 × 3 image behind a margin of 1: its middle row drawn but for the third pixel
+        // (between a far class 3 and a near class 4) and the last one (at the image's edge).
+        let (w, h, margin, pitch) = (5, 3, 1, 7);
+        let mut keys = vec![u32::MAX; pitch * (h + 2 * margin)];
+        let row = (1 + margin) * pitch + margin;
+        keys[row] = 10 << 8 | 3;
+        keys[row + 1] = 10 << 8 | 3;
+        keys[row + 3] = 5 << 8 | 4;
+        // Splat data in the margin beside the last pixel does not count: outside is empty.
+        keys[row + 5] = 5 << 8 | 4;
+        let mut class = Vec::new();
+        fill_holes(&mut keys, pitch, margin, w, h, &mut class);
+        let e = ClassId::UNLABELED.0;
+        assert_eq!(
+            class,
+            [[e; 5], [3, 3, 4, 4, e], [e; 5]].concat(),
+            "the hole takes the nearer neighbour's class; nothing grows past an edge"
+        );
     }
 
     #[test]

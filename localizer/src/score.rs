@@ -280,6 +280,23 @@ mod tests {
     }
 
     #[test]
+    fn a_class_seen_cannot_leave_the_score_by_not_being_drawn() {
+        // 1000 pixels: road, and a pole over 0.4% of them (under the 0.5% share).
+        let (road, pole) = (ClassId::ROAD.0, ClassId::POLE.0);
+        let seg: Vec<u8> = (0..1000).map(|i| if i < 4 { pole } else { road }).collect();
+        let score = |rendered: &[u8]| confusion(&seg, rendered).miou(None, 0.005);
+        let right = score(&seg);
+        let without_pole = score(&[road; 1000]);
+        // The pole weighs 4/5 of a class, its IoU 0: (0.996 + 0) / 1.8.
+        assert!((right - 1.0).abs() < 1e-12);
+        assert!((without_pole - 0.996 / 1.8).abs() < 1e-9, "{without_pole}");
+        // One pole pixel more drawn in the wrong place changes the score a little, not a jump.
+        let mut stray = seg.clone();
+        stray[500] = pole;
+        assert!((score(&stray) - right).abs() < 0.2);
+    }
+
+    #[test]
     fn downsampling_takes_the_block_majority() {
         let (r, s) = (ClassId::ROAD.0, ClassId::SIDEWALK.0);
         let seg = Segmentation::new(4, 2, vec![r, r, s, s, r, s, s, s]).unwrap();
