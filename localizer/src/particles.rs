@@ -108,13 +108,13 @@ pub struct ParticleConfig {
 impl Default for ParticleConfig {
     /// 2000 particles from the prior, then 9 rounds of 800 around the best 40, spreads from
     /// 1.5 m / 8° / 1° / 5 cm shrinking ×0.6 each round; the first round and 5 resampling
-    /// rounds at an eighth of the segmentation's resolution, the last 4 at a quarter (levels of
-    /// detail up to a pixel apart at both); classes
-    /// from 0.5% of the scored pixels; at least 5% of the image labelled; the estimate from
-    /// the best 20; plausible poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15°
-    /// away scores within 0.02, the best of 8 × 80 particles 30 cm away does, the plausible
-    /// poses spread wider than 30 cm or 3°, or the estimate itself scores more than 0.03 below
-    /// the best particle, or the best scores under 0.4.
+    /// rounds at an eighth of the segmentation's resolution, the last 4 at a quarter (levels
+    /// of detail up to a pixel apart at both); classes weighted up to 0.5% of the scored
+    /// pixels; at least 5% of the image labelled; the estimate from the best 20; plausible
+    /// poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15° away scores within
+    /// 0.02, or the best of 8 × 80 particles 30 cm away does, the plausible poses spread
+    /// wider than 30 cm or 3°, the estimate itself scores more than 0.03 below the best
+    /// particle, or the best scores under 0.4.
     fn default() -> Self {
         ParticleConfig {
             first_round: 2000,
@@ -326,9 +326,9 @@ pub fn localize_with<S: ParticleScorer>(
     //    where a step forward and a tilt explain the far kerb alike).
     if estimate.status == Status::Ok && cfg.probe_particles > 0 {
         let probes = neighbours(&estimate, ground, prior, cfg);
-        let at = estimate.map_from_camera.translation.vector;
+        let estimate_m = estimate.map_from_camera.translation.vector;
         let count = &mut estimate.particles_scored;
-        let best = best_of_probes(scorer, &fine, &at, probes, cfg, count, &mut rng)?;
+        let best = best_of_probes(scorer, &fine, &estimate_m, probes, cfg, count, &mut rng)?;
         estimate.neighbour_score = best;
         if best >= estimate.score - cfg.probe_margin {
             estimate.status = Status::Ambiguous;
@@ -371,7 +371,7 @@ fn neighbours(
 fn best_of_probes<S: ParticleScorer>(
     scorer: &S,
     at: &Resolution,
-    estimate: &Vector3<f64>,
+    estimate_m: &Vector3<f64>,
     probes: Vec<Particle>,
     cfg: &ParticleConfig,
     count: &mut usize,
@@ -384,7 +384,7 @@ fn best_of_probes<S: ParticleScorer>(
         let n = (cfg.probe_particles / if round == 0 { 2 } else { 4 }).max(1);
         let mut batch = Vec::new();
         for (probe, elite) in probes.iter().zip(&elites) {
-            let out = (probe.position_m - estimate).xy().normalize();
+            let out = (probe.position_m - estimate_m).xy().normalize();
             let across = Vector3::new(-out.y, out.x, 0.0);
             let offset_of = |p: &Particle| (p.position_m - probe.position_m).dot(&across);
             for k in 0..n {

@@ -217,8 +217,8 @@ mod tests {
     /// sidewalks, facing a wall after a crossing too). The goal (98% within 30 cm and
     /// 3°) is not reached yet; this holds what is: 8 of 10 within on each preset whatever
     /// their status (10 and 8 here; medians of 12 and 14 cm), and that no `ok` answer lies
-    /// beyond a white cane's reach (65 cm) of the truth. The neighbourhood check makes half
-    /// of the t-junction's answers `ambiguous`, three of them within 30 cm.
+    /// beyond a white cane's reach (65 cm) of the truth. The neighbourhood check makes 6 of
+    /// the t-junction's 10 answers `ambiguous`, 4 of them within 30 cm.
     #[test]
     fn particles_localize_simulated_frames_on_two_presets() {
         for preset in ["plain", "t-junction"] {

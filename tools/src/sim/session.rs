@@ -88,7 +88,7 @@ pub const CAMERA_PITCH_DEG: f64 = 15.0;
 /// repeated until it lasts `duration_s`.
 pub fn pedestrian_walk(scene: &Scene, duration_s: f64) -> Walk {
     let one = pedestrian_loop_legs(scene);
-    let lap_s = pedestrian_lap_s(scene);
+    let lap_s = pedestrian_walk_of(scene, &one).duration_s();
     let laps = if lap_s > 0.0 {
         ((duration_s + 10.0) / lap_s).ceil().max(1.0) as usize
     } else {
