@@ -6,8 +6,9 @@
 //!    that revisits a place seen long before is registered to that place's keyframe (GICP),
 //!    a loop closure;
 //! 2. the pose graph of odometry and loop-closure edges is optimized ([`crate::pose_graph`]);
-//! 3. refinement rounds (two by default): every other scan registered point-to-plane to the
-//!    map all scans make, the scans between corrected as their neighbours were (interpolated);
+//! 3. refinement rounds (up to two by default): every other scan registered point-to-plane
+//!    to the map all scans make, the scans between corrected as their neighbours were
+//!    (interpolated); a further round only where the last one still moved the scans;
 //! 4. merge: every scan deskewed with the final motion, moved by its pose and averaged into a
 //!    voxel grid (centroid, mean intensity, majority class), ready to be written as map
 //!    format v1 tiles ([`crate::tiling::write_map`], or band by band with
@@ -28,7 +29,7 @@ use priormap_formats::{ClassId, FormatError, PointCloud};
 use rayon::prelude::*;
 
 use crate::geometry::{floor_i32, to_f64};
-use crate::odometry::{deskew, Odometry, OdometryConfig};
+use crate::odometry::{deskew, Odometry, OdometryConfig, SweepInput};
 use crate::pose_graph::{isotropic_information, optimize, Edge};
 use crate::preprocess::voxel_downsample;
 use crate::registration::{
@@ -70,8 +71,14 @@ pub struct BuildConfig {
     pub loop_min_overlap: f64,
     /// The registration of loop closures.
     pub loop_registration: RegistrationConfig,
-    /// Rounds of refinement: each scan registered to the map the current poses make.
+    /// Rounds of refinement at most: each scan registered to the map the current poses make.
     pub refine_rounds: usize,
+    /// A further round runs only when the last one shifted the median registered scan by
+    /// more than this, metres: the translation of its correction plus its rotation times
+    /// [`SHIFT_LEVER_M`] (the move of a return 10 m away, at most). A round that barely
+    /// moved the scans leaves a map barely changed, which moves them less again. 0: every
+    /// round runs.
+    pub refine_again_shift_m: f64,
     /// Voxel size of that map, metres; the registration takes it as it is (merged at 10 cm
     /// and downsampled to 20 cm, the map took 1.3-1.4 times as long and the first-corner
     /// walk's ATE was 2.6 cm; merged at 20 cm, 2.4).
@@ -96,7 +103,8 @@ pub struct BuildConfig {
 }
 
 impl Default for BuildConfig {
-    /// Odometry defaults, one pass; two rounds of refinement (every other scan where scans
+    /// Odometry defaults, one pass; up to two rounds of refinement, the second only after a
+    /// first that shifted the median scan by over 2.5 cm (every other scan where scans
     /// lie within 0.35 s, at 30 cm voxels, point-to-plane, windows 50 then 20 cm) against
     /// 20 cm maps; 5 cm map voxels, merged at
     /// most two million at a time (about 140 MB); keyframes every 3 m, each holding the
@@ -125,6 +133,7 @@ impl Default for BuildConfig {
             loop_min_overlap: 0.5,
             loop_registration,
             refine_rounds: 2,
+            refine_again_shift_m: 0.025,
             refine_stride: 2,
             refine_max_gap_s: 0.35,
             refine_map_voxel_m: 0.2,
@@ -154,6 +163,9 @@ pub struct BuildSummary {
     pub keyframes: usize,
     /// Loop closures accepted.
     pub loop_closures: usize,
+    /// Refinement rounds run, and the median shift of the registered scans in each, metres
+    /// ([`BuildConfig::refine_again_shift_m`]).
+    pub refine_shifts_m: Vec<f64>,
     /// Seconds spent on odometry and loop closure, optimization, and merging.
     pub seconds: [f64; 3],
 }
@@ -252,15 +264,38 @@ pub fn build_poses(
     // (No finer than the frames: coarser odometry voxels thin them more.)
     let survey_voxel_m = SURVEY_VOXEL_M.max(0.5 * cfg.odometry.voxel_size_m);
     let mut survey = VoxelGrid::new(survey_voxel_m);
-    let mut ahead = if count > 0 { Some(read(0)?) } else { None };
-    for (i, &sweep_motion) in sweep_motions.iter().enumerate() {
-        let Some(scan) = ahead.take() else { break };
+    // The next scan is read and made ready while one is registered.
+    let read_ready = |i: usize| -> Result<(PointCloud, i64, SweepInput), FormatError> {
+        let scan = read(i)?;
         let stamp = reference_stamp(&scan, i);
-        // The next scan is read while this one is registered.
+        let input = SweepInput::new(&cfg.odometry, &scan, stamp);
+        Ok((scan, stamp, input))
+    };
+    // The first refinement round's map (the scans moved by the odometry's poses), merged
+    // meanwhile on the core the registration leaves idle, a scan once the pose after it is
+    // known (its deskewing chord reaches it). The refinement takes it if no loop closure
+    // moves the poses; at the first loop closure, or past one band's voxels, it is given up.
+    let mut early = EarlyMap {
+        grid: (cfg.refine_rounds > 0).then(|| VoxelGrid::new(cfg.refine_map_voxel_m)),
+        waiting: VecDeque::new(),
+    };
+    let mut ahead = if count > 0 {
+        Some(read_ready(0)?)
+    } else {
+        None
+    };
+    for (i, &sweep_motion) in sweep_motions.iter().enumerate() {
+        let Some((scan, stamp, input)) = ahead.take() else {
+            break;
+        };
         let (next, step) = rayon::join(
-            || (i + 1 < count).then(|| read(i + 1)).transpose(),
-            || odometry.register_scan_with_motion(&scan, stamp, sweep_motion),
+            || {
+                early.merge_known(&poses, &sweeps, cfg, false);
+                (i + 1 < count).then(|| read_ready(i + 1)).transpose()
+            },
+            || odometry.register_input(&input, sweep_motion),
         );
+        drop(input);
         ahead = next?;
         let frame = survey.prepare(step.frame_in_map_m.iter().map(|p| (*p, None, None)));
         survey.add_prepared(std::slice::from_ref(&frame));
@@ -316,6 +351,8 @@ pub fn build_poses(
                         information: loop_info,
                     });
                     loops += 1;
+                    // The pose graph will move the poses the early map was merged with.
+                    early.give_up();
                 }
             }
         }
@@ -355,8 +392,12 @@ pub fn build_poses(
                 cloud: prepare(&sensor_cloud(&around), &cfg.loop_registration),
             });
         }
+        if early.grid.is_some() {
+            early.waiting.push_back((i, scan));
+        }
         progress("odometry", i + 1, count);
     }
+    early.merge_known(&poses, &sweeps, cfg, true);
     let odometry_s = started.elapsed().as_secs_f64();
     // The keyframes' clouds are not needed past the loop closures.
     let keyframe_count = keyframes.len();
@@ -375,6 +416,7 @@ pub fn build_poses(
     // be: first the survey (from the odometry's poses: the loop closures move them too little
     // to matter to a prediction).
     let mut guide = (survey.into_cloud(), survey_voxel_m);
+    let mut shifts_m = Vec::new();
     for round in 0..cfg.refine_rounds {
         let bands = plan_bands(
             &guide.0,
@@ -382,13 +424,19 @@ pub fn build_poses(
             cfg.refine_map_voxel_m,
             cfg.merge_band_voxels,
         );
-        let map = merge(read, &track, &sweeps, cfg, &bands, &mut |d, t| {
-            progress(
-                &format!("refine {}/{} map", round + 1, cfg.refine_rounds),
-                d,
-                t,
-            )
-        })?;
+        let early_grid = early.grid.take();
+        let map = match early_grid {
+            // Unmoved by loop closures and within one band: the merge below would make the
+            // same map.
+            Some(grid) if round == 0 && loops == 0 && bands.cuts.is_empty() => grid.into_cloud(),
+            _ => merge(read, &track, &sweeps, cfg, &bands, &mut |d, t| {
+                progress(
+                    &format!("refine {}/{} map", round + 1, cfg.refine_rounds),
+                    d,
+                    t,
+                )
+            })?,
+        };
         let target = prepare(
             &map,
             &RegistrationConfig {
@@ -438,6 +486,12 @@ pub fn build_poses(
                 track[i].1 = correction(lo).lerp_slerp(&correction(hi), t) * before[i];
             }
         }
+        let registered: Vec<usize> = (0..count).filter(|&i| !skipped(i)).collect();
+        let shift_m = median_shift_m(&registered, &before, &track);
+        shifts_m.push(shift_m);
+        if shift_m <= cfg.refine_again_shift_m {
+            break;
+        }
     }
     let stamped = |p: &(i64, Isometry3<f64>), pose: Isometry3<f64>| StampedPose {
         stamp_ns: p.0,
@@ -449,6 +503,7 @@ pub fn build_poses(
         graph_poses: graph_track.iter().map(|p| stamped(p, p.1)).collect(),
         keyframes: keyframe_count,
         loop_closures: loops,
+        refine_shifts_m: shifts_m,
         seconds: [
             odometry_s,
             optimize_s,
@@ -500,6 +555,74 @@ pub fn merge_map(
     )?;
     summary.seconds[2] = started.elapsed().as_secs_f64() - summary.seconds[0] - summary.seconds[1];
     Ok(summary)
+}
+
+/// The first refinement map, merged during the odometry ([`build_poses`]).
+struct EarlyMap {
+    /// The map so far (`None`: not made, or given up).
+    grid: Option<VoxelGrid>,
+    /// Scans read but not yet merged, in walking order, with their indices.
+    waiting: VecDeque<(usize, PointCloud)>,
+}
+
+impl EarlyMap {
+    /// Stops making the map (the poses it would be merged with will change).
+    fn give_up(&mut self) {
+        self.grid = None;
+        self.waiting.clear();
+    }
+
+    /// Merges the waiting scans whose deskewing chord `track` already reaches (all of them
+    /// when `complete`: `track` holds every scan), as [`merge`] would with the same poses;
+    /// gives the map up once it holds more than one band's voxels.
+    fn merge_known(
+        &mut self,
+        track: &[(i64, Isometry3<f64>)],
+        sweeps: &[Option<SweepMotion>],
+        cfg: &BuildConfig,
+        complete: bool,
+    ) {
+        while let Some((i, scan)) = self.waiting.front() {
+            let Some(grid) = self.grid.as_mut() else {
+                self.waiting.clear();
+                return;
+            };
+            if *i + 1 >= track.len() && !complete {
+                return;
+            }
+            let moved = prepared(grid, scan, track, sweeps, *i, cfg, |_| true);
+            grid.add_prepared(std::slice::from_ref(&moved));
+            if grid.len() > cfg.merge_band_voxels {
+                self.grid = None;
+            }
+            self.waiting.pop_front();
+        }
+    }
+}
+
+/// A rotation's lever in [`BuildConfig::refine_again_shift_m`], metres.
+pub const SHIFT_LEVER_M: f64 = 10.0;
+
+/// The median over scans `registered` of how far a round shifted each: the translation of
+/// its correction in the scan's own frame (`before`⁻¹ ∘ `after`) plus the correction's angle
+/// times [`SHIFT_LEVER_M`], metres (0 for none).
+fn median_shift_m(
+    registered: &[usize],
+    before: &[Isometry3<f64>],
+    after: &[(i64, Isometry3<f64>)],
+) -> f64 {
+    let mut shifts_m: Vec<f64> = registered
+        .iter()
+        .map(|&i| {
+            let correction = before[i].inverse() * after[i].1;
+            correction.translation.vector.norm() + SHIFT_LEVER_M * correction.rotation.angle()
+        })
+        .collect();
+    if shifts_m.is_empty() {
+        return 0.0;
+    }
+    let middle = shifts_m.len() / 2;
+    *shifts_m.select_nth_unstable_by(middle, f64::total_cmp).1
 }
 
 /// For each scan that refinement interpolates, the registered scans either side (every
@@ -872,6 +995,29 @@ mod tests {
     }
 
     #[test]
+    fn a_rounds_shift_is_measured_in_each_scans_own_frame() {
+        // Three scans 100 m from the map's origin, each turned in place by 0.1° and moved
+        // 1, 2 and 3 cm along its own x axis: shifts of 2.75, 3.75 and 4.75 cm, median 3.75
+        // (in the map frame the turn alone would move each by 17 cm).
+        let before: Vec<Isometry3<f64>> = (0..3)
+            .map(|k| Isometry3::new(Vector3::new(100.0, 0.0, 0.0), Vector3::z() * k as f64))
+            .collect();
+        let turn = Isometry3::rotation(Vector3::z() * 0.1f64.to_radians());
+        let after: Vec<(i64, Isometry3<f64>)> = before
+            .iter()
+            .enumerate()
+            .map(|(k, b)| {
+                let step = Isometry3::translation(0.01 * (k + 1) as f64, 0.0, 0.0);
+                (0, b * step * turn)
+            })
+            .collect();
+        let lever_m = SHIFT_LEVER_M * 0.1f64.to_radians();
+        let median_m = median_shift_m(&[0, 1, 2], &before, &after);
+        assert!((median_m - (0.02 + lever_m)).abs() < 1e-9, "{median_m}");
+        assert_eq!(median_shift_m(&[], &before, &after), 0.0);
+    }
+
+    #[test]
     fn refinement_interpolates_between_registered_scans_only_where_they_lie_close() {
         // Ten scans at 10 Hz, then a second's gap, then three more.
         let stamps_ms = [
@@ -903,6 +1049,52 @@ mod tests {
         assert!(refined_neighbours(&track, 1, 0.35)
             .iter()
             .all(Option::is_none));
+    }
+
+    #[test]
+    fn the_map_merged_during_the_odometry_is_the_map_merged_after_it() {
+        // Scans handed over one at a time, each merged once the pose after it is known, make
+        // the same cloud as the batched merge of all of them: the same voxels, in the same
+        // order, with the same contents.
+        let (scans, track) = street_scans();
+        let read = |i: usize| Ok(scans[i].clone());
+        let cfg = BuildConfig::default();
+        let voxel_m = cfg.refine_map_voxel_m;
+        let after = merge(
+            &read,
+            &track,
+            &[],
+            &cfg,
+            &Bands::whole(voxel_m),
+            &mut |_, _| {},
+        );
+        let mut early = EarlyMap {
+            grid: Some(VoxelGrid::new(voxel_m)),
+            waiting: VecDeque::new(),
+        };
+        for (i, scan) in scans.iter().enumerate() {
+            early.merge_known(&track[..i], &[], &cfg, false);
+            early.waiting.push_back((i, scan.clone()));
+        }
+        assert!(!early.waiting.is_empty(), "the last scans wait for the end");
+        early.merge_known(&track, &[], &cfg, true);
+        assert!(early.waiting.is_empty());
+        let during = early.grid.unwrap().into_cloud();
+        let after = after.unwrap();
+        assert_eq!(during.xyz, after.xyz);
+        assert_eq!(during.intensity, after.intensity);
+        assert_eq!(during.origin, after.origin);
+        // Past one band's voxels the map is given up.
+        let small = BuildConfig {
+            merge_band_voxels: after.len() / 2,
+            ..BuildConfig::default()
+        };
+        let mut early = EarlyMap {
+            grid: Some(VoxelGrid::new(voxel_m)),
+            waiting: scans.iter().cloned().enumerate().collect(),
+        };
+        early.merge_known(&track, &[], &small, true);
+        assert!(early.grid.is_none() && early.waiting.is_empty());
     }
 
     #[test]

@@ -51,6 +51,11 @@ impl VoxelGrid {
         }
     }
 
+    /// Voxels held.
+    pub(crate) fn len(&self) -> usize {
+        self.shards.iter().map(HashMap::len).sum()
+    }
+
     fn corner_m(&self, key: &[i32; 3]) -> [f64; 3] {
         key.map(|k| k as f64 * self.voxel_m)
     }

@@ -93,6 +93,94 @@ pub struct OdometryStep {
     pub frame_in_map_m: Vec<Vector3<f64>>,
 }
 
+/// A scan made ready for [`Odometry::register_input`]: what does not depend on the
+/// odometry's state (so it can be made while the scan before registers).
+pub struct SweepInput {
+    /// The returns in the sensor frame, metres.
+    raw: Vec<Vector3<f64>>,
+    /// Their stamps, when the scan has them and deskewing is on, nanoseconds.
+    stamps: Option<Vec<i64>>,
+    /// The first stamp (or the scan's stamp), nanoseconds.
+    reference_ns: i64,
+    /// The last stamp, nanoseconds.
+    end_ns: i64,
+    /// The returns within range, one per half voxel, with their time as a fraction of the
+    /// sweep: the frame that joins the map.
+    frame: Vec<TimedPoint>,
+    /// The frame thinned again to one per one and a half voxels: the points registered.
+    source: Vec<TimedPoint>,
+}
+
+impl SweepInput {
+    /// `scan` (its per-point `stamp_ns` when it has them, else `stamp_ns` for all) made ready
+    /// for an odometry of `cfg`.
+    pub fn new(cfg: &OdometryConfig, scan: &PointCloud, stamp_ns: i64) -> SweepInput {
+        let origin = Vector3::from(scan.origin);
+        let raw: Vec<Vector3<f64>> = scan
+            .xyz
+            .iter()
+            .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + origin)
+            .collect();
+        let stamps = scan
+            .stamp_ns
+            .as_ref()
+            .filter(|s| cfg.deskew && s.len() == raw.len() && !s.is_empty());
+        let reference_ns = stamps.map_or(stamp_ns, |s| s[0]);
+        let end_ns = stamps.map_or(reference_ns, |s| s.iter().copied().max().unwrap_or(s[0]));
+        let span_ns = end_ns - reference_ns;
+        // Each point with its time as a fraction of the sweep.
+        let fraction = |t: i64| {
+            if span_ns > 0 {
+                (t - reference_ns) as f64 / span_ns as f64
+            } else {
+                0.0
+            }
+        };
+        let timed: Vec<TimedPoint> = match stamps {
+            Some(stamps) => raw
+                .iter()
+                .zip(stamps)
+                .map(|(p, &t)| (*p, fraction(t)))
+                .collect(),
+            None => raw.iter().map(|p| (*p, 0.0)).collect(),
+        };
+        let frame = crop_and_thin(cfg, &timed, 0.5 * cfg.voxel_size_m);
+        let source = crop_and_thin(cfg, &frame, 1.5 * cfg.voxel_size_m);
+        SweepInput {
+            stamps: stamps.cloned(),
+            raw,
+            reference_ns,
+            end_ns,
+            frame,
+            source,
+        }
+    }
+}
+
+/// Points within the range limits, one per voxel of `voxel_m` (the centroid, at the time
+/// of the voxel's first point), in the sensor frame.
+fn crop_and_thin(cfg: &OdometryConfig, points: &[TimedPoint], voxel_m: f64) -> Vec<TimedPoint> {
+    let range = cfg.min_range_m..=cfg.max_range_m;
+    let kept = points.iter().filter(|p| range.contains(&p.0.norm()));
+    let cloud = PointCloud {
+        xyz: kept
+            .clone()
+            .map(|(p, _)| [p.x as f32, p.y as f32, p.z as f32])
+            .collect(),
+        // The time travels as a stamp in billionths of the sweep.
+        stamp_ns: Some(kept.map(|(_, s)| (s * 1e9).round() as i64).collect()),
+        ..Default::default()
+    };
+    let thinned = voxel_downsample(&cloud, voxel_m);
+    let fractions = thinned.stamp_ns.unwrap_or_default();
+    thinned
+        .xyz
+        .iter()
+        .zip(fractions)
+        .map(|(p, s)| (to_f64(p), s as f64 * 1e-9))
+        .collect()
+}
+
 /// The running odometry: local map, last poses and the adaptive threshold.
 pub struct Odometry {
     cfg: OdometryConfig,
@@ -173,44 +261,35 @@ impl Odometry {
         stamp_ns: i64,
         sweep_motion: Option<(Isometry3<f64>, i64)>,
     ) -> OdometryStep {
-        let origin = Vector3::from(scan.origin);
-        let raw: Vec<Vector3<f64>> = scan
-            .xyz
-            .iter()
-            .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64) + origin)
-            .collect();
-        let stamps = scan
-            .stamp_ns
-            .as_ref()
-            .filter(|s| self.cfg.deskew && s.len() == raw.len() && !s.is_empty());
-        let reference_ns = stamps.map_or(stamp_ns, |s| s[0]);
-        let end_ns = stamps.map_or(reference_ns, |s| s.iter().copied().max().unwrap_or(s[0]));
+        let sweep = SweepInput::new(&self.cfg, scan, stamp_ns);
+        self.register_input(&sweep, sweep_motion)
+    }
+
+    /// [`Odometry::register_scan_with_motion`] of a scan made ready by [`SweepInput::new`]
+    /// (with this odometry's config).
+    pub fn register_input(
+        &mut self,
+        input: &SweepInput,
+        sweep_motion: Option<(Isometry3<f64>, i64)>,
+    ) -> OdometryStep {
+        let SweepInput {
+            raw,
+            stamps,
+            reference_ns,
+            end_ns,
+            frame,
+            source,
+        } = input;
+        let (stamps, reference_ns, end_ns) = (stamps.as_ref(), *reference_ns, *end_ns);
         let span_ns = end_ns - reference_ns;
         // A sweep after the last one (directly or after a gap): estimate its first and last
         // pose together.
         let follows = self.last_sweep.as_ref().is_some_and(|last| {
             sweep_motion.is_none() && span_ns > 0 && reference_ns >= last.end_ns
         });
-        // Each point with its time as a fraction of the sweep; the frame that joins the map.
-        let fraction = |t: i64| {
-            if span_ns > 0 {
-                (t - reference_ns) as f64 / span_ns as f64
-            } else {
-                0.0
-            }
-        };
-        let timed: Vec<TimedPoint> = match stamps {
-            Some(stamps) => raw
-                .iter()
-                .zip(stamps)
-                .map(|(p, &t)| (*p, fraction(t)))
-                .collect(),
-            None => raw.iter().map(|p| (*p, 0.0)).collect(),
-        };
-        let frame = self.crop_and_thin(&timed, 0.5 * self.cfg.voxel_size_m);
         let (sweep, iterations, inliers, model_error) = match (stamps, follows) {
-            (Some(_), true) => self.register_continuous(&frame, reference_ns, span_ns),
-            _ => self.register_deskewed(&raw, stamps, reference_ns, span_ns, sweep_motion),
+            (Some(_), true) => self.register_continuous(source, reference_ns, span_ns),
+            _ => self.register_deskewed(raw, stamps, reference_ns, span_ns, sweep_motion),
         };
         // Learn how far the motion model was off.
         if model_error > self.cfg.min_motion_m {
@@ -243,35 +322,11 @@ impl Odometry {
         }
     }
 
-    /// Points within the range limits, one per voxel of `voxel_m` (the centroid, at the time
-    /// of the voxel's first point), in the sensor frame.
-    fn crop_and_thin(&self, points: &[TimedPoint], voxel_m: f64) -> Vec<TimedPoint> {
-        let range = self.cfg.min_range_m..=self.cfg.max_range_m;
-        let kept = points.iter().filter(|p| range.contains(&p.0.norm()));
-        let cloud = PointCloud {
-            xyz: kept
-                .clone()
-                .map(|(p, _)| [p.x as f32, p.y as f32, p.z as f32])
-                .collect(),
-            // The time travels as a stamp in billionths of the sweep.
-            stamp_ns: Some(kept.map(|(_, s)| (s * 1e9).round() as i64).collect()),
-            ..Default::default()
-        };
-        let thinned = voxel_downsample(&cloud, voxel_m);
-        let fractions = thinned.stamp_ns.unwrap_or_default();
-        thinned
-            .xyz
-            .iter()
-            .zip(fractions)
-            .map(|(p, s)| (to_f64(p), s as f64 * 1e-9))
-            .collect()
-    }
-
     /// Registers a sweep after the last one: both its poses, each point at its time.
     /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
     fn register_continuous(
         &self,
-        frame: &[TimedPoint],
+        source: &[TimedPoint],
         reference_ns: i64,
         span_ns: i64,
     ) -> (SweepPoses, usize, usize, f64) {
@@ -294,15 +349,14 @@ impl Odometry {
             begin,
             end: begin * motion_prior,
         };
-        // 2. The points to register: the frame thinned again.
-        let source = self.crop_and_thin(frame, 1.5 * self.cfg.voxel_size_m);
+        // 2. The points to register: the frame thinned again (`source`).
         // 3. Register both poses against the local map with the adaptive threshold.
         let sigma = self.threshold_m();
         let target = LocalTarget::new(&self.map);
         let run = |guess: SweepPoses, max_d_m: f64, kernel_m: f64| {
             register_sweep(
                 &target,
-                &source,
+                source,
                 guess,
                 &predicted,
                 max_d_m,
@@ -313,7 +367,7 @@ impl Odometry {
         };
         let fit_m = self.cfg.voxel_size_m;
         let first = run(predicted, 3.0 * sigma, sigma / 3.0);
-        let mut best = (sweep_fit(&target, &source, &first.0, fit_m), first);
+        let mut best = (sweep_fit(&target, source, &first.0, fit_m), first);
         // A poor fit, or none reached: the walker stopped or turned harder than the model
         // says. Guesses turn the last sweep's end heading at a constant rate, standing still
         // or moving as predicted; the best-fitting few are registered.
@@ -337,10 +391,10 @@ impl Odometry {
                     end: recovery::turned(&recovery::moved_to(&heading, &predicted.end), yaw),
                 });
             }
-            let sample = recovery::sample(&source);
+            let sample = recovery::sample(source);
             for guess in recovery::best(guesses, |g| sweep_fit(&target, &sample, g, fit_m)) {
                 let r = run(guess, wide, wide / 9.0);
-                let f = sweep_fit(&target, &source, &r.0, fit_m);
+                let f = sweep_fit(&target, source, &r.0, fit_m);
                 if f > best.0 + 0.1 {
                     best = (f, r);
                     if f >= self.cfg.min_fit {
@@ -378,12 +432,12 @@ impl Odometry {
         };
         // 2. Range crop, then the voxel grid to register on.
         let timed: Vec<TimedPoint> = points.iter().map(|p| (*p, 0.0)).collect();
-        let frame = self.crop_and_thin(&timed, 0.5 * self.cfg.voxel_size_m);
-        let source: Vec<Vector3<f64>> = self
-            .crop_and_thin(&frame, 1.5 * self.cfg.voxel_size_m)
-            .into_iter()
-            .map(|p| p.0)
-            .collect();
+        let frame = crop_and_thin(&self.cfg, &timed, 0.5 * self.cfg.voxel_size_m);
+        let source: Vec<Vector3<f64>> =
+            crop_and_thin(&self.cfg, &frame, 1.5 * self.cfg.voxel_size_m)
+                .into_iter()
+                .map(|p| p.0)
+                .collect();
         // 3. Prediction from the constant-velocity model.
         let last = self
             .poses

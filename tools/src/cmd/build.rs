@@ -60,11 +60,15 @@ pub struct Args {
     /// Voxel size of the merged map, metres.
     #[arg(long, default_value_t = 0.05)]
     pub voxel_size_m: f64,
-    /// Rounds of refinement: each scan registered point-to-plane to the map all scans make
-    /// (on the simulated walk two rounds take the ATE from 4.8 to 2.8 cm and the map's
+    /// Rounds of refinement at most: each scan registered point-to-plane to the map all scans
+    /// make (on the simulated walk two rounds take the ATE from 4.8 to 2.8 cm and the map's
     /// median distance to the true surfaces from 3.6 to 2.0 cm; 0 skips it).
     #[arg(long, default_value_t = 2)]
     pub refine_rounds: usize,
+    /// A further refinement round runs only after one that shifted the median scan by more
+    /// than this, metres (translation plus rotation times 10 m; 0: every round runs).
+    #[arg(long, default_value_t = 0.025)]
+    pub refine_again_shift_m: f64,
     /// Tile edge in metres.
     #[arg(long, default_value_t = priormap_formats::map::DEFAULT_TILE_SIZE_M)]
     pub tile_size_m: f64,
@@ -102,10 +106,14 @@ pub fn run(args: Args) -> Result<()> {
     if !(args.voxel_size_m.is_finite() && args.voxel_size_m > 0.0) {
         bail!("--voxel-size-m must be positive");
     }
+    if !(args.refine_again_shift_m.is_finite() && args.refine_again_shift_m >= 0.0) {
+        bail!("--refine-again-shift-m must be zero or positive");
+    }
     let paths = scan_paths(&args.scans)?;
     let cfg = BuildConfig {
         map_voxel_size_m: args.voxel_size_m,
         refine_rounds: args.refine_rounds,
+        refine_again_shift_m: args.refine_again_shift_m,
         ..Default::default()
     };
     let read = |i: usize| read_cloud(&paths[i], &ReadOptions::default());
@@ -240,6 +248,7 @@ pub fn run(args: Args) -> Result<()> {
             "tiles": tiles,
             "keyframes": summary.keyframes,
             "loop_closures": summary.loop_closures,
+            "refine_shifts_m": summary.refine_shifts_m,
             "odometry_s": odometry_s,
             "optimize_s": optimize_s,
             "merge_s": merge_s,
@@ -275,14 +284,21 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         eprintln!(
             "built {} from {} scans: {} points in {} tiles; {} keyframes, {} loop closures; \
-             odometry {:.1} s ({:.1} scans/s), pose graph {:.2} s, merge {:.1} s; peak \
-             memory {:.0} MB",
+             {} refinement rounds (median shift {}); odometry {:.1} s ({:.1} scans/s), pose \
+             graph {:.2} s, refinement and merge {:.1} s; peak memory {:.0} MB",
             args.out.display(),
             paths.len(),
             points,
             tiles,
             summary.keyframes,
             summary.loop_closures,
+            summary.refine_shifts_m.len(),
+            summary
+                .refine_shifts_m
+                .iter()
+                .map(|m| format!("{:.1} cm", m * 100.0))
+                .collect::<Vec<_>>()
+                .join(", "),
             odometry_s,
             paths.len() as f64 / odometry_s.max(1e-9),
             optimize_s,

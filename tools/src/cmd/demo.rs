@@ -91,6 +91,7 @@ pub fn run(args: Args) -> Result<()> {
             gps: Some(p("walk/gps.csv")),
             voxel_size_m: 0.05,
             refine_rounds: 0,
+            refine_again_shift_m: 0.025,
             tile_size_m: priormap_formats::map::DEFAULT_TILE_SIZE_M,
             name: Some(format!("demo intersection ({})", args.preset)),
             json: false,
