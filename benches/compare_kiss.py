@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Map building side by side with KISS-ICP (PyPI `kiss-icp`) on a simulated walk, in the same
 rounds: priormap's whole build (odometry, loop closures, pose graph, refinement, merge and tile
-writing; scans read from disk) and KISS-ICP's odometry with and without deskewing (scans read
-into memory first), one after the other in each round, so each ratio compares runs of the same
+writing; scans read from disk) and KISS-ICP's odometry with its defaults (deskewing on) and
+with deskewing off (scans read into memory first), one after the other in each round, so each ratio compares runs of the same
 minute. Prints scans per second, ATE against the true poses (positions after a rigid
 alignment) and the ratios (median over rounds, and from the fastest runs).
 
@@ -70,12 +70,12 @@ def kiss(deskew):
     return seconds, ate(np.array([p[:3, 3] for p in poses]), truth[:n, 1:4])
 
 
-runs = {"priormap build": [], "kiss-icp": [], "kiss-icp deskew": []}
+runs = {"priormap build": [], "kiss-icp deskew off": [], "kiss-icp defaults (deskew)": []}
 odometry_s = []
 errors = {}
 for r in range(rounds):
-    for name, run in (("priormap build", priormap), ("kiss-icp", lambda: kiss(False)),
-                      ("kiss-icp deskew", lambda: kiss(True))):
+    for name, run in (("priormap build", priormap), ("kiss-icp deskew off", lambda: kiss(False)),
+                      ("kiss-icp defaults (deskew)", lambda: kiss(True))):
         seconds, errors[name] = run()
         runs[name].append(seconds)
     print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.2f} s" for k, v in runs.items()),
@@ -84,7 +84,7 @@ for name, t in runs.items():
     print(f"{name}: {n / statistics.median(t):.1f} scans/s median ({n / min(t):.1f} fastest); "
           f"ATE rmse {errors[name][0]:.4f} m, max {errors[name][1]:.4f} m")
 ours = runs["priormap build"]
-for name in ("kiss-icp", "kiss-icp deskew"):
+for name in ("kiss-icp defaults (deskew)", "kiss-icp deskew off"):
     per_round = statistics.median(k / o for k, o in zip(runs[name], ours))
     odometry = statistics.median(k / o for k, o in zip(runs[name], odometry_s))
     print(f"priormap whole build / {name} scans/s: {per_round:.2f} (median of rounds), "
