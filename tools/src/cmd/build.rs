@@ -101,6 +101,20 @@ fn scan_paths(inputs: &[PathBuf]) -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
+/// The refinement rounds run and their median shifts, for the summary line ("1 refinement
+/// round (median shift 1.8 cm)").
+fn refinement_text(shifts_m: &[f64]) -> String {
+    let each: Vec<String> = shifts_m
+        .iter()
+        .map(|m| format!("{:.1} cm", m * 100.0))
+        .collect();
+    match shifts_m.len() {
+        0 => "no refinement".to_string(),
+        1 => format!("1 refinement round (median shift {})", each[0]),
+        n => format!("{n} refinement rounds (median shifts {})", each.join(", ")),
+    }
+}
+
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     if !(args.voxel_size_m.is_finite() && args.voxel_size_m > 0.0) {
@@ -284,21 +298,15 @@ pub fn run(args: Args) -> Result<()> {
     } else {
         eprintln!(
             "built {} from {} scans: {} points in {} tiles; {} keyframes, {} loop closures; \
-             {} refinement rounds (median shift {}); odometry {:.1} s ({:.1} scans/s), pose \
-             graph {:.2} s, refinement and merge {:.1} s; peak memory {:.0} MB",
+             {}; odometry {:.1} s ({:.1} scans/s), pose graph {:.2} s, \
+             refinement and merge {:.1} s; peak memory {:.0} MB",
             args.out.display(),
             paths.len(),
             points,
             tiles,
             summary.keyframes,
             summary.loop_closures,
-            summary.refine_shifts_m.len(),
-            summary
-                .refine_shifts_m
-                .iter()
-                .map(|m| format!("{:.1} cm", m * 100.0))
-                .collect::<Vec<_>>()
-                .join(", "),
+            refinement_text(&summary.refine_shifts_m),
             odometry_s,
             paths.len() as f64 / odometry_s.max(1e-9),
             optimize_s,
