@@ -1051,6 +1051,24 @@ mod tests {
             .all(Option::is_none));
     }
 
+    /// The scans `read` reads moved by `track` and merged at `voxel_m` in one band.
+    fn merged_at_once(
+        read: ReadScan,
+        track: &[(i64, Isometry3<f64>)],
+        cfg: &BuildConfig,
+        voxel_m: f64,
+    ) -> PointCloud {
+        merge(
+            read,
+            track,
+            &[],
+            cfg,
+            &Bands::whole(voxel_m),
+            &mut |_, _| {},
+        )
+        .unwrap()
+    }
+
     #[test]
     fn the_map_merged_during_the_odometry_is_the_map_merged_after_it() {
         // Scans handed over one at a time, each merged once the pose after it is known, make
@@ -1060,14 +1078,7 @@ mod tests {
         let read = |i: usize| Ok(scans[i].clone());
         let cfg = BuildConfig::default();
         let voxel_m = cfg.refine_map_voxel_m;
-        let after = merge(
-            &read,
-            &track,
-            &[],
-            &cfg,
-            &Bands::whole(voxel_m),
-            &mut |_, _| {},
-        );
+        let after = merged_at_once(&read, &track, &cfg, voxel_m);
         let mut early = EarlyMap {
             grid: Some(VoxelGrid::new(voxel_m)),
             waiting: VecDeque::new(),
@@ -1080,7 +1091,6 @@ mod tests {
         early.merge_known(&track, &[], &cfg, true);
         assert!(early.waiting.is_empty());
         let during = early.grid.unwrap().into_cloud();
-        let after = after.unwrap();
         assert_eq!(during.xyz, after.xyz);
         assert_eq!(during.intensity, after.intensity);
         assert_eq!(during.origin, after.origin);
@@ -1103,15 +1113,7 @@ mod tests {
         let read = |i: usize| Ok(scans[i].clone());
         let cfg = BuildConfig::default();
         let voxel_m = 0.1;
-        let whole = merge(
-            &read,
-            &track,
-            &[],
-            &cfg,
-            &Bands::whole(voxel_m),
-            &mut |_, _| {},
-        )
-        .unwrap();
+        let whole = merged_at_once(&read, &track, &cfg, voxel_m);
         // A coarser map of the same scans predicts the finer one's size along x.
         let guide = merge(&read, &track, &[], &cfg, &Bands::whole(0.2), &mut |_, _| {}).unwrap();
         let bands = plan_bands(&guide, 0.2, voxel_m, whole.len() / 4);
