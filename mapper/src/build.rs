@@ -176,10 +176,23 @@ pub type Progress<'a> = &'a mut dyn FnMut(&str, usize, usize);
 /// Reads scan `i` of `count`.
 pub type ReadScan<'a> = &'a (dyn Fn(usize) -> Result<PointCloud, FormatError> + Sync);
 
+/// A scan's surroundings that later scans look for loop closures against.
 struct Keyframe {
     node: usize,
     travelled_m: f64,
-    cloud: Prepared,
+    /// The points around the scan in its sensor frame, until a revisit first needs them.
+    points: PointCloud,
+    /// The points made ready as a registration target (a walk that never comes back
+    /// prepares none: about 65 ms a keyframe on the simulated street).
+    target: Option<Prepared>,
+}
+
+impl Keyframe {
+    /// The keyframe as a registration target, prepared on first use.
+    fn target(&mut self, registration: &RegistrationConfig) -> &Prepared {
+        self.target
+            .get_or_insert_with(|| prepare(&std::mem::take(&mut self.points), registration))
+    }
 }
 
 /// Builds the merged map cloud (map frame) from `count` scans read by `read` (each in its
@@ -328,12 +341,15 @@ pub fn build_poses(
             last_loop_check_m = travelled_m;
             revisit = keyframes
                 .iter()
-                .filter(|k| travelled_m - k.travelled_m >= cfg.loop_min_travel_m)
-                .filter(|k| near(k) <= cfg.loop_radius_m)
-                .min_by(|a, b| near(a).total_cmp(&near(b)))
-                .map(|k| (k.node, &k.cloud));
+                .enumerate()
+                .filter(|(_, k)| travelled_m - k.travelled_m >= cfg.loop_min_travel_m)
+                .filter(|(_, k)| near(k) <= cfg.loop_radius_m)
+                .min_by(|a, b| near(a.1).total_cmp(&near(b.1)))
+                .map(|(index, _)| index);
         }
-        if let Some((node, target)) = revisit {
+        if let Some(keyframe) = revisit {
+            let node = keyframes[keyframe].node;
+            let target = keyframes[keyframe].target(&cfg.loop_registration);
             let near_points = near_sensor(&scan, stamp, sweep, cfg);
             let cloud = prepare_source(&sensor_cloud(&near_points), &cfg.loop_registration);
             {
@@ -389,7 +405,8 @@ pub fn build_poses(
             keyframes.push(Keyframe {
                 node: i,
                 travelled_m,
-                cloud: prepare(&sensor_cloud(&around), &cfg.loop_registration),
+                points: sensor_cloud(&around),
+                target: None,
             });
         }
         if early.grid.is_some() {
