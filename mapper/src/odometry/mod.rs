@@ -2,7 +2,8 @@
 //! is motion-compensated with a constant-velocity model, registered point-to-plane against a
 //! voxel hash map of recent scans with a robust kernel whose width adapts to how far the
 //! motion model has been off, and then added to the map. Nearest neighbours come from a k-d
-//! tree over the local map, rebuilt per scan, so the search is exact at any threshold.
+//! tree over the local map, rebuilt per scan, so the search is exact at any threshold; the
+//! map's normals are kept from scan to scan while their neighbours stay the same.
 
 mod continuous;
 mod deskew;
@@ -10,7 +11,7 @@ mod recovery;
 mod voxel_map;
 
 pub use deskew::{deskew, scale_motion};
-pub use voxel_map::VoxelMap;
+pub use voxel_map::{FittedNormal, VoxelMap};
 
 use std::sync::OnceLock;
 
@@ -287,10 +288,15 @@ impl Odometry {
         let follows = self.last_sweep.as_ref().is_some_and(|last| {
             sweep_motion.is_none() && span_ns > 0 && reference_ns >= last.end_ns
         });
+        // A k-d tree over the local map for exact nearest neighbours at any threshold, with
+        // the normals the last scans fitted that still hold.
+        let target = LocalTarget::new(&self.map);
         let (sweep, iterations, inliers, model_error) = match (stamps, follows) {
-            (Some(_), true) => self.register_continuous(source, reference_ns, span_ns),
-            _ => self.register_deskewed(raw, stamps, reference_ns, span_ns, sweep_motion),
+            (Some(_), true) => self.register_continuous(&target, source, reference_ns, span_ns),
+            _ => self.register_deskewed(&target, raw, stamps, reference_ns, span_ns, sweep_motion),
         };
+        self.map.keep_normals(target.fitted_normals());
+        drop(target);
         // Learn how far the motion model was off.
         if model_error > self.cfg.min_motion_m {
             self.model_error_sse += model_error * model_error;
@@ -326,6 +332,7 @@ impl Odometry {
     /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
     fn register_continuous(
         &self,
+        target: &LocalTarget,
         source: &[TimedPoint],
         reference_ns: i64,
         span_ns: i64,
@@ -352,10 +359,9 @@ impl Odometry {
         // 2. The points to register: the frame thinned again (`source`).
         // 3. Register both poses against the local map with the adaptive threshold.
         let sigma = self.threshold_m();
-        let target = LocalTarget::new(&self.map);
         let run = |guess: SweepPoses, max_d_m: f64, kernel_m: f64| {
             register_sweep(
-                &target,
+                target,
                 source,
                 guess,
                 &predicted,
@@ -367,7 +373,7 @@ impl Odometry {
         };
         let fit_m = self.cfg.voxel_size_m;
         let first = run(predicted, 3.0 * sigma, sigma / 3.0);
-        let mut best = (sweep_fit(&target, source, &first.0, fit_m), first);
+        let mut best = (sweep_fit(target, source, &first.0, fit_m), first);
         // A poor fit, or none reached: the walker stopped or turned harder than the model
         // says. Guesses turn the last sweep's end heading at a constant rate, standing still
         // or moving as predicted; the best-fitting few are registered.
@@ -392,9 +398,9 @@ impl Odometry {
                 });
             }
             let sample = recovery::sample(source);
-            for guess in recovery::best(guesses, |g| sweep_fit(&target, &sample, g, fit_m)) {
+            for guess in recovery::best(guesses, |g| sweep_fit(target, &sample, g, fit_m)) {
                 let r = run(guess, wide, wide / 9.0);
-                let f = sweep_fit(&target, source, &r.0, fit_m);
+                let f = sweep_fit(target, source, &r.0, fit_m);
                 if f > best.0 + 0.1 {
                     best = (f, r);
                     if f >= self.cfg.min_fit {
@@ -414,8 +420,10 @@ impl Odometry {
 
     /// Registers a sweep deskewed with a known or the constant-velocity motion.
     /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
+    #[allow(clippy::too_many_arguments)]
     fn register_deskewed(
         &self,
+        target: &LocalTarget,
         raw: &[Vector3<f64>],
         stamps: Option<&Vec<i64>>,
         reference_ns: i64,
@@ -452,11 +460,9 @@ impl Odometry {
         let (estimate, iterations, inliers) = if self.map.is_empty() {
             (prediction, 0, 0)
         } else {
-            // A k-d tree over the local map for exact nearest neighbours at any threshold.
-            let target = LocalTarget::new(&self.map);
             let fit_m = self.cfg.voxel_size_m;
-            let first = self.icp(&target, &source, &prediction, 3.0 * sigma, sigma / 3.0);
-            let mut best = (fit(&target, &source, &first.0, fit_m), first);
+            let first = self.icp(target, &source, &prediction, 3.0 * sigma, sigma / 3.0);
+            let mut best = (fit(target, &source, &first.0, fit_m), first);
             // A poor fit, or none reached, means the motion model broke (a stop, a turn on
             // the spot): guesses turn the last heading, standing still or moving as
             // predicted; the best-fitting few are registered.
@@ -471,9 +477,9 @@ impl Odometry {
                     ));
                 }
                 let sample = recovery::sample(&source);
-                for guess in recovery::best(guesses, |g| fit(&target, &sample, g, fit_m)) {
-                    let r = self.icp(&target, &source, &guess, wide, wide / 9.0);
-                    let f = fit(&target, &source, &r.0, fit_m);
+                for guess in recovery::best(guesses, |g| fit(target, &sample, g, fit_m)) {
+                    let r = self.icp(target, &source, &guess, wide, wide / 9.0);
+                    let f = fit(target, &source, &r.0, fit_m);
                     // Only a clearly better fit replaces the model's answer.
                     if f > best.0 + 0.1 {
                         best = (f, r);
@@ -599,12 +605,12 @@ fn fit(target: &LocalTarget, source: &[Vector3<f64>], t: &Isometry3<f64>, d_m: f
     near as f64 / source.len().max(1) as f64
 }
 
-/// The local map's points relative to their centroid, in a k-d tree, with normals computed
-/// on first use (only the points a scan is matched to need one).
+/// The local map's points relative to their centroid, in a k-d tree, with normals: those the
+/// map kept, and others fitted on first use (only the points a scan is matched to need one).
 pub(super) struct LocalTarget {
     center: Vector3<f64>,
     tree: Neighbors,
-    normals: Vec<OnceLock<Vector3<f64>>>,
+    normals: Vec<OnceLock<FittedNormal>>,
 }
 
 /// A registration that did not converge is recovered unless it fits at least this share of
@@ -622,14 +628,14 @@ impl LocalTarget {
     fn new(map: &VoxelMap) -> LocalTarget {
         let n = map.len().max(1) as f64;
         let center = map.points().sum::<Vector3<f64>>() / n;
-        let points: Vec<[f32; 3]> = map
-            .points()
-            .map(|p| {
+        let (points, normals): (Vec<[f32; 3]>, Vec<OnceLock<FittedNormal>>) = map
+            .points_and_normals()
+            .map(|(p, normal)| {
                 let d = p - center;
-                [d.x as f32, d.y as f32, d.z as f32]
+                let kept = normal.map_or_else(OnceLock::new, |n| OnceLock::from(*n));
+                ([d.x as f32, d.y as f32, d.z as f32], kept)
             })
-            .collect();
-        let normals = (0..points.len()).map(|_| OnceLock::new()).collect();
+            .unzip();
         LocalTarget {
             center,
             tree: Neighbors::new(points),
@@ -660,11 +666,24 @@ impl LocalTarget {
 
     /// The unit normal of the map around point `j`.
     pub(super) fn normal(&self, j: usize) -> Vector3<f64> {
-        *self.normals[j].get_or_init(|| {
-            let near = self.tree.k_nearest(self.tree.points[j], NORMAL_NEIGHBORS);
-            if near.len() < 3 {
-                return Vector3::z();
-            }
+        self.normals[j].get_or_init(|| self.fit_normal(j)).normal
+    }
+
+    /// Every point's normal, if one was kept or fitted, in the map's order.
+    fn fitted_normals(&self) -> impl Iterator<Item = Option<FittedNormal>> + '_ {
+        self.normals.iter().map(|n| n.get().copied())
+    }
+
+    /// The normal of point `j`'s `NORMAL_NEIGHBORS` nearest map points.
+    fn fit_normal(&self, j: usize) -> FittedNormal {
+        let near = self.tree.k_nearest(self.tree.points[j], NORMAL_NEIGHBORS);
+        let reach_m = match near.last() {
+            Some(&(_, d2)) if near.len() == NORMAL_NEIGHBORS => f64::from(d2).sqrt(),
+            _ => f64::INFINITY,
+        };
+        let normal = if near.len() < 3 {
+            Vector3::z()
+        } else {
             let pts: Vec<Vector3<f64>> = near
                 .iter()
                 .map(|&(i, _)| to_f64(&self.tree.points[i]))
@@ -678,6 +697,75 @@ impl LocalTarget {
                 .1
                 .column(0)
                 .into_owned()
-        })
+        };
+        FittedNormal { normal, reach_m }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{RngExt, SeedableRng};
+
+    use super::*;
+
+    /// Scans of a street (ground, two walls 6 m either side, posts), from a sensor 1.5 m up
+    /// and 0.3 m further along x each time.
+    fn street_scans(count: usize) -> Vec<PointCloud> {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut world = Vec::new();
+        for _ in 0..40_000 {
+            let x = rng.random_range(-30.0..40.0);
+            world.push(match rng.random_range(0..4) {
+                0 | 1 => Vector3::new(x, rng.random_range(-6.0..6.0), 0.0),
+                2 => {
+                    let side = if rng.random_bool(0.5) { 6.0 } else { -6.0 };
+                    Vector3::new(x, side, rng.random_range(0.0..5.0))
+                }
+                _ => {
+                    let post = rng.random_range(-6..8) as f64 * 5.0;
+                    let a = rng.random_range(0.0..std::f64::consts::TAU);
+                    Vector3::new(
+                        post + 0.2 * a.cos(),
+                        3.0 + 0.2 * a.sin(),
+                        rng.random_range(0.0..3.0),
+                    )
+                }
+            });
+        }
+        (0..count)
+            .map(|i| {
+                let sensor = Vector3::new(0.3 * i as f64, 0.0, 1.5);
+                PointCloud {
+                    xyz: world
+                        .iter()
+                        .map(|p| p - sensor)
+                        .filter(|p| p.norm() < 30.0)
+                        .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+                        .collect(),
+                    ..Default::default()
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_normals_the_map_keeps_are_those_a_fresh_fit_gives() {
+        let mut odometry = Odometry::new(OdometryConfig::default());
+        for (i, scan) in street_scans(12).iter().enumerate() {
+            odometry.register_scan(scan, i as i64 * 100_000_000);
+        }
+        let target = LocalTarget::new(odometry.local_map());
+        let kept: Vec<(usize, FittedNormal)> = target
+            .fitted_normals()
+            .enumerate()
+            .filter_map(|(j, n)| n.map(|n| (j, n)))
+            .collect();
+        // The last scans matched most of the map, and the walk forgot some.
+        assert!(kept.len() > target.normals.len() / 4, "{} kept", kept.len());
+        for (j, n) in kept {
+            let fresh = target.fit_normal(j);
+            assert!(n.normal.dot(&fresh.normal).abs() > 1.0 - 1e-9, "point {j}");
+            assert!((n.reach_m - fresh.reach_m).abs() < 1e-4, "point {j}");
+        }
     }
 }
