@@ -866,10 +866,8 @@ fn prepared(
     cfg: &BuildConfig,
     keep: impl Fn(&Vector3<f64>) -> bool,
 ) -> ShardedPoints {
-    let samples = map_samples(scan, track, sweeps, i, cfg);
     grid.prepare(
-        samples
-            .into_iter()
+        map_samples(scan, track, sweeps, i, cfg)
             .filter(|s| keep(&s.point_m))
             .map(|s| (s.point_m, s.intensity, s.class)),
     )
@@ -884,29 +882,26 @@ struct Sample {
 }
 
 /// Scan `i` deskewed and moved by its pose, without dynamic classes and out-of-range returns.
-fn map_samples(
-    scan: &PointCloud,
+fn map_samples<'a>(
+    scan: &'a PointCloud,
     track: &[(i64, Isometry3<f64>)],
     sweeps: &[Option<SweepMotion>],
     i: usize,
     cfg: &BuildConfig,
-) -> Vec<Sample> {
+) -> impl Iterator<Item = Sample> + 'a {
     let motion = sweep_motion(track, sweeps, i);
     let points = deskewed(scan, track[i].0, motion, cfg);
     let classes = scan.classes();
     let range_m = cfg.odometry.min_range_m..=cfg.odometry.max_range_m;
-    points
-        .iter()
-        .enumerate()
-        .filter(|(k, p)| {
-            range_m.contains(&p.norm()) && !classes.as_ref().is_some_and(|c| c[*k].is_dynamic())
-        })
-        .map(|(k, p)| Sample {
-            point_m: (track[i].1 * Point3::from(*p)).coords,
+    let map_from_sensor = track[i].1;
+    points.into_iter().enumerate().filter_map(move |(k, p)| {
+        let class = classes.as_ref().map(|c| c[k]);
+        (range_m.contains(&p.norm()) && !class.is_some_and(|c| c.is_dynamic())).then(|| Sample {
+            point_m: (map_from_sensor * Point3::from(p)).coords,
             intensity: scan.intensity.as_ref().map(|v| v[k]),
-            class: classes.as_ref().map(|c| c[k]),
+            class,
         })
-        .collect()
+    })
 }
 
 /// Scans refined at a time, in parallel.
