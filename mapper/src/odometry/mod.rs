@@ -296,7 +296,6 @@ impl Odometry {
             _ => self.register_deskewed(&target, raw, stamps, reference_ns, span_ns, sweep_motion),
         };
         self.map.keep_normals(target.fitted_normals());
-        drop(target);
         // Learn how far the motion model was off.
         if model_error > self.cfg.min_motion_m {
             self.model_error_sse += model_error * model_error;

@@ -139,8 +139,9 @@ impl VoxelMap {
             .map(|s| (&s.point, s.normal.as_ref()))
     }
 
-    /// Keeps the normals fitted (one for each point, in the order of [`VoxelMap::points`];
-    /// `None`: none fitted) that reach few enough voxels to be forgotten when they change.
+    /// Keeps the normals fitted (one for each point, in the order of [`VoxelMap::points`]
+    /// with the map unchanged since; `None`: none fitted) that reach few enough voxels to be
+    /// forgotten when they change.
     pub fn keep_normals(&mut self, normals: impl IntoIterator<Item = Option<FittedNormal>>) {
         let longest_m = NORMAL_REACH_VOXELS as f64 * self.voxel_size_m;
         for (slot, normal) in self.voxels.values_mut().flatten().zip(normals) {
