@@ -274,12 +274,12 @@ impl Odometry {
         sweep_motion: Option<(Isometry3<f64>, i64)>,
     ) -> OdometryStep {
         let SweepInput {
-            raw,
             stamps,
             reference_ns,
             end_ns,
             frame,
             source,
+            ..
         } = input;
         let (stamps, reference_ns, end_ns) = (stamps.as_ref(), *reference_ns, *end_ns);
         let span_ns = end_ns - reference_ns;
@@ -293,7 +293,7 @@ impl Odometry {
         let target = LocalTarget::new(&self.map);
         let (sweep, iterations, inliers, model_error) = match (stamps, follows) {
             (Some(_), true) => self.register_continuous(&target, source, reference_ns, span_ns),
-            _ => self.register_deskewed(&target, raw, stamps, reference_ns, span_ns, sweep_motion),
+            _ => self.register_deskewed(&target, input, span_ns, sweep_motion),
         };
         self.map.keep_normals(target.fitted_normals());
         // Learn how far the motion model was off.
@@ -419,32 +419,32 @@ impl Odometry {
 
     /// Registers a sweep deskewed with a known or the constant-velocity motion.
     /// Returns the poses, iterations, inliers and how far the motion model was off, metres.
-    #[allow(clippy::too_many_arguments)]
     fn register_deskewed(
         &self,
         target: &LocalTarget,
-        raw: &[Vector3<f64>],
-        stamps: Option<&Vec<i64>>,
-        reference_ns: i64,
+        input: &SweepInput,
         span_ns: i64,
         sweep_motion: Option<(Isometry3<f64>, i64)>,
     ) -> (SweepPoses, usize, usize, f64) {
-        // 1. Motion compensation with the constant-velocity model.
+        let (stamps, reference_ns) = (input.stamps.as_ref(), input.reference_ns);
+        // 1. Motion compensation with the constant-velocity model, then 2. the range crop
+        //    and the voxel grid to register on.
         let (motion, motion_ns) = sweep_motion.unwrap_or_else(|| self.deskew_motion());
-        let points = match stamps {
+        let source: Vec<Vector3<f64>> = match stamps {
             // Scale the last motion to the time since the previous scan so the velocity,
             // not the step, is what stays constant.
-            Some(stamps) => deskew(raw, stamps, reference_ns, &motion, motion_ns),
-            None => raw.to_vec(),
+            Some(stamps) => {
+                let points = deskew(&input.raw, stamps, reference_ns, &motion, motion_ns);
+                let timed: Vec<TimedPoint> = points.iter().map(|p| (*p, 0.0)).collect();
+                let frame = crop_and_thin(&self.cfg, &timed, 0.5 * self.cfg.voxel_size_m);
+                crop_and_thin(&self.cfg, &frame, 1.5 * self.cfg.voxel_size_m)
+                    .into_iter()
+                    .map(|p| p.0)
+                    .collect()
+            }
+            // Nothing to deskew: the points the input thinned already.
+            None => input.source.iter().map(|p| p.0).collect(),
         };
-        // 2. Range crop, then the voxel grid to register on.
-        let timed: Vec<TimedPoint> = points.iter().map(|p| (*p, 0.0)).collect();
-        let frame = crop_and_thin(&self.cfg, &timed, 0.5 * self.cfg.voxel_size_m);
-        let source: Vec<Vector3<f64>> =
-            crop_and_thin(&self.cfg, &frame, 1.5 * self.cfg.voxel_size_m)
-                .into_iter()
-                .map(|p| p.0)
-                .collect();
         // 3. Prediction from the constant-velocity model.
         let last = self
             .poses
