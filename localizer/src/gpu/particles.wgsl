@@ -133,39 +133,64 @@ fn draw(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index
 // Per class: segmentation pixels, rendered pixels (on scored pixels), intersection.
 var<workgroup> tally: array<atomic<u32>, 96>;
 
-// The inverted key of pixel `i` of the image at `image` (0 where empty), or where it is empty
-// but both neighbours of an opposite pair (left and right, above and below, either diagonal)
-// are drawn, its nearest neighbour's: `render::fill_holes`, neighbours outside the image
-// empty.
-fn filled(image: u32, i: u32) -> u32 {
-    let stored = rendered[image + i];
-    if (stored != 0u) {
-        return stored;
+// The inverted key of pixel (u, v) of the image at `image` (0 where empty or outside).
+fn key_at(image: u32, u: i32, v: i32) -> u32 {
+    if (u < 0 || v < 0 || u >= i32(params.width) || v >= i32(params.height)) {
+        return 0u;
     }
-    let w = i32(params.width);
-    let h = i32(params.height);
-    let u = i32(i % params.width);
-    let v = i32(i / params.width);
-    var n: array<u32, 8>;
-    var du = array<i32, 8>(-1, 1, 0, 0, -1, 1, 1, -1);
-    var dv = array<i32, 8>(0, 0, -1, 1, -1, 1, -1, 1);
-    var nearest = 0u;
-    for (var k = 0; k < 8; k += 1) {
-        let x = u + du[k];
-        let y = v + dv[k];
-        var key = 0u;
-        if (x >= 0 && y >= 0 && x < w && y < h) {
-            key = rendered[image + u32(y * w + x)];
-        }
-        n[k] = key;
-        nearest = max(nearest, key);
+    return rendered[image + u32(v) * params.width + u32(u)];
+}
+
+// A pixel's inverted key `c` after one pass of `render::fill_holes`, given its eight
+// neighbours' `n` (left, right, above, below, then the diagonals in opposite pairs): its own
+// where drawn, or where it is empty but both neighbours of an opposite pair are drawn, its
+// nearest neighbour's (the largest inverted key); 0 where empty.
+fn closed(c: u32, n: array<u32, 8>) -> u32 {
+    if (c != 0u) {
+        return c;
     }
     let between = (n[0] != 0u && n[1] != 0u) || (n[2] != 0u && n[3] != 0u)
         || (n[4] != 0u && n[5] != 0u) || (n[6] != 0u && n[7] != 0u);
-    if (between) {
-        return nearest;
+    if (!between) {
+        return 0u;
     }
-    return 0u;
+    var nearest = 0u;
+    for (var k = 0; k < 8; k += 1) {
+        nearest = max(nearest, n[k]);
+    }
+    return nearest;
+}
+
+const DU = array<i32, 8>(-1, 1, 0, 0, -1, 1, 1, -1);
+const DV = array<i32, 8>(0, 0, -1, 1, -1, 1, -1, 1);
+
+// Pixel (u, v) of the image at `image` after the first pass of the hole filling (0 where
+// empty or outside).
+fn filled_once(image: u32, u: i32, v: i32) -> u32 {
+    if (u < 0 || v < 0 || u >= i32(params.width) || v >= i32(params.height)) {
+        return 0u;
+    }
+    var n: array<u32, 8>;
+    for (var k = 0; k < 8; k += 1) {
+        n[k] = key_at(image, u + DU[k], v + DV[k]);
+    }
+    return closed(key_at(image, u, v), n);
+}
+
+// The inverted key of pixel `i` of the image at `image` after the hole filling's two passes
+// (`render::fill_holes`), 0 where empty.
+fn filled(image: u32, i: u32) -> u32 {
+    let u = i32(i % params.width);
+    let v = i32(i / params.width);
+    let c = filled_once(image, u, v);
+    if (c != 0u) {
+        return c;
+    }
+    var n: array<u32, 8>;
+    for (var k = 0; k < 8; k += 1) {
+        n[k] = filled_once(image, u + DU[k], v + DV[k]);
+    }
+    return closed(0u, n);
 }
 
 @compute @workgroup_size(256)
