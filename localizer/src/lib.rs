@@ -10,6 +10,7 @@
 //! - [`scorer`]: who scores particles ([`scorer::CpuScorer`]; the GPU's in `gpu`).
 //! - `gpu` (cargo feature `gpu`): particle scoring in wgpu compute shaders.
 //! - [`particles`]: the particle search and its estimate.
+//! - [`depth_fit`]: a pose refined on the camera's depth image (point-to-plane ICP).
 //! - [`bev`]: bird's-eye patch matching (branch and bound) and its estimate.
 //! - [`walking`]: whether the user walks, from the accelerometer.
 //! - [`estimate`]: status values and the camera-pose convention.
@@ -18,6 +19,7 @@
 
 pub mod bev;
 pub mod camera;
+pub mod depth_fit;
 pub mod estimate;
 pub mod eval;
 #[cfg(feature = "gpu")]

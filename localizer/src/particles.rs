@@ -9,6 +9,7 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::camera::Camera;
+use crate::depth_fit::{fit_depth, DepthFit, DepthFitConfig};
 use crate::estimate::{angle_diff, map_from_camera, yaw_pitch_roll, Status};
 use crate::ground::GroundGrid;
 use crate::render::RenderConfig;
@@ -335,6 +336,87 @@ pub fn localize_with<S: ParticleScorer>(
         }
     }
     Ok(estimate)
+}
+
+/// A particle estimate refined on the camera's depth image ([`refine_on_depth`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthRefined {
+    /// The estimate: the depth fit's pose where it was applied, else the particles' own.
+    pub estimate: ParticleEstimate,
+    /// The fit.
+    pub fit: DepthFit,
+    /// The mIoU of the fit's pose at the search's final resolution (0 where it did not run).
+    pub fit_score: f64,
+    /// Whether the fit's pose replaced the particles' estimate.
+    pub applied: bool,
+}
+
+/// Refines `estimate` (found by [`localize_with`] from the same frame) on the camera's depth
+/// image: point-to-plane ICP of the depth points against the map ([`fit_depth`]). The fit's
+/// pose replaces the estimate where it converged with most points paired, near its start,
+/// and its own mIoU is within [`DepthFitConfig::max_score_drop`] of the best particle's (the
+/// labels agree with it); the
+/// covariance is then the fit's, its residuals floored at 2 cm. An `ambiguous` estimate
+/// becomes `ok` where only the neighbourhood could not be told apart (no separate mode scored
+/// alike, the best score above `cfg.min_ok_score`) and the fit pins every direction
+/// ([`DepthFitConfig::min_constraint`]): depth measures the distance that the label image
+/// measures weakly. A `no_signal` estimate is left as it is.
+#[allow(clippy::too_many_arguments)]
+pub fn refine_on_depth<S: ParticleScorer>(
+    scorer: &S,
+    view: &ScoringView,
+    camera: &Camera,
+    segmentation: &Segmentation,
+    depth_m: &[f32],
+    estimate: ParticleEstimate,
+    cfg: &ParticleConfig,
+    fit_cfg: &DepthFitConfig,
+) -> Result<DepthRefined, S::Error> {
+    let start = estimate.map_from_camera;
+    if estimate.status == Status::NoSignal {
+        return Ok(DepthRefined {
+            fit: DepthFit::not_run(&start),
+            estimate,
+            fit_score: 0.0,
+            applied: false,
+        });
+    }
+    let fit = fit_depth(view, camera, segmentation, depth_m, &start, fit_cfg);
+    let paired = fit.inliers as f64 >= fit_cfg.min_inlier_share * fit.points as f64;
+    let fit_score = if fit.converged && paired {
+        let fine = Resolution::new(camera, segmentation, cfg.scoring_scale, cfg.render);
+        let (yaw, pitch, roll) = yaw_pitch_roll(&fit.map_from_camera);
+        let at = Particle {
+            position_m: fit.map_from_camera.translation.vector,
+            angles_rad: [yaw, pitch, roll],
+            score: 0.0,
+        };
+        let mut count = 0;
+        score_all(scorer, &fine, vec![at], cfg, &mut count)?[0].score
+    } else {
+        0.0
+    };
+    let moved = start.inverse() * fit.map_from_camera;
+    let near = moved.translation.vector.norm() <= fit_cfg.max_shift.0
+        && moved.rotation.angle() <= fit_cfg.max_shift.1;
+    let applied =
+        fit.converged && paired && near && fit_score >= estimate.score - fit_cfg.max_score_drop;
+    let mut refined = estimate;
+    if applied {
+        let local_only = refined.runner_up_score < refined.score - cfg.ambiguity_margin
+            && refined.score >= cfg.min_ok_score;
+        if refined.status == Status::Ambiguous && local_only && fit.well_posed {
+            refined.status = Status::Ok;
+        }
+        refined.map_from_camera = fit.map_from_camera;
+        refined.covariance = fit.covariance_yaw_pitch_roll(0.02);
+    }
+    Ok(DepthRefined {
+        estimate: refined,
+        fit,
+        fit_score,
+        applied,
+    })
 }
 
 /// The eight neighbours of the estimate `cfg.probe_m` away, level, every 45° from straight

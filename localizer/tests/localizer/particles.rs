@@ -44,7 +44,7 @@ fn ground_at(x: f64, y: f64) -> Option<(f64, ClassId)> {
 
 /// A street corner sampled every 10 cm: a road along x crossed by one along y, raised
 /// sidewalks with kerbs, zebra stripes, tactile plates, building fronts with gaps, poles.
-fn street() -> PointCloud {
+pub(crate) fn street() -> PointCloud {
     let mut xyz = Vec::new();
     let mut ids = Vec::new();
     let mut put = |x: f64, y: f64, z: f64, c: ClassId| {
@@ -104,7 +104,7 @@ const POLES: [(f64, f64); 5] = [
     (-15.0, -5.2),
 ];
 
-fn camera() -> Camera {
+pub(crate) fn camera() -> Camera {
     Camera::pinhole(848, 480, 606.0, 605.8, 423.7, 241.2)
 }
 
@@ -135,6 +135,12 @@ fn segmentation(view: &ScoringView, pose: &nalgebra::Isometry3<f64>, seed: u64) 
 /// The class a ray from `o` along `d` first meets on the street that [`street`] samples (its
 /// surfaces as planes and boxes), or unlabeled (sky, or the unsampled step at a side road).
 fn trace(o: &Vector3<f64>, d: &Vector3<f64>) -> ClassId {
+    trace_hit(o, d).1
+}
+
+/// The distance along the ray from `o` along the unit `d` to what it first meets on the
+/// street (infinity for none), metres, and that surface's class (see [`trace`]).
+pub(crate) fn trace_hit(o: &Vector3<f64>, d: &Vector3<f64>) -> (f64, ClassId) {
     let in_range = |x: f64, y: f64| x.abs() < 40.0 && y.abs() < 30.0;
     let mut nearest = (f64::INFINITY, ClassId::UNLABELED);
     let mut hit = |t: f64, c: ClassId| {
@@ -191,7 +197,7 @@ fn trace(o: &Vector3<f64>, d: &Vector3<f64>) -> ClassId {
             hit(t0, ClassId::POLE);
         }
     }
-    nearest.1
+    nearest
 }
 
 /// The segmentation the wearable would make at `pose`: the street ray-traced at full

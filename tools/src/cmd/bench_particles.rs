@@ -15,9 +15,10 @@ use std::time::Instant;
 use anyhow::{bail, Result};
 use nalgebra::{Translation3, UnitQuaternion, Vector3};
 use priormap_localizer::camera::Camera;
+use priormap_localizer::depth_fit::DepthFitConfig;
 use priormap_localizer::estimate::{angle_diff, yaw_pitch_roll, Status};
 use priormap_localizer::ground::GroundGrid;
-use priormap_localizer::particles::{ParticleConfig, ParticleEstimate};
+use priormap_localizer::particles::{refine_on_depth, ParticleConfig, ParticleEstimate};
 use priormap_localizer::render::{cull, draw, RenderBuffers, RenderConfig};
 use priormap_localizer::score::{confusion, Segmentation};
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
@@ -58,7 +59,44 @@ pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig
         let cpu = Scoring::Cpu;
         Some(searches(&cpu.scorer(&view)?, &ground, &queries, &cfg)?)
     };
-    let (mut within, mut wrong_ok, mut ok, mut ok_within) = (0usize, 0usize, 0usize, 0usize);
+    // 2. The same estimates refined on each frame's depth image.
+    let fit_cfg = DepthFitConfig::default();
+    let t = Instant::now();
+    let mut refined = Vec::new();
+    for (q, e) in queries.iter().zip(&searched.estimates) {
+        refined.push(refine_on_depth(
+            &scorer,
+            &view,
+            &q.camera,
+            &q.segmentation,
+            &q.depth_m,
+            e.clone(),
+            &cfg,
+            &fit_cfg,
+        )?);
+    }
+    let depth_fit_ms = t.elapsed().as_secs_f64() * 1e3 / queries.len() as f64;
+    let depth_estimates: Vec<ParticleEstimate> =
+        refined.iter().map(|r| r.estimate.clone()).collect();
+    let with_depth = tally(&queries, &depth_estimates);
+    let mut depth_results = Vec::new();
+    for ((q, r), e) in queries.iter().zip(&refined).zip(&depth_estimates) {
+        let (error_m, error_deg) = errors(q, e);
+        depth_results.push(json!({
+            "t_s": q.t_s,
+            "status": e.status.name(),
+            "error_m": error_m,
+            "error_deg": error_deg,
+            "applied": r.applied,
+            "fit_converged": r.fit.converged,
+            "fit_well_posed": r.fit.well_posed,
+            "fit_inliers": r.fit.inliers,
+            "fit_points": r.fit.points,
+            "fit_constraint": r.fit.constraint,
+            "fit_score": r.fit_score,
+        }));
+    }
+    let particles_only = tally(&queries, &searched.estimates);
     let mut results = Vec::new();
     for (q, e) in queries.iter().zip(&searched.estimates) {
         let d = e.map_from_camera.inverse() * q.map_from_camera;
@@ -76,11 +114,6 @@ pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig
             angle_diff(roll, true_roll),
         ]
         .map(f64::to_degrees);
-        let right = error_m <= 0.3 && error_deg <= 3.0;
-        within += usize::from(right);
-        wrong_ok += usize::from(error_m > 1.0 && e.status == Status::Ok);
-        ok += usize::from(e.status == Status::Ok);
-        ok_within += usize::from(right && e.status == Status::Ok);
         let score_at = |pose: &nalgebra::Isometry3<f64>| {
             let cam = q.camera.scaled(cfg.scoring_scale);
             let seg = q.segmentation.downsampled(cam.width, cam.height);
@@ -153,13 +186,71 @@ pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig
         "speedup_vs_baseline_one_thread": baseline["particle_us"].as_f64().unwrap_or(0.0)
             / stages["particle_us"].as_f64().unwrap_or(f64::INFINITY),
         "peak_rss_bytes": crate::memory::peak_rss_bytes(),
-        "within_30cm_3deg": within as f64 / queries.len() as f64,
-        "ok_over_1m": wrong_ok,
-        "ok_share": ok as f64 / queries.len() as f64,
-        "ok_and_within_30cm_3deg": ok_within as f64 / queries.len() as f64,
-        "ok_off_over_30cm_3deg": ok - ok_within,
+        "within_30cm_3deg": particles_only.within,
+        "ok_over_1m": particles_only.ok_over_1m,
+        "ok_share": particles_only.ok,
+        "ok_and_within_30cm_3deg": particles_only.ok_within,
+        "ok_off_over_30cm_3deg": particles_only.ok_off,
+        "with_depth": {
+            "within_30cm_3deg": with_depth.within,
+            "ok_over_1m": with_depth.ok_over_1m,
+            "ok_share": with_depth.ok,
+            "ok_and_within_30cm_3deg": with_depth.ok_within,
+            "ok_off_over_30cm_3deg": with_depth.ok_off,
+            "median_error_m": with_depth.median_error_m,
+            "depth_fit_ms": depth_fit_ms,
+            "queries": depth_results,
+        },
+        "median_error_m": particles_only.median_error_m,
         "queries": results,
     }))
+}
+
+/// How a list of estimates fared against the queries' truth.
+struct Tally {
+    /// Share within 30 cm and 3°.
+    within: f64,
+    /// Share `ok`.
+    ok: f64,
+    /// Share `ok` and within 30 cm and 3°.
+    ok_within: f64,
+    /// `ok` answers off by more than 30 cm or 3°.
+    ok_off: usize,
+    /// `ok` answers off by more than 1 m.
+    ok_over_1m: usize,
+    /// Median position error, metres.
+    median_error_m: f64,
+}
+
+/// The position and rotation errors of `e` against `q`'s truth: metres, degrees.
+fn errors(q: &Query, e: &ParticleEstimate) -> (f64, f64) {
+    let d = e.map_from_camera.inverse() * q.map_from_camera;
+    (d.translation.vector.norm(), d.rotation.angle().to_degrees())
+}
+
+fn tally(queries: &[Query], estimates: &[ParticleEstimate]) -> Tally {
+    let n = queries.len().max(1) as f64;
+    let (mut within, mut ok, mut ok_within, mut ok_over_1m) = (0, 0, 0, 0);
+    let mut errors_m = Vec::new();
+    for (q, e) in queries.iter().zip(estimates) {
+        let (m, deg) = errors(q, e);
+        let right = m <= 0.3 && deg <= 3.0;
+        let is_ok = e.status == Status::Ok;
+        within += usize::from(right);
+        ok += usize::from(is_ok);
+        ok_within += usize::from(right && is_ok);
+        ok_over_1m += usize::from(m > 1.0 && is_ok);
+        errors_m.push(m);
+    }
+    errors_m.sort_by(f64::total_cmp);
+    Tally {
+        within: within as f64 / n,
+        ok: ok as f64 / n,
+        ok_within: ok_within as f64 / n,
+        ok_off: ok - ok_within,
+        ok_over_1m,
+        median_error_m: errors_m.get(errors_m.len() / 2).copied().unwrap_or(0.0),
+    }
 }
 
 /// The estimates of whole searches, the particles they scored and their wall time.

@@ -1,5 +1,7 @@
 //! `priormap localize-frame`: one camera frame's global pose by particle scoring, or by
-//! bird's-eye patch matching (`--method bev`, with a depth image).
+//! bird's-eye patch matching (`--method bev`, with a depth image). With `--depth`, the
+//! particles' estimate is refined on the depth image (point-to-plane ICP against the map,
+//! `localizer::depth_fit`).
 //!
 //! The map view holds only the tiles within `--range-m` of the prior; the segmentation is
 //! remapped to the map's taxonomy; the answer comes with its covariance, score and status, and
@@ -20,10 +22,11 @@ use priormap_localizer::bev::patch::{BevPatch, PatchConfig};
 use priormap_localizer::bev::search::{SearchWindow, Searcher};
 use priormap_localizer::bev::{localize_bev, BevConfig};
 use priormap_localizer::camera::Camera;
+use priormap_localizer::depth_fit::DepthFitConfig;
 use priormap_localizer::estimate::Status;
 use priormap_localizer::ground::GroundGrid;
 use priormap_localizer::map_view::MapView;
-use priormap_localizer::particles::{ParticleConfig, ParticleEstimate, Prior};
+use priormap_localizer::particles::{refine_on_depth, ParticleConfig, ParticleEstimate, Prior};
 use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
 use priormap_localizer::score::{Segmentation, IGNORED};
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
@@ -79,6 +82,7 @@ pub struct Args {
     #[arg(long, default_value = "particles")]
     pub method: String,
     /// The depth image aligned with the segmentation: 16-bit PNG in millimetres (0: none).
+    /// `particles` refines its estimate on it; `bev` needs it.
     #[arg(long)]
     pub depth: Option<PathBuf>,
     /// Seed of the particle sampling.
@@ -214,13 +218,37 @@ pub fn run(args: Args) -> Result<()> {
     let backend = args.backend.open()?;
     let scorer = backend.scorer(&scoring)?;
     let t1 = Instant::now();
-    let est = scorer.localize(&ground, &camera, &seg, &prior, &cfg)?;
+    let mut est = scorer.localize(&ground, &camera, &seg, &prior, &cfg)?;
+    // 3. With depth, the estimate refined on it.
+    let mut depth_fit = None;
+    if args.depth.is_some() {
+        let depth = read_depth(args.depth.as_deref(), &camera)?;
+        let fit_cfg = DepthFitConfig::default();
+        let refined = refine_on_depth(
+            &scorer, &scoring, &camera, &seg, &depth, est, &cfg, &fit_cfg,
+        )?;
+        est = refined.estimate.clone();
+        depth_fit = Some(refined);
+    }
     let search_s = t1.elapsed().as_secs_f64();
     if let Some(png) = &args.png {
         let picture = side_by_side(&scoring, &camera, &seg, &est.map_from_camera, &cfg);
         write_png(png, &image::DynamicImage::ImageRgb8(picture))?;
     }
-    let answer = Answer::from_particles(&est, search_s, backend.name());
+    let mut answer = Answer::from_particles(&est, search_s, backend.name());
+    answer.depth_fit = depth_fit.map(|r| {
+        json!({
+            "applied": r.applied,
+            "converged": r.fit.converged,
+            "well_posed": r.fit.well_posed,
+            "iterations": r.fit.iterations,
+            "points": r.fit.points,
+            "inliers": r.fit.inliers,
+            "rmse_m": r.fit.rmse_m,
+            "constraint": r.fit.constraint,
+            "score": r.fit_score,
+        })
+    });
     report(&args, &map, &answer, view.tiles.len(), load_s)
 }
 
@@ -241,6 +269,8 @@ struct Answer {
     /// Particles scored, or search nodes bounded.
     work: usize,
     search_s: f64,
+    /// How the depth fit went (`particles` with `--depth`).
+    depth_fit: Option<serde_json::Value>,
 }
 
 impl Answer {
@@ -255,6 +285,7 @@ impl Answer {
             backend,
             work: est.particles_scored,
             search_s,
+            depth_fit: None,
         }
     }
 }
@@ -372,6 +403,7 @@ fn bird_eye(
         backend: "cpu".into(),
         work: est.nodes,
         search_s: t.elapsed().as_secs_f64(),
+        depth_fit: None,
     }
 }
 
@@ -405,6 +437,7 @@ fn report(args: &Args, map: &Map, est: &Answer, tiles: usize, load_s: f64) -> Re
             "tiles_loaded": tiles,
             "load_s": load_s,
             "search_s": search_s,
+            "depth_fit": est.depth_fit,
         });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -431,6 +464,20 @@ fn report(args: &Args, map: &Map, est: &Answer, tiles: usize, load_s: f64) -> Re
             tiles,
             load_s
         );
+        if let Some(fit) = &est.depth_fit {
+            println!(
+                "depth fit: {} ({} of {} points paired, {:.1} mm rms, mIoU there {:.3})",
+                if fit["applied"] == true {
+                    "applied"
+                } else {
+                    "not applied"
+                },
+                fit["inliers"],
+                fit["points"],
+                fit["rmse_m"].as_f64().unwrap_or(f64::NAN) * 1e3,
+                fit["score"].as_f64().unwrap_or(0.0)
+            );
+        }
     }
     Ok(())
 }

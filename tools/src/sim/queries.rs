@@ -146,12 +146,16 @@ mod tests {
     use crate::sim::map_points::sample_mesh;
     use crate::sim::params::SceneParams;
     use nalgebra::Vector3;
+    use priormap_localizer::depth_fit::DepthFitConfig;
     use priormap_localizer::estimate::map_from_camera;
     use priormap_localizer::estimate::Status;
     use priormap_localizer::ground::GroundGrid;
-    use priormap_localizer::particles::{localize, ParticleConfig};
+    use priormap_localizer::particles::{
+        localize, refine_on_depth, ParticleConfig, ParticleEstimate,
+    };
     use priormap_localizer::render::{render, RenderBuffers};
     use priormap_localizer::score::confusion;
+    use priormap_localizer::scorer::CpuScorer;
     use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
 
     /// The score is unbiased: over frames of two presets, the pose scoring best on a grid
@@ -214,11 +218,12 @@ mod tests {
 
     /// Particle localization on two presets from priors 5 m and 30° off, with 10% segmentation
     /// mistakes, pedestrians and cars, at 10 places around the walk's lap (on crossings and
-    /// sidewalks, facing a wall after a crossing too). The goal (98% within 30 cm and
-    /// 3°) is not reached yet; this holds what is: 8 of 10 within on each preset whatever
-    /// their status (10 and 8 here; medians of 12 and 14 cm), and that no `ok` answer lies
-    /// beyond a white cane's reach (65 cm) of the truth. The neighbourhood check makes 6 of
-    /// the t-junction's 10 answers `ambiguous`, 4 of them within 30 cm.
+    /// sidewalks, facing a wall after a crossing too), then refined on each frame's depth
+    /// image. The goal (98% within 30 cm and 3°) is not reached by the particles
+    /// alone; this holds what is: 8 of 10 within on each preset whatever their status (10 and
+    /// 8 here; medians of 9 and 12 cm), and that no `ok` answer lies beyond a white cane's
+    /// reach (65 cm) of the truth. With depth: 9 of 10 within on each preset (10 and 9 here),
+    /// medians under 3 cm, and no `ok` answer off by more than 30 cm or 3°.
     #[test]
     fn particles_localize_simulated_frames_on_two_presets() {
         for preset in ["plain", "t-junction"] {
@@ -227,8 +232,8 @@ mod tests {
             let view = ScoringView::new(&cloud, &ViewConfig::default());
             let ground = GroundGrid::new(&cloud, 1.0);
             let queries = queries(&scene, 10, &QueryConfig::default());
-            let mut errors = Vec::new();
-            let mut within = 0;
+            let (mut errors, mut errors_depth) = (Vec::new(), Vec::new());
+            let (mut within, mut within_depth) = (0, 0);
             for q in &queries {
                 let e = localize(
                     &view,
@@ -238,15 +243,42 @@ mod tests {
                     &q.prior,
                     &ParticleConfig::default(),
                 );
-                let d = e.map_from_camera.inverse() * q.map_from_camera;
-                let (m, deg) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
+                let error = |e: &ParticleEstimate| {
+                    let d = e.map_from_camera.inverse() * q.map_from_camera;
+                    (d.translation.vector.norm(), d.rotation.angle().to_degrees())
+                };
+                let (m, deg) = error(&e);
+                let scorer = CpuScorer { view: &view };
+                let refined = refine_on_depth(
+                    &scorer,
+                    &view,
+                    &q.camera,
+                    &q.segmentation,
+                    &q.depth_m,
+                    e.clone(),
+                    &ParticleConfig::default(),
+                    &DepthFitConfig::default(),
+                )
+                .unwrap_or_else(|never| match never {});
+                let with_depth = error(&refined.estimate);
                 println!(
-                    "{preset} t {:.0} s: {m:.2} m, {deg:.2}°, {} (score {:.3}, runner-up {:.3})",
+                    "{preset} t {:.0} s: {m:.2} m, {deg:.2}°, {} (score {:.3}, runner-up {:.3}); with depth {:.3} m, {:.2}°, {}",
                     q.t_s,
                     e.status.name(),
                     e.score,
-                    e.runner_up_score
+                    e.runner_up_score,
+                    with_depth.0,
+                    with_depth.1,
+                    refined.estimate.status.name()
                 );
+                let right = with_depth.0 < 0.3 && with_depth.1 < 3.0;
+                within_depth += usize::from(right);
+                assert!(
+                    right || refined.estimate.status != Status::Ok,
+                    "{preset} t {:.0} s, with depth",
+                    q.t_s
+                );
+                errors_depth.push(with_depth.0);
                 within += usize::from(m < 0.3 && deg < 3.0);
                 // A wrong pose is never reported as sure.
                 assert!(
@@ -261,6 +293,14 @@ mod tests {
             println!("{preset}: {within}/10 within 30 cm and 3°, median {median:.3} m");
             assert!(within >= 8, "{preset}: only {within} of 10");
             assert!(median < 0.2, "{preset}: median {median:.3} m");
+            errors_depth.sort_by(f64::total_cmp);
+            let median = errors_depth[errors_depth.len() / 2];
+            println!("{preset}: {within_depth}/10 within with depth, median {median:.3} m");
+            assert!(
+                within_depth >= 9,
+                "{preset}: only {within_depth} of 10 with depth"
+            );
+            assert!(median < 0.03, "{preset}: median {median:.3} m with depth");
         }
     }
 }
