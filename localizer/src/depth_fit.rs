@@ -42,7 +42,7 @@ pub struct DepthFitConfig {
     /// Most iterations.
     pub iterations: usize,
     /// A step smaller than this (metres, and radians) at the smallest correspondence
-    /// distance ends the fit.
+    /// distance ends the fit (or ten times this, [`SETTLE`] iterations there).
     pub converged_step: f64,
     /// Map neighbours a normal is fitted to.
     pub normal_neighbors: usize,
@@ -164,7 +164,7 @@ pub fn fit_depth(
     // 3. Gauss–Newton on SE(3), in the view frame, rotations about the camera.
     let mut view_from_camera = to_view * start;
     let mut max_corr = cfg.max_correspondence_m;
-    let (mut converged, mut iterations) = (false, 0);
+    let (mut converged, mut iterations, mut settled) = (false, 0, 0);
     let (mut inliers, mut information, mut sse, mut weight_sum) = (0, Matrix6::zeros(), 0.0, 0.0);
     for _ in 0..cfg.iterations {
         iterations += 1;
@@ -194,7 +194,7 @@ pub fn fit_depth(
         }
         // A little damping (Levenberg–Marquardt) keeps a barely pinned direction from
         // taking a wild step; the step is capped at `max_step`.
-        let damped = hessian + Matrix6::from_diagonal(&hessian.diagonal()) * 1e-3;
+        let damped = hessian + Matrix6::from_diagonal(&hessian.diagonal()) * 1e-6;
         let Some(step) = damped.cholesky().map(|ch| -ch.solve(&gradient)) else {
             break;
         };
@@ -210,10 +210,17 @@ pub fn fit_depth(
         let about = Translation3::from(c);
         view_from_camera =
             Translation3::from(v) * about * rotation * about.inverse() * view_from_camera;
-        let small = v.norm() < cfg.converged_step && omega.norm() < cfg.converged_step;
-        if small && max_corr <= cfg.min_correspondence_m * (1.0 + 1e-9) {
-            converged = true;
-            break;
+        // Done when the steps vanish at the smallest correspondence distance, or, with noisy
+        // depth shifting the pairs from one iteration to the next, when they stay within ten
+        // times that for `SETTLE` iterations there.
+        let step = v.norm().max(omega.norm());
+        if max_corr <= cfg.min_correspondence_m * (1.0 + 1e-9) {
+            settled += 1;
+            if step < cfg.converged_step || (settled >= SETTLE && step < 10.0 * cfg.converged_step)
+            {
+                converged = true;
+                break;
+            }
         }
         max_corr = (max_corr * cfg.shrink).max(cfg.min_correspondence_m);
     }
@@ -305,6 +312,10 @@ impl DepthFit {
         j * self.covariance * j.transpose() * scale
     }
 }
+
+/// Iterations at the smallest correspondence distance after which steps under ten times
+/// [`DepthFitConfig::converged_step`] count as converged.
+const SETTLE: usize = 5;
 
 /// The depth points [`DepthFit::covariance_yaw_pitch_roll`] counts as independent.
 pub const INDEPENDENT_POINTS: f64 = 100.0;

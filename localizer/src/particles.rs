@@ -353,14 +353,14 @@ pub struct DepthRefined {
 
 /// Refines `estimate` (found by [`localize_with`] from the same frame) on the camera's depth
 /// image: point-to-plane ICP of the depth points against the map ([`fit_depth`]). The fit's
-/// pose replaces the estimate where it converged with most points paired, near its start,
-/// and its own mIoU is within [`DepthFitConfig::max_score_drop`] of the best particle's (the
-/// labels agree with it); the
+/// pose replaces the estimate where the fit is well posed (converged, most points paired,
+/// every direction pinned: a fit along a weakly pinned direction moved one `ok` answer on
+/// simulated frames from 20 to 46 cm off), near its start, and its own mIoU is within
+/// [`DepthFitConfig::max_score_drop`] of the best particle's (the labels agree with it); the
 /// covariance is then the fit's, its residuals floored at 2 cm. An `ambiguous` estimate
 /// becomes `ok` where only the neighbourhood could not be told apart (no separate mode scored
-/// alike, the best score above `cfg.min_ok_score`) and the fit pins every direction
-/// ([`DepthFitConfig::min_constraint`]): depth measures the distance that the label image
-/// measures weakly. A `no_signal` estimate is left as it is.
+/// alike, the best score above `cfg.min_ok_score`): depth measures the distance that the label
+/// image measures weakly. A `no_signal` estimate is left as it is.
 #[allow(clippy::too_many_arguments)]
 pub fn refine_on_depth<S: ParticleScorer>(
     scorer: &S,
@@ -399,13 +399,12 @@ pub fn refine_on_depth<S: ParticleScorer>(
     let moved = start.inverse() * fit.map_from_camera;
     let near = moved.translation.vector.norm() <= fit_cfg.max_shift.0
         && moved.rotation.angle() <= fit_cfg.max_shift.1;
-    let applied =
-        fit.converged && paired && near && fit_score >= estimate.score - fit_cfg.max_score_drop;
+    let applied = fit.well_posed && near && fit_score >= estimate.score - fit_cfg.max_score_drop;
     let mut refined = estimate;
     if applied {
         let local_only = refined.runner_up_score < refined.score - cfg.ambiguity_margin
             && refined.score >= cfg.min_ok_score;
-        if refined.status == Status::Ambiguous && local_only && fit.well_posed {
+        if refined.status == Status::Ambiguous && local_only {
             refined.status = Status::Ok;
         }
         refined.map_from_camera = fit.map_from_camera;

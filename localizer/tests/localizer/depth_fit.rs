@@ -11,6 +11,7 @@ use priormap_localizer::particles::{localize, refine_on_depth, ParticleConfig, P
 use priormap_localizer::score::Segmentation;
 use priormap_localizer::scorer::CpuScorer;
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
+use rand::{RngExt, SeedableRng};
 
 use super::particles::{camera, street, trace_hit};
 
@@ -140,6 +141,45 @@ fn the_fit_pins_the_pose_from_starts_off_in_every_direction() {
         assert!(m < 0.02 && deg < 0.2, "{m} m, {deg}°");
         // The car's pixels are left out: the segmentation marks them as not in the map.
         assert!(fit.points > 1000 && fit.inliers as f64 > 0.8 * fit.points as f64);
+    }
+}
+
+#[test]
+fn the_fit_holds_with_a_stereo_cameras_depth_noise() {
+    let cloud = street_with_kiosk();
+    let view = ScoringView::new(&cloud, &ViewConfig::default());
+    let truth = map_from_camera(&Vector3::new(2.5, 5.8, 1.4), 0.4, 0.12, 0.02);
+    let (seg, mut depth) = frame(&truth);
+    // A D435's noise: 0.004 m per m² of depth (1σ), independent per pixel.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    for d in depth.iter_mut().filter(|d| d.is_finite()) {
+        let (u1, u2): (f64, f64) = (rng.random::<f64>().max(1e-300), rng.random());
+        let g = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+        *d += (0.004 * (*d as f64).powi(2) * g) as f32;
+    }
+    for (ahead, left, dyaw) in [(0.5, 0.0, 0.0), (-0.3, 0.3, -2.0)] {
+        let start = off(&truth, ahead, left, dyaw, 0.0);
+        let fit = fit_depth(
+            &view,
+            &camera(),
+            &seg,
+            &depth,
+            &start,
+            &DepthFitConfig::default(),
+        );
+        let (m, deg) = error(&fit.map_from_camera, &truth);
+        println!(
+            "noisy, from {ahead:+} m ahead, {left:+} m left, {dyaw:+}°: {:.1} mm, {deg:.3}°, {} iterations, rmse {:.1} mm",
+            m * 1e3,
+            fit.iterations,
+            fit.rmse_m * 1e3
+        );
+        // Stereo noise leaves the fit centimetres off, not millimetres (the kiosk that pins
+        // the position along the street is 6 m away, where the noise is 14 cm), but it still
+        // takes most of the start's error away.
+        let start_m = error(&start, &truth).0;
+        assert!(fit.converged, "{fit:?}");
+        assert!(m < 0.15 && m < 0.4 * start_m && deg < 1.5, "{m} m, {deg}°");
     }
 }
 

@@ -30,6 +30,10 @@ pub struct Args {
     /// `particles`, `bev`: share of pixels the simulated segmentation network gets wrong.
     #[arg(long, default_value_t = 0.1)]
     pub seg_error_rate: f64,
+    /// `particles`, `bev`: the simulated depth camera's noise, metres per square metre of
+    /// depth (1σ; a D435's is about 0.004; 0: perfect depth).
+    #[arg(long, default_value_t = 0.004)]
+    pub depth_noise_per_m2: f64,
     /// Points in the synthetic cloud.
     #[arg(long, default_value_t = 1_000_000)]
     pub points: usize,
@@ -113,6 +117,7 @@ pub fn run(args: Args) -> Result<()> {
 fn query_config(args: &Args) -> crate::sim::queries::QueryConfig {
     crate::sim::queries::QueryConfig {
         seg_error_rate: args.seg_error_rate,
+        depth_noise_per_m2: args.depth_noise_per_m2,
         ..Default::default()
     }
 }

@@ -170,6 +170,7 @@ pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig
         "benchmark": "particles",
         "preset": preset,
         "seg_error_rate": query_cfg.seg_error_rate,
+        "depth_noise_per_m2": query_cfg.depth_noise_per_m2,
         "backend": scorer.name(),
         "versus_cpu_same_run": versus_cpu,
         "map_points": cloud.len(),

@@ -46,17 +46,22 @@ pub struct QueryConfig {
     pub offset_rad: f64,
     /// Share of pixels the network gets wrong.
     pub seg_error_rate: f64,
+    /// Depth noise: a Gaussian error of this many metres per square metre of depth (1σ),
+    /// independent per pixel. A D435's is about 0.004 (stereo: 8% of a pixel of disparity at
+    /// 425 px and a 5 cm baseline): 1.6 cm at 2 m, 10 cm at 5 m, 40 cm at 10 m.
+    pub depth_noise_per_m2: f64,
     /// Seed of every random choice.
     pub seed: u64,
 }
 
 impl Default for QueryConfig {
-    /// 5 m and 30° off, 10% segmentation errors.
+    /// 5 m and 30° off, 10% segmentation errors, perfect depth.
     fn default() -> Self {
         QueryConfig {
             offset_m: 5.0,
             offset_rad: 30f64.to_radians(),
             seg_error_rate: 0.1,
+            depth_noise_per_m2: 0.0,
             seed: 1,
         }
     }
@@ -129,12 +134,21 @@ fn query_at(
     };
     let segmentation = Segmentation::new(k.width, k.height, frame.labels.clone())
         .unwrap_or_else(|| unreachable!("the rendering has the camera's size"));
+    // The depth camera's noise, from a generator of its own (the same priors with or
+    // without it).
+    let mut depth_m = frame.rendering.depth_m;
+    if cfg.depth_noise_per_m2 > 0.0 {
+        let mut noise = ChaCha8Rng::seed_from_u64(cfg.seed ^ t_s.to_bits());
+        for d in depth_m.iter_mut().filter(|d| d.is_finite()) {
+            *d += (cfg.depth_noise_per_m2 * (*d as f64).powi(2) * gauss(&mut noise)) as f32;
+        }
+    }
     Query {
         t_s,
         camera: k,
         labels: frame.labels,
         segmentation,
-        depth_m: frame.rendering.depth_m,
+        depth_m,
         map_from_camera: truth,
         prior,
     }
