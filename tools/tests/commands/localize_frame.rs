@@ -1,6 +1,7 @@
 //! `priormap localize-frame`, end to end on simulated files: a scene, its perfect labelled map,
 //! one segmented frame (10% mistakes, pedestrians and cars in view) with its camera_info YAML,
-//! localized from a prior 5 m and 30° off by both methods, checked against the true pose.
+//! localized from a prior 5 m and 30° off by both methods (the particles' also refined on the
+//! frame's depth image), checked against the true pose.
 
 use std::path::Path;
 use std::process::Command;
@@ -114,6 +115,26 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
         assert_eq!(on_gpu["map_from_camera"], on_cpu["map_from_camera"]);
         assert_eq!(on_gpu["status"], on_cpu["status"]);
     }
+    // The same search refined on the frame's depth image (millimetres): within 3 cm.
+    let out = priormap(
+        &[
+            &query[..],
+            &[
+                "--backend",
+                "cpu",
+                "--depth",
+                &format!("{}/depth.png", d("frame")),
+            ],
+        ]
+        .concat(),
+    );
+    let refined: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = matrix(&refined["map_from_camera"]);
+    let refined_m = (r.fixed_view::<3, 1>(0, 3) - t.fixed_view::<3, 1>(0, 3)).norm();
+    println!("with depth: {refined_m:.3} m, {}", refined["depth_fit"]);
+    assert_eq!(refined["depth_fit"]["applied"], true);
+    assert!(refined_m < 0.03, "with depth: {refined_m:.3} m");
+    assert_eq!(refined["status"], "ok");
     // The same frame by bird's-eye matching, with its depth image.
     let out = priormap(&[
         "localize-frame",
