@@ -65,6 +65,11 @@ pub struct DepthFitConfig {
     /// (the labels disagree with it). The true pose itself often scores 0.03–0.07 below the
     /// best particle, whose mIoU is the most flattered by the segmentation's mistakes.
     pub max_score_drop: f64,
+    /// A fit whose position is less sure than this (the larger 1σ of x and y, from
+    /// [`DepthFit::covariance_yaw_pitch_roll`]) is not applied, metres. With a stereo
+    /// camera's noise, a fit at 6 cm moved a right answer 24 cm off and made it `ok`; the
+    /// fits that helped were at 1.5–2.5 cm.
+    pub max_applied_sigma_m: f64,
 }
 
 impl Default for DepthFitConfig {
@@ -72,7 +77,8 @@ impl Default for DepthFitConfig {
     /// at most 30 cm and 3°; at most 30 iterations, done at steps under 1 mm (and 1 mrad);
     /// normals from 10 neighbours; trusted with a third of the points paired and every
     /// direction pinned by at least 0.001 per point (rotations at a 5 m lever); applied when
-    /// it moved at most 1 m and 5° and scores at most 0.1 below the best particle.
+    /// it moved at most 1 m and 5°, scores at most 0.1 below the best particle and is sure of
+    /// its position to 4 cm.
     fn default() -> Self {
         DepthFitConfig {
             points: 4000,
@@ -89,6 +95,7 @@ impl Default for DepthFitConfig {
             max_step: (0.3, 3f64.to_radians()),
             max_shift: (1.0, 5f64.to_radians()),
             max_score_drop: 0.1,
+            max_applied_sigma_m: 0.04,
         }
     }
 }

@@ -356,7 +356,8 @@ pub struct DepthRefined {
 /// pose replaces the estimate where the fit is well posed (converged, most points paired,
 /// every direction pinned: a fit along a weakly pinned direction moved one `ok` answer on
 /// simulated frames from 20 to 46 cm off), near its start, and its own mIoU is within
-/// [`DepthFitConfig::max_score_drop`] of the best particle's (the labels agree with it); the
+/// [`DepthFitConfig::max_score_drop`] of the best particle's (the labels agree with it), and
+/// its position is sure to [`DepthFitConfig::max_applied_sigma_m`]; the
 /// covariance is then the fit's, its residuals floored at 2 cm. An `ambiguous` estimate
 /// becomes `ok` where only the neighbourhood could not be told apart (no separate mode scored
 /// alike, the best score above `cfg.min_ok_score`): depth measures the distance that the label
@@ -399,7 +400,12 @@ pub fn refine_on_depth<S: ParticleScorer>(
     let moved = start.inverse() * fit.map_from_camera;
     let near = moved.translation.vector.norm() <= fit_cfg.max_shift.0
         && moved.rotation.angle() <= fit_cfg.max_shift.1;
-    let applied = fit.well_posed && near && fit_score >= estimate.score - fit_cfg.max_score_drop;
+    let covariance = fit.covariance_yaw_pitch_roll(0.02);
+    let sigma_m = covariance[(0, 0)].max(covariance[(1, 1)]).max(0.0).sqrt();
+    let applied = fit.well_posed
+        && near
+        && fit_score >= estimate.score - fit_cfg.max_score_drop
+        && sigma_m <= fit_cfg.max_applied_sigma_m;
     let mut refined = estimate;
     if applied {
         let local_only = refined.runner_up_score < refined.score - cfg.ambiguity_margin
@@ -408,7 +414,7 @@ pub fn refine_on_depth<S: ParticleScorer>(
             refined.status = Status::Ok;
         }
         refined.map_from_camera = fit.map_from_camera;
-        refined.covariance = fit.covariance_yaw_pitch_roll(0.02);
+        refined.covariance = covariance;
     }
     Ok(DepthRefined {
         estimate: refined,
