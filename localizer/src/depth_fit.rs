@@ -10,6 +10,12 @@
 //! distance. The fit is trusted only where it is well posed: where the points' normals pin
 //! every direction (a blank wall does not pin the position along it) and most points have a
 //! partner.
+//!
+//! Measured on 100 simulated frames per preset (`priormap bench particles`, the fits applied
+//! by [`crate::particles::refine_on_depth`]): with perfect depth, the median error fell from 9
+//! to 1–1.5 cm, and 93% (t-junction) and 100% (plain) of the frames came within 30 cm and 3°
+//! (92% and 96% without depth); with a D435's noise (0.004 m per m² of depth), to about 7 cm,
+//! 92% and 99%: noisy points near an edge pair with the wrong surface.
 
 use std::num::NonZero;
 
@@ -106,7 +112,7 @@ pub struct DepthFit {
     /// The refined pose (optical frame to map).
     pub map_from_camera: Isometry3<f64>,
     /// Whether the steps shrank below `converged_step` at the smallest correspondence
-    /// distance.
+    /// distance (or stayed under ten times that for [`SETTLE`] iterations there).
     pub converged: bool,
     /// Whether the fit can be trusted: converged, enough points paired, every direction
     /// pinned.
