@@ -328,7 +328,7 @@ impl DepthFit {
 
 /// Iterations at the smallest correspondence distance after which steps under ten times
 /// [`DepthFitConfig::converged_step`] count as converged.
-const SETTLE: usize = 5;
+pub const SETTLE: usize = 5;
 
 /// The depth points [`DepthFit::covariance_yaw_pitch_roll`] counts as independent.
 pub const INDEPENDENT_POINTS: f64 = 100.0;

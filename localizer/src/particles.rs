@@ -355,10 +355,10 @@ pub struct DepthRefined {
 /// image: point-to-plane ICP of the depth points against the map ([`fit_depth`]). The fit's
 /// pose replaces the estimate where the fit is well posed (converged, most points paired,
 /// every direction pinned: a fit along a weakly pinned direction moved one `ok` answer on
-/// simulated frames from 20 to 46 cm off), near its start, and its own mIoU is within
-/// [`DepthFitConfig::max_score_drop`] of the best particle's (the labels agree with it), and
-/// its position is sure to [`DepthFitConfig::max_applied_sigma_m`]; the
-/// covariance is then the fit's, its residuals floored at 2 cm. An `ambiguous` estimate
+/// simulated frames from 20 to 46 cm off), stayed within [`DepthFitConfig::max_shift`] of its
+/// start, scores within [`DepthFitConfig::max_score_drop`] of the best particle (the labels
+/// agree with it) and is sure of its position to [`DepthFitConfig::max_applied_sigma_m`].
+/// The covariance is then the fit's, its residuals floored at 2 cm. An `ambiguous` estimate
 /// becomes `ok` where only the neighbourhood could not be told apart (no separate mode scored
 /// alike, the best score above `cfg.min_ok_score`): depth measures the distance that the label
 /// image measures weakly. A `no_signal` estimate is left as it is.
