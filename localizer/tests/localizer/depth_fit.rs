@@ -7,13 +7,13 @@ use priormap_formats::{ClassId, PointCloud};
 use priormap_localizer::depth_fit::{fit_depth, DepthFitConfig};
 use priormap_localizer::estimate::{map_from_camera, yaw_pitch_roll, Status};
 use priormap_localizer::ground::GroundGrid;
-use priormap_localizer::particles::{localize, refine_on_depth, ParticleConfig, Prior};
+use priormap_localizer::particles::{localize, refine_on_depth, ParticleConfig};
 use priormap_localizer::score::Segmentation;
 use priormap_localizer::scorer::CpuScorer;
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
 use rand::{RngExt, SeedableRng};
 
-use super::particles::{camera, street, trace_hit};
+use super::particles::{camera, prior_off, street, trace_hit};
 
 /// A kiosk on the sidewalk ahead of the camera (the street's own faces all face along y, so
 /// nothing else pins a position along x): its box, metres.
@@ -219,18 +219,7 @@ fn depth_refines_the_particle_estimate() {
     let ground = GroundGrid::new(&cloud, 1.0);
     let truth = map_from_camera(&Vector3::new(2.5, 5.8, 1.4), 0.4, 0.12, 0.02);
     let (seg, depth) = frame(&truth);
-    let (yaw, pitch, roll) = yaw_pitch_roll(&truth);
-    let prior = Prior {
-        xy_m: [truth.translation.x + 4.0, truth.translation.y - 3.0],
-        sigma_xy_m: 5.0,
-        yaw_rad: yaw + 30f64.to_radians(),
-        sigma_yaw_rad: 30f64.to_radians(),
-        pitch_rad: pitch,
-        roll_rad: roll,
-        sigma_tilt_rad: 2f64.to_radians(),
-        camera_height_m: 1.25,
-        sigma_height_m: 0.1,
-    };
+    let prior = prior_off(&truth, 4.0, -3.0, 30.0);
     let cfg = ParticleConfig::default();
     let cam = camera();
     let estimate = localize(&view, &ground, &cam, &seg, &prior, &cfg);

@@ -231,7 +231,12 @@ struct Outcome {
 
 /// A prior `dx`, `dy` metres and `dyaw_deg` off the camera at `truth` (1σ: 5 m, 30°, tilt 2°),
 /// its height 1.25 m over the sidewalk (10 cm).
-fn prior_off(truth: &nalgebra::Isometry3<f64>, dx: f64, dy: f64, dyaw_deg: f64) -> Prior {
+pub(crate) fn prior_off(
+    truth: &nalgebra::Isometry3<f64>,
+    dx: f64,
+    dy: f64,
+    dyaw_deg: f64,
+) -> Prior {
     let (yaw, pitch, roll) = yaw_pitch_roll(truth);
     Prior {
         xy_m: [truth.translation.x + dx, truth.translation.y + dy],

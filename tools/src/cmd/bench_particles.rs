@@ -102,8 +102,7 @@ pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig
     let particles_only = tally(&queries, &searched.estimates);
     let mut results = Vec::new();
     for (q, e) in queries.iter().zip(&searched.estimates) {
-        let d = e.map_from_camera.inverse() * q.map_from_camera;
-        let (error_m, error_deg) = (d.translation.vector.norm(), d.rotation.angle().to_degrees());
+        let (error_m, error_deg) = errors(q, e);
         // The position error along the true viewing direction (level) and across it.
         let offset = e.map_from_camera.translation.vector - q.map_from_camera.translation.vector;
         let ahead = (q.map_from_camera.rotation * Vector3::z()).xy().normalize();
