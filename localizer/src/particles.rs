@@ -84,7 +84,10 @@ pub struct ParticleConfig {
     /// Particles scoring within this of the best are plausible poses; their spread is the
     /// covariance. An estimate scoring lower than the best by more than this is `ambiguous`.
     pub plausible_margin: f64,
-    /// A plausible spread wider than this (metres, radians of yaw; 1σ) is `ambiguous`.
+    /// A plausible spread wider than this (metres, radians of yaw; 1σ) is `ambiguous`. At
+    /// 25 cm, 2.6σ lie within a white cane's reach (65 cm): over 300 simulated frames on three
+    /// presets (t-junction, dense, wide-avenue), an `ok` answer spread 27 cm wide was 1.06 m
+    /// off, and none of the 229 right `ok` answers was spread between 25 and 30 cm.
     pub max_ok_sigma: (f64, f64),
     /// The neighbourhood check: poses this far from the estimate in eight level directions,
     /// every 45° from straight ahead (metres; the estimate's own angles to start from) …
@@ -114,7 +117,7 @@ impl Default for ParticleConfig {
     /// pixels; at least 5% of the image labelled; the estimate from the best 20; plausible
     /// poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15° away scores within
     /// 0.02, or the best of 8 × 80 particles 30 cm away does, the plausible poses spread
-    /// wider than 30 cm or 3°, the estimate itself scores more than 0.03 below the best
+    /// wider than 25 cm or 3°, the estimate itself scores more than 0.03 below the best
     /// particle, or the best scores under 0.4.
     fn default() -> Self {
         ParticleConfig {
@@ -136,7 +139,7 @@ impl Default for ParticleConfig {
             separation: (1.5, 15f64.to_radians()),
             ambiguity_margin: 0.02,
             plausible_margin: 0.03,
-            max_ok_sigma: (0.3, 3f64.to_radians()),
+            max_ok_sigma: (0.25, 3f64.to_radians()),
             probe_m: 0.3,
             probe_particles: 80,
             probe_margin: 0.02,

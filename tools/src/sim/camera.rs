@@ -141,10 +141,13 @@ fn raster(out: &mut Rendering, tri: [Vector3<f64>; 3], k: &Intrinsics, class: Cl
     let edge = |a: [f64; 3], b: [f64; 3], x: f64, y: f64| {
         (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0])
     };
+    // Each pixel samples the ray through its centre, which lies at integer image coordinates
+    // (as ROS's CameraInfo has it, and the localizer's camera model): pixel (u, v) sees
+    // u = fx·x/z + cx.
     for py in y0 as u32..=y1 as u32 {
-        let y = py as f64 + 0.5;
+        let y = py as f64;
         for px in x0 as u32..=x1 as u32 {
-            let x = px as f64 + 0.5;
+            let x = px as f64;
             let w0 = edge(proj[1], proj[2], x, y) / area;
             let w1 = edge(proj[2], proj[0], x, y) / area;
             let w2 = 1.0 - w0 - w1;

@@ -46,16 +46,13 @@ fn rasterized_labels_match_ray_cast_labels() {
     let walk = pedestrian_walk(&scene, 20.0);
     let k = D435I_848X480;
     let (mut agree, mut total) = (0usize, 0usize);
+    let mut depth_errors = Vec::new();
     for t in [2.0, 7.0, 12.0, 18.0] {
         let (map_from_camera, r) = true_labels(&scene, &cfg, &walk, t);
         for v in (3..k.height).step_by(7) {
             for u in (5..k.width).step_by(11) {
-                let ray = Vector3::new(
-                    (u as f64 + 0.5 - k.cx) / k.fx,
-                    (v as f64 + 0.5 - k.cy) / k.fy,
-                    1.0,
-                )
-                .normalize();
+                // The ray through the pixel as the localizer's camera model has it.
+                let ray = k.unproject(u as f64, v as f64).normalize();
                 let d = map_from_camera.rotation * ray;
                 let o = map_from_camera * Point3::origin();
                 let hit = caster.cast(
@@ -64,11 +61,26 @@ fn rasterized_labels_match_ray_cast_labels() {
                     60.0,
                 );
                 let cast_class = hit.map_or(0, |h| scene.mesh.class[h.triangle].0);
+                let i = (v * k.width + u) as usize;
                 total += 1;
-                agree += (cast_class == r.class[(v * k.width + u) as usize]) as usize;
+                agree += (cast_class == r.class[i]) as usize;
+                // Depth along the optical axis, where both saw the same class.
+                if let Some(h) = hit.filter(|_| cast_class == r.class[i]) {
+                    let cast_depth_m = h.range_m as f64 * ray.z;
+                    depth_errors.push((r.depth_m[i] as f64 - cast_depth_m).abs() / cast_depth_m);
+                }
             }
         }
     }
+    // Half a pixel's shift between the rasterizer and the camera model would put the
+    // ground's depth off by about 0.2% (a tenth of a degree of pitch at 5 m).
+    depth_errors.sort_by(f64::total_cmp);
+    let median = depth_errors[depth_errors.len() / 2];
+    assert!(
+        median < 2e-4,
+        "the rasterized depth is off the ray-cast one by {:.3}% (median)",
+        100.0 * median
+    );
     let share = agree as f64 / total as f64;
     println!(
         "rasterizer and ray caster agree on {:.3}% of {total} pixels",
