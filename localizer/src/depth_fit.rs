@@ -14,8 +14,9 @@
 //! Measured on 100 simulated frames per preset (`priormap bench particles`, the fits applied
 //! by [`crate::particles::refine_on_depth`]): with perfect depth, the median error fell from 9
 //! to 1–1.5 cm, and 93% (t-junction) and 100% (plain) of the frames came within 30 cm and 3°
-//! (92% and 96% without depth); with a D435's noise (0.004 m per m² of depth), to about 7 cm,
-//! 92% and 99%: noisy points near an edge pair with the wrong surface.
+//! (92% and 96% without depth; before the simulator's pixels were sampled at their centres);
+//! with a D435's noise (0.004 m per m² of depth), to 6.4 and 6.1 cm, 92% and 99% (91% and
+//! 99% without depth): the noisy fits end biased by several centimetres.
 
 use std::num::NonZero;
 

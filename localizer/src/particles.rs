@@ -85,9 +85,8 @@ pub struct ParticleConfig {
     /// covariance. An estimate scoring lower than the best by more than this is `ambiguous`.
     pub plausible_margin: f64,
     /// A plausible spread wider than this (metres, radians of yaw; 1σ) is `ambiguous`. At
-    /// 25 cm, 2.6σ lie within a white cane's reach (65 cm): over 300 simulated frames on three
-    /// presets (t-junction, dense, wide-avenue), an `ok` answer spread 27 cm wide was 1.06 m
-    /// off, and none of the 229 right `ok` answers was spread between 25 and 30 cm.
+    /// 25 cm, 2.6σ lie within a white cane's reach (65 cm); over 100 simulated frames on
+    /// each of three presets, no right `ok` answer was spread wider than 24 cm.
     pub max_ok_sigma: (f64, f64),
     /// The neighbourhood check: poses this far from the estimate in eight level directions,
     /// every 45° from straight ahead (metres; the estimate's own angles to start from) …
@@ -99,7 +98,10 @@ pub struct ParticleConfig {
     /// does not pin the position to `probe_m`). Over 100 simulated frames on each of two
     /// presets (`priormap bench particles`), 7 of 185 `ok` answers were off by more than
     /// 30 cm or 3° without the check; at 0.02 it made 4 of those 7 `ambiguous`, and 26 of
-    /// the 178 right ones; at 0.03, 5 and 63.
+    /// the 178 right ones; at 0.03, 5 and 63. Later, over 100 frames on each of three
+    /// presets (t-junction, plain, wide-avenue): at 0.02, 4 of 234 `ok` answers were off
+    /// (0.43–1.01 m, all within 0.027 of the best); at 0.025, 1 of 211 (0.43 m); at 0.028,
+    /// none of 187.
     pub probe_margin: f64,
     /// A best score below this is `ambiguous`: the map explains too little of the image to
     /// trust the match (right answers score 0.55–0.75 with 10% of the segmentation wrong; a
@@ -116,9 +118,9 @@ impl Default for ParticleConfig {
     /// of detail up to a pixel apart at both); classes weighted up to 0.5% of the scored
     /// pixels; at least 5% of the image labelled; the estimate from the best 20; plausible
     /// poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15° away scores within
-    /// 0.02, or the best of 8 × 80 particles 30 cm away does, the plausible poses spread
-    /// wider than 25 cm or 3°, the estimate itself scores more than 0.03 below the best
-    /// particle, or the best scores under 0.4.
+    /// 0.02, or the best of 8 × 80 particles 30 cm away scores within 0.025, the plausible
+    /// poses spread wider than 25 cm or 3°, the estimate itself scores more than 0.03 below
+    /// the best particle, or the best scores under 0.4.
     fn default() -> Self {
         ParticleConfig {
             first_round: 2000,
@@ -142,7 +144,7 @@ impl Default for ParticleConfig {
             max_ok_sigma: (0.25, 3f64.to_radians()),
             probe_m: 0.3,
             probe_particles: 80,
-            probe_margin: 0.02,
+            probe_margin: 0.025,
             min_ok_score: 0.4,
             seed: 1,
         }

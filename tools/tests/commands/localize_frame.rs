@@ -40,11 +40,15 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
         &std::fs::read_to_string(Path::new(&d("frame")).join("truth.json")).unwrap(),
     )
     .unwrap();
-    let prior: Vec<String> = truth["prior"]
-        .as_array()
-        .unwrap()
+    // The prior 5 m and 30° off the truth: 1.17 m behind and 4.86 m to the right of the
+    // camera, which faces +x (fixed here rather than taken from `truth.json`, whose prior the
+    // simulator draws after the segmentation's mistakes, so that it moves whenever the
+    // rendering changes).
+    let at = |k: usize| truth["position_m"][k].as_f64().unwrap();
+    let yaw_deg = truth["yaw_deg"].as_f64().unwrap();
+    let prior: Vec<String> = [at(0) - 1.17, at(1) - 4.86, yaw_deg - 30.0]
         .iter()
-        .map(|v| format!("{:.3}", v.as_f64().unwrap()))
+        .map(|v| format!("{v:.3}"))
         .collect();
     let query = [
         "localize-frame",
@@ -56,7 +60,7 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
         &format!("{}/camera_info.yaml", d("frame")),
         &format!("--prior={}", prior.join(",")),
         "--range-m",
-        "25",
+        "15",
         "--json",
     ];
     let out = priormap(&[&query[..], &["--png", &d("side_by_side.png")]].concat());
@@ -86,9 +90,9 @@ fn a_simulated_frame_is_localized_within_30_cm_and_3_degrees_with_its_picture() 
     let cov = &est["covariance"];
     assert_eq!(cov.as_array().unwrap().len(), 6);
     assert!(cov[0][0].as_f64().unwrap() >= 0.0);
-    // The tiles near the prior only: the simulated map has 16 of 20 m, 25 m around the prior
-    // reach 12.
-    assert!(est["tiles_loaded"].as_u64().unwrap() < 16);
+    // The tiles near the prior only: the simulated map has 4 × 4 of 20 m, and 15 m around
+    // any prior reach at most 3 × 3 of them.
+    assert!(est["tiles_loaded"].as_u64().unwrap() <= 9);
     let picture = image::open(d("side_by_side.png")).unwrap();
     assert_eq!((picture.width(), picture.height()), (3 * 848, 480));
     // The same search scored on the GPU (a software adapter in CI) gives the same estimate.
