@@ -72,8 +72,8 @@ fn rasterized_labels_match_ray_cast_labels() {
             }
         }
     }
-    // Half a pixel's shift between the rasterizer and the camera model would put the
-    // ground's depth off by about 0.2% (a tenth of a degree of pitch at 5 m).
+    // Half a pixel's shift between the rasterizer and the camera model (0.05° of pitch)
+    // puts the ground's depth off by about 0.2%.
     depth_errors.sort_by(f64::total_cmp);
     let median = depth_errors[depth_errors.len() / 2];
     assert!(
