@@ -323,7 +323,7 @@ fn draw_with(
                 width[k] = if visible { to_i32(size) } else { 0 };
                 height[k] = to_i32(rows);
                 // The depth part of the key (as `depth_key`; below 2²⁴, so the cast is exact).
-                steps[k] = (z * key_scale).max(0.0).min(DEPTH_STEPS as f32) as i32 as u32;
+                steps[k] = truncate_below_2_24((z * key_scale).max(0.0).min(DEPTH_STEPS as f32));
                 at[k] = if visible {
                     to_i32((v0 + margin_f) * pitch_f + u0 + margin_f)
                 } else {
@@ -348,16 +348,15 @@ fn draw_with(
                 let first = at[k] as usize;
                 splat_pixels += size * rows;
                 if size <= NARROW && rows <= NARROW {
-                    // Small splats (most) as a fixed square without branches, the lanes and
-                    // rows past the splat keeping their keys (the margin leaves room).
+                    // Small splats (most) as rows of a fixed width without branches, the lanes
+                    // past the splat keeping their keys (the margin leaves room); most are
+                    // one row high.
                     let lanes: [u32; NARROW] =
                         std::array::from_fn(|j| if j < size { key } else { u32::MAX });
-                    let square = &mut keys[first..first + (NARROW - 1) * pitch_usize + NARROW];
-                    for row in 0..NARROW {
-                        let keep = if row < rows { 0 } else { u32::MAX };
-                        let start = row * pitch_usize;
-                        for (d, &lane) in square[start..start + NARROW].iter_mut().zip(&lanes) {
-                            *d = (*d).min(lane | keep);
+                    for row in 0..rows {
+                        let start = first + row * pitch_usize;
+                        for (d, &lane) in keys[start..start + NARROW].iter_mut().zip(&lanes) {
+                            *d = (*d).min(lane);
                         }
                     }
                     continue;
@@ -557,6 +556,16 @@ fn pixel_of(x: f32) -> f32 {
     floor_f32(x.clamp(-SHIFT, SHIFT) + SHIFT) - SHIFT
 }
 
+/// `x as u32` for 0 ≤ x < 2²⁴, from the float's bits: the mantissa with its leading one,
+/// shifted right by what the exponent leaves of it (a saturating cast runs lane by lane, and
+/// took a fifth of the time of drawing).
+#[inline]
+fn truncate_below_2_24(x: f32) -> u32 {
+    let bits = x.to_bits();
+    let shift = (150 - (bits >> 23) as i32).clamp(0, 31) as u32;
+    ((bits & 0x7F_FFFF) | 0x80_0000).wrapping_shr(shift)
+}
+
 /// An integral f32 below 2²¹ in magnitude as an i32, without a saturating cast.
 #[inline]
 fn to_i32(integral: f32) -> i32 {
@@ -633,6 +642,27 @@ mod tests {
             &mut out,
         );
         out.class
+    }
+
+    #[test]
+    fn truncation_from_the_bits_is_the_cast() {
+        let edges = [
+            0.0,
+            0.25,
+            0.5,
+            0.999_999,
+            1.0,
+            1.5,
+            2.0,
+            3.75,
+            255.5,
+            8_388_607.5,
+        ];
+        let top = [8_388_608.0, 8_388_609.0, 16_777_214.0, 16_777_215.0];
+        let sweep = (0..100_000).map(|i| (i as f32 * 167.77).powf(1.3) % 16_777_215.0);
+        for x in edges.into_iter().chain(top).chain(sweep) {
+            assert_eq!(truncate_below_2_24(x), x as u32, "{x}");
+        }
     }
 
     #[test]
