@@ -109,7 +109,9 @@ pub(crate) fn camera() -> Camera {
 }
 
 /// The segmentation the wearable would make at `pose`: a full-resolution rendering with 10%
-/// of its pixels given a random class and a car's box in the lower middle.
+/// of its pixels given a random class and a car's box in the lower middle (for the GPU
+/// backend's tests).
+#[cfg_attr(not(feature = "gpu"), allow(dead_code))]
 fn segmentation(view: &ScoringView, pose: &nalgebra::Isometry3<f64>, seed: u64) -> Segmentation {
     let cam = camera();
     let mut buffers = RenderBuffers::default();
