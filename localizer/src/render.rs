@@ -424,39 +424,45 @@ fn fill_holes(
     // buffers were laid out.
     let layout = [keys.len(), pitch, first];
     if scratch.layout != layout {
-        for image in &mut scratch.images {
-            image.clear();
-            image.resize(keys.len(), EMPTY);
-        }
+        scratch.once.clear();
+        scratch.once.resize(keys.len(), EMPTY);
         scratch.layout = layout;
     }
-    let [once, twice] = &mut scratch.images;
-    fill_pass(keys, once, first, pitch, w, h);
-    fill_pass(once, twice, first, pitch, w, h);
+    // The second pass writes the classes (the low byte of each key) straight away.
+    let once = &mut scratch.once;
+    fill_pass(keys, once, (first, pitch), first, pitch, w, h, |k| k);
     class.clear();
     class.resize(w * h, ClassId::UNLABELED.0);
     let unlabeled = ClassId::UNLABELED.0;
-    for (v, out) in class.chunks_exact_mut(w).enumerate() {
-        let row = &twice[first + v * pitch..first + v * pitch + w];
-        for (o, &k) in out.iter_mut().zip(row) {
-            *o = if k == EMPTY { unlabeled } else { k as u8 };
-        }
-    }
+    let to_class = |k: u32| if k == EMPTY { unlabeled } else { k as u8 };
+    fill_pass(once, class, (0, w), first, pitch, w, h, to_class);
 }
 
-/// The images of [`fill_holes`]' passes, reused between renderings.
+/// The image of [`fill_holes`]' first pass, reused between renderings.
 #[derive(Debug, Clone, Default)]
 struct FillScratch {
-    /// One per pass, laid out as the z-buffer.
-    images: [Vec<u32>; 2],
+    /// Laid out as the z-buffer.
+    once: Vec<u32>,
     /// The z-buffer's length, pitch and first pixel they are laid out for.
     layout: [usize; 3],
 }
 
 /// One pass of [`fill_holes`]: the image of `from` (its first pixel at `first`, rows `pitch`
-/// apart, an empty ring around it) into `to`, holes between opposite drawn neighbours closed.
+/// apart, an empty ring around it) into `to`, holes
+/// between opposite drawn neighbours closed, each key written as `convert` makes it.
+/// `to_at` is `to`'s first pixel and row pitch.
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn fill_pass(from: &[u32], to: &mut [u32], first: usize, pitch: usize, w: usize, h: usize) {
+fn fill_pass<T>(
+    from: &[u32],
+    to: &mut [T],
+    to_at: (usize, usize),
+    first: usize,
+    pitch: usize,
+    w: usize,
+    h: usize,
+    convert: impl Fn(u32) -> T,
+) {
     const EMPTY: u32 = u32::MAX;
     for v in 0..h {
         // The row and the rows above and below it, each from one pixel left of the image to
@@ -469,7 +475,7 @@ fn fill_pass(from: &[u32], to: &mut [u32], first: usize, pitch: usize, w: usize,
         let (l, c, r) = (&row[..w], &row[1..w + 1], &row[2..]);
         let (ul, u, ur) = (&above[..w], &above[1..w + 1], &above[2..]);
         let (dl, d, dr) = (&below[..w], &below[1..w + 1], &below[2..]);
-        let out = &mut to[first + v * pitch..first + v * pitch + w];
+        let out = &mut to[to_at.0 + v * to_at.1..to_at.0 + v * to_at.1 + w];
         for i in 0..w {
             let drawn = |k: u32| k != EMPTY;
             let between = (drawn(l[i]) & drawn(r[i]))
@@ -484,13 +490,13 @@ fn fill_pass(from: &[u32], to: &mut [u32], first: usize, pitch: usize, w: usize,
                 .min(dr[i])
                 .min(ur[i])
                 .min(dl[i]);
-            out[i] = if drawn(c[i]) {
+            out[i] = convert(if drawn(c[i]) {
                 c[i]
             } else if between {
                 nearest
             } else {
                 EMPTY
-            };
+            });
         }
     }
 }

@@ -128,29 +128,33 @@ pub struct Confusion {
 pub fn confusion(seg: &[u8], rendered: &[u8]) -> Confusion {
     // One count per (segmentation, rendering) pair of classes, in LANES interleaved copies
     // so that neighbouring pixels (mostly the same pair) do not wait on each other's count.
+    // The pairs' indices are worked out a run of pixels at a time first, so that that part
+    // vectorizes (it took as long as the counting).
     const ROWS: usize = CLASS_SLOTS + 1;
+    const RUN: usize = 1024;
     let mut pairs = [[0u32; ROWS * CLASS_SLOTS]; LANES];
-    let pair = |s: u8, r: u8| {
-        // Ignored pixels go to the last row; anything but a scored class to column 0.
-        let row = (s as usize).min(CLASS_SLOTS);
-        let col = if (r as usize) < CLASS_SLOTS {
-            r as usize
-        } else {
-            0
-        };
-        row * CLASS_SLOTS + col
-    };
-    let whole = seg.len().min(rendered.len()) / LANES * LANES;
-    for (s, r) in seg[..whole]
-        .chunks_exact(LANES)
-        .zip(rendered[..whole].chunks_exact(LANES))
-    {
-        for lane in 0..LANES {
-            pairs[lane][pair(s[lane], r[lane])] += 1;
+    let mut indices = [0u16; RUN];
+    let n = seg.len().min(rendered.len());
+    for start in (0..n).step_by(RUN) {
+        let end = (start + RUN).min(n);
+        let (seg, rendered) = (&seg[start..end], &rendered[start..end]);
+        let indices = &mut indices[..end - start];
+        for (k, index) in indices.iter_mut().enumerate() {
+            // Ignored pixels go to the last row; anything but a scored class to column 0.
+            let row = (seg[k] as u16).min(CLASS_SLOTS as u16);
+            let r = rendered[k] as u16;
+            let col = if r < CLASS_SLOTS as u16 { r } else { 0 };
+            *index = row * CLASS_SLOTS as u16 + col;
         }
-    }
-    for (&s, &r) in seg[whole..].iter().zip(&rendered[whole..]) {
-        pairs[0][pair(s, r)] += 1;
+        let whole = indices.len() / LANES * LANES;
+        for run in indices[..whole].chunks_exact(LANES) {
+            for lane in 0..LANES {
+                pairs[lane][run[lane] as usize] += 1;
+            }
+        }
+        for &index in &indices[whole..] {
+            pairs[0][index as usize] += 1;
+        }
     }
     let count = |row: usize, col: usize| {
         pairs
