@@ -302,8 +302,8 @@ fn draw_with(
             let (xs, ys) = (&image_x[..n], &image_y[..n]);
             for k in 0..n {
                 let (z, x, y) = (zs[k], xs[k], ys[k]);
-                // (All in floats, so that it vectorizes on baseline x86-64; every value is an
-                // integer below 2²⁴, exact in an f32.)
+                // (All in floats, so that it vectorizes; every value is an integer below 2²⁴,
+                // exact in an f32.)
                 let size_px = size_scale * (1.0 / z);
                 let half_w = 0.5 * size_px.min(max_size_f);
                 let half_h = half_w * tall[k];
@@ -543,23 +543,15 @@ const ROUNDER: f32 = 12_582_912.0;
 /// The bit pattern of [`ROUNDER`].
 const ROUNDER_BITS: i32 = 0x4B40_0000;
 
-/// `⌊x⌋` for 0 ≤ x < 2²² (clamped there), without a call to `floor` (a library call on
-/// baseline x86-64, which would keep the loop from vectorizing).
-#[inline]
-fn floor_f32(x: f32) -> f32 {
-    let x = x.clamp(0.0, 4_194_303.0);
-    // Rounded to the nearest integer, then one down where that went up.
-    let nearest = (x + ROUNDER) - ROUNDER;
-    nearest - if nearest > x { 1.0 } else { 0.0 }
-}
-
 /// The pixel of image coordinate `x` (pixel edges at integers): ⌊x⌋ of x shifted by 2²⁰ in
 /// f32, which snaps it to 1/8 pixel first, exactly as the GPU backend computes it (and far
 /// outside any image beyond ±2²⁰).
 #[inline]
 fn pixel_of(x: f32) -> f32 {
     const SHIFT: f32 = 1_048_576.0;
-    floor_f32(x.clamp(-SHIFT, SHIFT) + SHIFT) - SHIFT
+    // (`floor` is one instruction with SSE4.1 and later, which every copy that `pulp`
+    // dispatches to has; emulating it with adds and compares took a fifth of the drawing.)
+    (x.clamp(-SHIFT, SHIFT) + SHIFT).floor() - SHIFT
 }
 
 /// `x as u32` for 0 ≤ x < 2²⁴, from the float's bits: the mantissa with its leading one,
