@@ -242,8 +242,9 @@ mod tests {
     #[test]
     fn the_interleaved_counts_equal_a_plain_count() {
         // Runs of equal pairs (as in images), ignored pixels, empty renderings, and a length
-        // that is not a multiple of the interleaving.
-        let n = 1003;
+        // over two of the runs the indices are worked out in, not a multiple of the
+        // interleaving.
+        let n = 2051;
         let seg: Vec<u8> = (0..n)
             .map(|i| match (i / 7) % 5 {
                 0 => IGNORED,
