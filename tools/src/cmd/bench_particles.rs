@@ -3,9 +3,10 @@
 //! The map is the scene's truth mesh sampled with labels (over a million points); queries are
 //! simulated frames along the pedestrian's walk (848 × 480 segmentation with 10% mistakes and
 //! occluders) with priors 5 m and 30° off. Each query is localized with the default search;
-//! the particles it scored over its wall time give the throughput. Stage times (cull, project,
-//! score) are measured one particle at a time on one thread, at the last rounds' resolution
-//! and at the early rounds' (`stages_one_thread_coarse`). The baseline, timed in the same
+//! the particles it scored over its wall time give the throughput, and the wall time per
+//! query the latency (`search_ms_per_query`). Stage times (cull, project, score) are measured
+//! one particle at a time on one thread, at the last rounds' resolution and at the early
+//! rounds' (`stages_one_thread_coarse`). The baseline, timed in the same
 //! run, is how the source system rendered: every point of the frustum, no level of detail, at
 //! the segmentation's full resolution. With `--backend gpu` the searches run on the GPU and
 //! again on the CPU in the same run: the ratio, and whether the estimates are the same. Each
@@ -182,6 +183,7 @@ pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig
         "threads": rayon::current_num_threads(),
         "particles_scored": scored,
         "search_s": search_s,
+        "search_ms_per_query": search_s * 1e3 / queries.len() as f64,
         "particle_scores_per_s": per_s,
         "stages_one_thread": stages,
         "stages_one_thread_coarse": coarse_stages,
