@@ -235,7 +235,7 @@ fn draw_with(
     let pitch = w + 2 * margin;
     let pitch_usize = pitch as usize;
     let (max_size_f, margin_f) = (max_size as f32, margin as f32);
-    let (pitch_f, w_f, h_f) = (pitch as f32, w as f32, h as f32);
+    let (w_f, h_f) = (w as f32, h as f32);
     let (near_m, max_range_m) = (cfg.near_m, cfg.max_range_m);
     let keys = &mut out.padded_keys;
     keys.clear();
@@ -302,7 +302,7 @@ fn draw_with(
             let (xs, ys) = (&image_x[..n], &image_y[..n]);
             for k in 0..n {
                 let (z, x, y) = (zs[k], xs[k], ys[k]);
-                // (All in floats, so that it vectorizes; every value is an integer below 2²⁴,
+                // (In floats, so that it vectorizes; every value is an integer below 2²¹,
                 // exact in an f32.)
                 let size_px = size_scale * (1.0 / z);
                 let half_w = 0.5 * size_px.min(max_size_f);
@@ -324,8 +324,11 @@ fn draw_with(
                 height[k] = to_i32(rows);
                 // The depth part of the key (as `depth_key`; below 2²⁴, so the cast is exact).
                 steps[k] = truncate_below_2_24((z * key_scale).max(0.0).min(DEPTH_STEPS as f32));
+                // The splat's first pixel in integers: a float would be exact only up to 2²⁴
+                // (and the rounding trick up to 2²²), a 4K image with its margin.
                 at[k] = if visible {
-                    to_i32((v0 + margin_f) * pitch_f + u0 + margin_f)
+                    let (row, col) = (to_i32(v0 + margin_f), to_i32(u0 + margin_f));
+                    row.wrapping_mul(pitch).wrapping_add(col)
                 } else {
                     0
                 };
@@ -640,6 +643,40 @@ mod tests {
             &mut out,
         );
         out.class
+    }
+
+    #[test]
+    fn a_4k_image_draws_each_point_where_it_projects() {
+        // A pole 1 px wide (2 mm points at 5 m, 2000 px focal length) down the lower right
+        // of a 3840 × 2160 image, where pixel indices pass 2²³.
+        let pole = ClassId::POLE.0;
+        let cloud = PointCloud {
+            xyz: (0..745)
+                .map(|k| [2.702, 1.2 + k as f32 * 0.002, 5.0])
+                .collect(),
+            labels: Some(Labels {
+                scheme: LabelScheme::Priormap,
+                ids: vec![pole as u32; 745],
+            }),
+            ..Default::default()
+        };
+        let fine = crate::scoring_view::ViewConfig {
+            base_spacing_m: 0.002,
+            ..Default::default()
+        };
+        let view = ScoringView::new(&cloud, &fine);
+        let camera = Camera::pinhole(3840, 2160, 2000.0, 2000.0, 1919.5, 1079.5);
+        let mut out = RenderBuffers::default();
+        let cfg = RenderConfig::default();
+        render(&view, &camera, &Isometry3::identity(), &cfg, &mut out);
+        let drawn: Vec<(usize, usize)> = (0..out.class.len())
+            .filter(|&i| out.class[i] == pole)
+            .map(|i| (i % 3840, i / 3840))
+            .collect();
+        // u = 2000 · 2.702 / 5 + 1919.5 = 3000.3; rows 1559.5 to 2155.
+        assert!(drawn.len() > 500, "{} pixels drawn", drawn.len());
+        assert!(drawn.iter().any(|&(_, v)| v > 2100));
+        assert!(drawn.iter().all(|&(u, _)| u == 3000), "{drawn:?}");
     }
 
     #[test]
