@@ -322,10 +322,11 @@ fn draw_with(
                     & (v0 < h_f);
                 width[k] = if visible { to_i32(size) } else { 0 };
                 height[k] = to_i32(rows);
-                // The depth part of the key (as `depth_key`; below 2²⁴, so the cast is exact).
+                // The depth part of the key (as `depth_key`; below 2²⁴, so the truncation is
+                // exact).
                 steps[k] = truncate_below_2_24((z * key_scale).max(0.0).min(DEPTH_STEPS as f32));
-                // The splat's first pixel in integers: a float would be exact only up to 2²⁴
-                // (and the rounding trick up to 2²²), a 4K image with its margin.
+                // The splat's first pixel in integers: worked out in floats it was exact only
+                // below 2²² pixels (the rounding trick), fewer than a 4K image holds.
                 at[k] = if visible {
                     let (row, col) = (to_i32(v0 + margin_f), to_i32(u0 + margin_f));
                     row.wrapping_mul(pitch).wrapping_add(col)
@@ -451,9 +452,8 @@ struct FillScratch {
 }
 
 /// One pass of [`fill_holes`]: the image of `from` (its first pixel at `first`, rows `pitch`
-/// apart, an empty ring around it) into `to`, holes
+/// apart, an empty ring around it) into `to` (its first pixel and row pitch `to_at`), holes
 /// between opposite drawn neighbours closed, each key written as `convert` makes it.
-/// `to_at` is `to`'s first pixel and row pitch.
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
 fn fill_pass<T>(
@@ -648,7 +648,7 @@ mod tests {
     #[test]
     fn a_4k_image_draws_each_point_where_it_projects() {
         // A pole 1 px wide (2 mm points at 5 m, 2000 px focal length) down the lower right
-        // of a 3840 × 2160 image, where pixel indices pass 2²³.
+        // of a 3840 × 2160 image, where pixel indices pass 2²² (4.2 million).
         let pole = ClassId::POLE.0;
         let cloud = PointCloud {
             xyz: (0..745)
