@@ -262,7 +262,8 @@ fn draw_with(
     let mut tall = [0f32; BLOCK];
     let (mut at, mut width, mut height) = ([0i32; BLOCK], [0i32; BLOCK], [0i32; BLOCK]);
     let mut steps = [0u32; BLOCK];
-    let mut visible = [0u16; BLOCK];
+    // (Room for the eight lanes written past the last visible point.)
+    let mut visible = [0u16; BLOCK + 8];
     for run in runs {
         let size_scale = cfg.splat_factor * run.spacing_m * fx;
         for block_start in (run.start as usize..run.end as usize).step_by(BLOCK) {
@@ -297,7 +298,8 @@ fn draw_with(
             //    the point; none when it is out of range, off the image, or covers no centre
             //    (a point smaller than a pixel is seen only where it lies on a centre, as a
             //    ray through the centre would see it).
-            let (width, height, at) = (&mut width[..n], &mut height[..n], &mut at[..n]);
+            let (block_widths, height, at) = (&mut width, &mut height[..n], &mut at[..n]);
+            let width = &mut block_widths[..n];
             let (zs, steps, tall) = (&depth[..n], &mut steps[..n], &tall[..n]);
             let (xs, ys) = (&image_x[..n], &image_y[..n]);
             for k in 0..n {
@@ -335,33 +337,44 @@ fn draw_with(
                 };
             }
             // c. The visible ones, listed without branches (which of them are is random, so
-            //    a branch per point would mostly be mispredicted).
+            //    a branch per point would mostly be mispredicted), eight at a time: the
+            //    mask of the visible among eight picks their offsets from a table.
+            let padded = n.next_multiple_of(8);
+            block_widths[n..padded].fill(0);
             let mut visible_count = 0;
-            for (k, &size) in width.iter().enumerate() {
-                visible[visible_count] = k as u16;
-                visible_count += (size != 0) as usize;
+            for (g, eight) in block_widths[..padded].chunks_exact(8).enumerate() {
+                let mask = eight
+                    .iter()
+                    .enumerate()
+                    .fold(0, |m, (j, &size)| m | usize::from(size != 0) << j);
+                let base = (8 * g) as u16;
+                let dst = &mut visible[visible_count..visible_count + 8];
+                for (d, &pick) in dst.iter_mut().zip(&VISIBLE_AMONG_EIGHT[mask]) {
+                    *d = base + pick as u16;
+                }
+                visible_count += mask.count_ones() as usize;
             }
             // d. Splat them into the z-buffer, nearest winning.
             let classes = &view.class[block];
             for &k in &visible[..visible_count] {
                 let k = k as usize;
-                let size = width[k] as usize;
+                let size = block_widths[k] as usize;
                 let rows = height[k] as usize;
                 drawn += 1;
                 let key = steps[k] << 8 | classes[k] as u32;
                 let first = at[k] as usize;
                 splat_pixels += size * rows;
                 if size <= NARROW && rows <= NARROW {
-                    // Small splats (most) as rows of a fixed width without branches, the lanes
+                    // Small splats (most) as rows of a fixed width, one vector each, the lanes
                     // past the splat keeping their keys (the margin leaves room); most are
                     // one row high.
-                    let lanes: [u32; NARROW] =
-                        std::array::from_fn(|j| if j < size { key } else { u32::MAX });
+                    let past = &PAST_SPLAT[size];
                     for row in 0..rows {
                         let start = first + row * pitch_usize;
-                        for (d, &lane) in keys[start..start + NARROW].iter_mut().zip(&lanes) {
-                            *d = (*d).min(lane);
-                        }
+                        let dst = &mut keys[start..start + NARROW];
+                        let old: [u32; NARROW] = (&*dst).try_into().unwrap_or_default();
+                        let new: [u32; NARROW] = std::array::from_fn(|j| old[j].min(key | past[j]));
+                        dst.copy_from_slice(&new);
                     }
                     continue;
                 }
@@ -536,8 +549,43 @@ pub fn distort_f32(d: &[f32; 5], x: f32, y: f32) -> (f32, f32) {
 /// Splats at most this wide are drawn as fixed-width rows.
 const NARROW: usize = 4;
 
-/// Points projected per block.
+/// Per splat width up to [`NARROW`], the bits that leave a row's lanes past the splat as they
+/// are (all ones, so the key's minimum with a lane keeps the lane).
+const PAST_SPLAT: [[u32; NARROW]; NARROW + 1] = {
+    let mut past = [[0; NARROW]; NARROW + 1];
+    let mut size = 0;
+    while size <= NARROW {
+        let mut j = size;
+        while j < NARROW {
+            past[size][j] = u32::MAX;
+            j += 1;
+        }
+        size += 1;
+    }
+    past
+};
+
+/// Per mask of eight lanes, the lanes set in it in order (the rest 0).
+const VISIBLE_AMONG_EIGHT: [[u8; 8]; 256] = {
+    let mut picks = [[0; 8]; 256];
+    let mut mask = 0;
+    while mask < 256 {
+        let (mut lane, mut count) = (0, 0);
+        while lane < 8 {
+            if mask >> lane & 1 == 1 {
+                picks[mask][count] = lane as u8;
+                count += 1;
+            }
+            lane += 1;
+        }
+        mask += 1;
+    }
+    picks
+};
+
+/// Points projected per block (whole eights, for the visible list).
 const BLOCK: usize = 256;
+const _: () = assert!(BLOCK % 8 == 0);
 
 /// Adding this rounds an f32 below 2²² in magnitude to the nearest integer (ties to even):
 /// 1.5 · 2²³, whose bit pattern has no fraction bits left.
