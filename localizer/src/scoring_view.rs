@@ -230,28 +230,49 @@ impl ScoringView {
     }
 
     /// Calls `visit(chunk)` for every chunk whose box is not wholly outside one of `planes`
-    /// (view frame; a point p is inside where n·p + d ≥ 0 for every plane (n, d)).
+    /// (view frame; a point p is inside where n·p + d ≥ 0 for every plane (n, d); at most 8
+    /// planes). A node wholly inside a plane is not tested against it again below it, and
+    /// nothing is allocated but for a BVH deeper than 64 levels.
     pub fn visit_chunks(&self, planes: &[([f32; 3], f32)], mut visit: impl FnMut(&Chunk)) {
         if self.chunks.is_empty() || self.bvh.nodes.is_empty() {
             return;
         }
-        let outside = |min: Vec3A, max: Vec3A| box_outside(planes, min.into(), max.into());
-        let mut stack: Vec<u32> = vec![0];
-        while let Some(index) = stack.pop() {
+        let planes = &planes[..planes.len().min(8)];
+        // Per node still to visit, the planes its box may cross (a bit each).
+        let mut stack = [(0u32, 0u8); 64];
+        let mut spill: Vec<(u32, u8)> = Vec::new();
+        stack[0] = (0, ((1u16 << planes.len()) - 1) as u8);
+        let mut top = 1;
+        loop {
+            let (index, crossing) = if let Some(entry) = spill.pop() {
+                entry
+            } else if top > 0 {
+                top -= 1;
+                stack[top]
+            } else {
+                break;
+            };
             let node = &self.bvh.nodes[index as usize];
-            if outside(node.aabb.min, node.aabb.max) {
+            let (min, max) = (node.aabb.min.into(), node.aabb.max.into());
+            let Some(crossing) = crossing_planes(planes, crossing, min, max) else {
                 continue;
-            }
+            };
             if node.prim_count == 0 {
-                stack.push(node.first_index);
-                stack.push(node.first_index + 1);
+                for child in [node.first_index, node.first_index + 1] {
+                    if top < stack.len() {
+                        stack[top] = (child, crossing);
+                        top += 1;
+                    } else {
+                        spill.push((child, crossing));
+                    }
+                }
                 continue;
             }
             // A leaf may hold several chunks: each is tested on its own box.
             for k in 0..node.prim_count {
                 let id = self.bvh.primitive_indices[(node.first_index + k) as usize];
                 let chunk = &self.chunks[id as usize];
-                if !box_outside(planes, chunk.min, chunk.max) {
+                if crossing_planes(planes, crossing, chunk.min, chunk.max).is_some() {
                     visit(chunk);
                 }
             }
@@ -270,11 +291,100 @@ pub fn is_flat(class: ClassId) -> bool {
     class != ClassId::CURB && class.info().is_some_and(|c| c.kind == ClassKind::Ground)
 }
 
-/// Whether the box `min`–`max` lies wholly outside one of `planes` (inward normals n, offsets
-/// d: inside where n·p + d ≥ 0): its corner farthest along a normal is outside that plane.
-fn box_outside(planes: &[([f32; 3], f32)], min: [f32; 3], max: [f32; 3]) -> bool {
-    planes.iter().any(|(n, d)| {
-        let far = std::array::from_fn(|k| if n[k] >= 0.0 { max[k] } else { min[k] });
-        Vec3A::from_array(far).dot(Vec3A::from_array(*n)) + d < 0.0
-    })
+/// Of the planes in the bits of `crossing` (inward normals n, offsets d: inside where
+/// n·p + d ≥ 0), those the box `min`–`max` crosses; `None` when it lies wholly outside one
+/// (its corner farthest along the normal is outside). A box wholly inside a plane (its
+/// nearest corner is) drops it: the boxes within it are inside it too, the arithmetic being
+/// monotonic in the corners.
+fn crossing_planes(
+    planes: &[([f32; 3], f32)],
+    crossing: u8,
+    min: [f32; 3],
+    max: [f32; 3],
+) -> Option<u8> {
+    let mut still = crossing;
+    for (i, (n, d)) in planes.iter().enumerate() {
+        if crossing >> i & 1 == 0 {
+            continue;
+        }
+        let corner = |far: bool| {
+            let c: [f32; 3] =
+                std::array::from_fn(|k| if (n[k] >= 0.0) == far { max[k] } else { min[k] });
+            Vec3A::from_array(c).dot(Vec3A::from_array(*n)) + d
+        };
+        if corner(true) < 0.0 {
+            return None;
+        }
+        if corner(false) >= 0.0 {
+            still &= !(1 << i);
+        }
+    }
+    Some(still)
+}
+
+#[cfg(test)]
+mod tests {
+    use priormap_formats::cloud::Labels;
+    use priormap_formats::LabelScheme;
+
+    use super::*;
+
+    /// Whether the box lies wholly outside one of the planes: its corner farthest along the
+    /// plane's normal is.
+    fn outside(planes: &[([f32; 3], f32)], min: [f32; 3], max: [f32; 3]) -> bool {
+        planes.iter().any(|(n, d)| {
+            let far: [f32; 3] = std::array::from_fn(|k| if n[k] >= 0.0 { max[k] } else { min[k] });
+            Vec3A::from_array(far).dot(Vec3A::from_array(*n)) + d < 0.0
+        })
+    }
+
+    #[test]
+    fn the_chunks_visited_are_those_not_wholly_outside_a_plane() {
+        // Scattered points over 120 × 80 × 10 m, a few thousand chunks.
+        let (mut xyz, mut ids) = (Vec::new(), Vec::new());
+        let mut s = 1u64;
+        let mut next = move || {
+            s = s
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (s >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for _ in 0..60_000 {
+            xyz.push([next() * 120.0 - 60.0, next() * 80.0 - 40.0, next() * 10.0]);
+            ids.push(ClassId::SIDEWALK.0 as u32);
+        }
+        let cloud = PointCloud {
+            xyz,
+            labels: Some(Labels {
+                scheme: LabelScheme::Priormap,
+                ids,
+            }),
+            ..Default::default()
+        };
+        let view = ScoringView::new(&cloud, &ViewConfig::default());
+        assert!(view.chunks.len() > 1000);
+        for trial in 0..200 {
+            // Six planes of random normals through points near the middle: some trials see
+            // nothing, some most of the map.
+            let planes: Vec<([f32; 3], f32)> = (0..6)
+                .map(|_| {
+                    let n = Vec3A::new(next() - 0.5, next() - 0.5, next() - 0.5).normalize();
+                    let through = Vec3A::new(next() * 40.0 - 20.0, next() * 30.0 - 15.0, 5.0);
+                    (n.to_array(), -n.dot(through))
+                })
+                .take(1 + trial % 6)
+                .collect();
+            let mut visited = Vec::new();
+            view.visit_chunks(&planes, |c| visited.push(c.start));
+            visited.sort_unstable();
+            let mut expected: Vec<u32> = view
+                .chunks
+                .iter()
+                .filter(|c| !outside(&planes, c.min, c.max))
+                .map(|c| c.start)
+                .collect();
+            expected.sort_unstable();
+            assert_eq!(visited, expected, "trial {trial}");
+        }
+    }
 }
