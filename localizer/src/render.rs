@@ -585,7 +585,7 @@ const VISIBLE_AMONG_EIGHT: [[u8; 8]; 256] = {
 
 /// Points projected per block (whole eights, for the visible list).
 const BLOCK: usize = 256;
-const _: () = assert!(BLOCK % 8 == 0);
+const _: () = assert!(BLOCK.is_multiple_of(8));
 
 /// Adding this rounds an f32 below 2²² in magnitude to the nearest integer (ties to even):
 /// 1.5 · 2²³, whose bit pattern has no fraction bits left.
