@@ -260,6 +260,7 @@ fn draw_with(
     let (mut drawn, mut splat_pixels) = (0, 0);
     let (mut depth, mut image_x, mut image_y) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
     let mut tall = [0f32; BLOCK];
+    let mut inverse = [0f32; BLOCK];
     let (mut at, mut width, mut height) = ([0i32; BLOCK], [0i32; BLOCK], [0i32; BLOCK]);
     let mut steps = [0u32; BLOCK];
     // (Room for the eight lanes written past the last visible point.)
@@ -278,11 +279,12 @@ fn draw_with(
             // a. Project a block of points without branches (so it vectorizes). A point on the
             //    ground is seen foreshortened by the sine of the ray's depression (at most the
             //    camera's height over it by the depth): `tall` is its splat's height over its
-            //    width (1 for other points).
+            //    width (1 for other points). The depth's inverse is kept for the splats.
             for k in 0..n {
                 let rel = [xs[k] - c[0], ys[k] - c[1], zs[k] - c[2]];
                 depth[k] = dot(&az, &rel);
                 let inv_z = 1.0 / depth[k];
+                inverse[k] = inv_z;
                 image_x[k] = dot(&ax, &rel) * inv_z;
                 image_y[k] = dot(&ay, &rel) * inv_z;
                 let sine = (-rel[2] * inv_z).clamp(0.0, 1.0);
@@ -301,12 +303,12 @@ fn draw_with(
             let (block_widths, height, at) = (&mut width, &mut height[..n], &mut at[..n]);
             let width = &mut block_widths[..n];
             let (zs, steps, tall) = (&depth[..n], &mut steps[..n], &tall[..n]);
-            let (xs, ys) = (&image_x[..n], &image_y[..n]);
+            let (xs, ys, inverse) = (&image_x[..n], &image_y[..n], &inverse[..n]);
             for k in 0..n {
                 let (z, x, y) = (zs[k], xs[k], ys[k]);
                 // (In floats, so that it vectorizes; every value is an integer below 2²¹,
                 // exact in an f32.)
-                let size_px = size_scale * (1.0 / z);
+                let size_px = size_scale * inverse[k];
                 let half_w = 0.5 * size_px.min(max_size_f);
                 let half_h = half_w * tall[k];
                 let (xe, ye) = (fx * x + cx, fy * y + cy);
@@ -492,27 +494,14 @@ fn fill_pass<T>(
         let (ul, u, ur) = (&above[..w], &above[1..w + 1], &above[2..]);
         let (dl, d, dr) = (&below[..w], &below[1..w + 1], &below[2..]);
         let out = &mut to[to_at.0 + v * to_at.1..to_at.0 + v * to_at.1 + w];
+        // A hole is filled where both pixels of one of the four opposite pairs are drawn:
+        // where the smaller of the pairs' larger keys is not empty (empty is the largest).
         for i in 0..w {
-            let drawn = |k: u32| k != EMPTY;
-            let between = (drawn(l[i]) & drawn(r[i]))
-                | (drawn(u[i]) & drawn(d[i]))
-                | (drawn(ul[i]) & drawn(dr[i]))
-                | (drawn(ur[i]) & drawn(dl[i]));
-            let nearest = l[i]
-                .min(r[i])
-                .min(u[i])
-                .min(d[i])
-                .min(ul[i])
-                .min(dr[i])
-                .min(ur[i])
-                .min(dl[i]);
-            out[i] = convert(if drawn(c[i]) {
-                c[i]
-            } else if between {
-                nearest
-            } else {
-                EMPTY
-            });
+            let pairs = [(l[i], r[i]), (u[i], d[i]), (ul[i], dr[i]), (ur[i], dl[i])];
+            let nearest = pairs.iter().fold(EMPTY, |m, &(a, b)| m.min(a.min(b)));
+            let both = pairs.iter().fold(EMPTY, |m, &(a, b)| m.min(a.max(b)));
+            let filled = if both == EMPTY { EMPTY } else { nearest };
+            out[i] = convert(if c[i] == EMPTY { filled } else { c[i] });
         }
     }
 }
