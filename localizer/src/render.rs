@@ -311,11 +311,22 @@ fn draw_with(
                 let size_px = size_scale * inverse[k];
                 let half_w = 0.5 * size_px.min(max_size_f);
                 let half_h = half_w * tall[k];
-                let (xe, ye) = (fx * x + cx, fy * y + cy);
-                let u0 = pixel_of(xe - half_w + 0.5);
-                let v0 = pixel_of(ye - half_h + 0.5);
-                let size = (pixel_of(xe + half_w - 0.5) - u0 + 1.0).max(0.0);
-                let rows = (pixel_of(ye + half_h - 0.5) - v0 + 1.0).max(0.0);
+                // The centre's pixel coordinates kept within ±2²⁰ (less the largest splat)
+                // once, so that its edges need no clamp: a point beyond is off any image
+                // either way.
+                let xe = (fx * x + cx).clamp(-NEAR_SHIFT, NEAR_SHIFT);
+                let ye = (fy * y + cy).clamp(-NEAR_SHIFT, NEAR_SHIFT);
+                let (left, right) = (
+                    shifted_pixel(xe - half_w + 0.5),
+                    shifted_pixel(xe + half_w - 0.5),
+                );
+                let (top, bottom) = (
+                    shifted_pixel(ye - half_h + 0.5),
+                    shifted_pixel(ye + half_h - 0.5),
+                );
+                let (u0, v0) = (left - SHIFT, top - SHIFT);
+                let size = (right - left + 1.0).max(0.0);
+                let rows = (bottom - top + 1.0).max(0.0);
                 let visible = (z > near_m)
                     & (z <= max_range_m)
                     & (size > 0.0)
@@ -583,15 +594,20 @@ const ROUNDER: f32 = 12_582_912.0;
 /// The bit pattern of [`ROUNDER`].
 const ROUNDER_BITS: i32 = 0x4B40_0000;
 
-/// The pixel of image coordinate `x` (pixel edges at integers): ⌊x⌋ of x shifted by 2²⁰ in
-/// f32, which snaps it to 1/8 pixel first, exactly as the GPU backend computes it (and far
-/// outside any image beyond ±2²⁰).
+/// The shift of [`shifted_pixel`], 2²⁰.
+const SHIFT: f32 = 1_048_576.0;
+
+/// How far from 0 a splat's centre is kept, pixels: [`SHIFT`] less more than half the
+/// largest splat and the half pixel, so that its edges stay within ±[`SHIFT`].
+const NEAR_SHIFT: f32 = SHIFT - 16.0;
+
+/// The pixel of image coordinate `x` (pixel edges at integers, |x| ≤ 2²⁰), plus [`SHIFT`]:
+/// ⌊x + 2²⁰⌋ in f32, which snaps x to 1/8 pixel first, exactly as the GPU backend computes it.
+/// (`floor` is one instruction with SSE4.1 and later, which every copy that `pulp` dispatches
+/// to has; emulating it with adds and compares took 18% of each rendering.)
 #[inline]
-fn pixel_of(x: f32) -> f32 {
-    const SHIFT: f32 = 1_048_576.0;
-    // (`floor` is one instruction with SSE4.1 and later, which every copy that `pulp`
-    // dispatches to has; emulating it with adds and compares took 18% of each rendering.)
-    (x.clamp(-SHIFT, SHIFT) + SHIFT).floor() - SHIFT
+fn shifted_pixel(x: f32) -> f32 {
+    (x + SHIFT).floor()
 }
 
 /// `x as u32` for 0 ≤ x < 2²⁴, from the float's bits: the mantissa with its leading one,
