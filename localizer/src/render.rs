@@ -311,9 +311,8 @@ fn draw_with(
                 let size_px = size_scale * inverse[k];
                 let half_w = 0.5 * size_px.min(max_size_f);
                 let half_h = half_w * tall[k];
-                // The centre's pixel coordinates kept within ±2²⁰ (less the largest splat)
-                // once, so that its edges need no clamp: a point beyond is off any image
-                // either way.
+                // The centre's pixel coordinates kept within ±2²⁰ (less a margin) once, so
+                // that its edges need no clamp: a point beyond is off any image either way.
                 let xe = (fx * x + cx).clamp(-NEAR_SHIFT, NEAR_SHIFT);
                 let ye = (fy * y + cy).clamp(-NEAR_SHIFT, NEAR_SHIFT);
                 let (left, right) = (
@@ -597,8 +596,9 @@ const ROUNDER_BITS: i32 = 0x4B40_0000;
 /// The shift of [`shifted_pixel`], 2²⁰.
 const SHIFT: f32 = 1_048_576.0;
 
-/// How far from 0 a splat's centre is kept, pixels: [`SHIFT`] less more than half the
-/// largest splat and the half pixel, so that its edges stay within ±[`SHIFT`].
+/// How far from 0 a splat's centre is kept, pixels: [`SHIFT`] less 16, so that the edges of
+/// splats up to 31 pixels wide stay within ±[`SHIFT`]. (An edge beyond belongs to a splat
+/// far off any image, which is not drawn whatever its edges.)
 const NEAR_SHIFT: f32 = SHIFT - 16.0;
 
 /// The pixel of image coordinate `x` (pixel edges at integers, |x| ≤ 2²⁰), plus [`SHIFT`]:
