@@ -672,21 +672,9 @@ fn frustum_planes(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::scoring_view::labelled_cloud;
     use nalgebra::{Translation3, UnitQuaternion};
-    use priormap_formats::cloud::Labels;
-    use priormap_formats::{LabelScheme, PointCloud};
-
-    /// A cloud of points `xyz` with priormap class ids `ids`.
-    fn labelled(xyz: Vec<[f32; 3]>, ids: Vec<u32>) -> PointCloud {
-        PointCloud {
-            xyz,
-            labels: Some(Labels {
-                scheme: LabelScheme::Priormap,
-                ids,
-            }),
-            ..Default::default()
-        }
-    }
+    use priormap_formats::PointCloud;
 
     /// The classes [`fill_holes`] makes of `keys` (rows `pitch` apart behind `margin`).
     fn filled(keys: &mut [u32], pitch: usize, margin: usize, w: usize, h: usize) -> Vec<u8> {
@@ -705,7 +693,7 @@ mod tests {
 
     /// A rendering of `points` (x, y, z, class) seen from the origin looking along +z.
     fn image_of(points: &[([f32; 3], u8)]) -> Vec<u8> {
-        let cloud = labelled(
+        let cloud = labelled_cloud(
             points.iter().map(|p| p.0).collect(),
             points.iter().map(|p| p.1 as u32).collect(),
         );
@@ -727,7 +715,7 @@ mod tests {
         // A pole 1 px wide (2 mm points at 5 m, 2000 px focal length) down the lower right
         // of a 3840 × 2160 image, where pixel indices pass 2²² (4.2 million).
         let pole = ClassId::POLE.0;
-        let cloud = labelled(
+        let cloud = labelled_cloud(
             (0..745)
                 .map(|k| [2.702, 1.2 + k as f32 * 0.002, 5.0])
                 .collect(),
@@ -783,7 +771,7 @@ mod tests {
             xyz.push(p);
             ids.push(class.0 as u32);
         }
-        labelled(xyz, ids)
+        labelled_cloud(xyz, ids)
     }
 
     /// The z-buffer of the chunks `runs` of `view` drawn one point at a time in plain scalar

@@ -322,11 +322,21 @@ fn crossing_planes(
     Some(still)
 }
 
+/// A cloud of points `xyz` with priormap class ids `ids`, for tests.
+#[cfg(test)]
+pub(crate) fn labelled_cloud(xyz: Vec<[f32; 3]>, ids: Vec<u32>) -> PointCloud {
+    PointCloud {
+        xyz,
+        labels: Some(priormap_formats::cloud::Labels {
+            scheme: priormap_formats::LabelScheme::Priormap,
+            ids,
+        }),
+        ..Default::default()
+    }
+}
+
 #[cfg(test)]
 mod tests {
-    use priormap_formats::cloud::Labels;
-    use priormap_formats::LabelScheme;
-
     use super::*;
 
     /// Whether the box lies wholly outside one of the planes: its corner farthest along the
@@ -353,14 +363,7 @@ mod tests {
             xyz.push([next() * 120.0 - 60.0, next() * 80.0 - 40.0, next() * 10.0]);
             ids.push(ClassId::SIDEWALK.0 as u32);
         }
-        let cloud = PointCloud {
-            xyz,
-            labels: Some(Labels {
-                scheme: LabelScheme::Priormap,
-                ids,
-            }),
-            ..Default::default()
-        };
+        let cloud = labelled_cloud(xyz, ids);
         let view = ScoringView::new(&cloud, &ViewConfig::default());
         assert!(view.chunks.len() > 1000);
         for trial in 0..200 {
