@@ -671,6 +671,9 @@ fn frustum_planes(
 
 #[cfg(test)]
 mod tests {
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
     use super::*;
     use crate::scoring_view::labelled_cloud;
     use nalgebra::{Translation3, UnitQuaternion};
@@ -743,13 +746,8 @@ mod tests {
     /// A street-like cloud of `n` points (seeded): ground of three flat classes, walls and
     /// poles, 0.5–45 m ahead of the origin along +z (the optical axis), y down.
     fn scattered_cloud(n: usize, seed: u64) -> PointCloud {
-        let mut s = seed;
-        let mut next = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut next = move || rng.random::<f32>();
         let (mut xyz, mut ids) = (Vec::new(), Vec::new());
         for i in 0..n {
             let (x, z) = (next() * 40.0 - 20.0, next() * 45.0 + 0.5);
@@ -868,13 +866,8 @@ mod tests {
         // diagonal) are drawn, twice over.
         let (w, h, margin) = (37usize, 23usize, 2usize);
         let pitch = w + 2 * margin;
-        let mut s = 11u64;
-        let mut next = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 33) as u32
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut next = move || rng.random::<u32>();
         let once = |image: &[u32]| -> Vec<u32> {
             let at = |u: i64, v: i64| {
                 let inside = (0..w as i64).contains(&u) && (0..h as i64).contains(&v);

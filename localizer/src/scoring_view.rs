@@ -337,6 +337,9 @@ pub(crate) fn labelled_cloud(xyz: Vec<[f32; 3]>, ids: Vec<u32>) -> PointCloud {
 
 #[cfg(test)]
 mod tests {
+    use rand::{RngExt, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
     use super::*;
 
     /// Whether the box lies wholly outside one of the planes: its corner farthest along the
@@ -352,13 +355,8 @@ mod tests {
     fn the_chunks_visited_are_those_not_wholly_outside_a_plane() {
         // Scattered points over 120 × 80 × 10 m, a few thousand chunks.
         let (mut xyz, mut ids) = (Vec::new(), Vec::new());
-        let mut s = 1u64;
-        let mut next = move || {
-            s = s
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (s >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut next = move || rng.random::<f32>();
         for _ in 0..60_000 {
             xyz.push([next() * 120.0 - 60.0, next() * 80.0 - 40.0, next() * 10.0]);
             ids.push(ClassId::SIDEWALK.0 as u32);
