@@ -1,0 +1,498 @@
+//! Rendering a label image of the map as one particle's camera would see it: cull the chunks
+//! outside the frustum, pick each chunk's level of detail by its distance, project its points
+//! and splat them into a z-buffer, nearest point winning. Splats grow as points come closer
+//! (a point covers its spacing), so surfaces stay closed and near ones hide far ones. A splat
+//! covers the pixels whose centres lie in the point's footprint (as rays through the pixel
+//! centres would see it), and a point on the ground has a footprint foreshortened as the
+//! ground is: splats neither widen what they draw nor bleed the ground up over what stands
+//! behind it, which would pull the best score away from the true pose.
+//!
+//! Visibility is decided by a [`depth_key`]: the depth quantized to 2⁻²⁴ of the range with the
+//! class in the low byte, the smallest key winning. The result is the same whatever order the
+//! points are drawn in, which is what lets the GPU backend (`gpu`), drawing them in parallel
+//! with `atomicMin`-style updates, give the same images.
+
+use nalgebra::{Isometry3, Vector3};
+
+use crate::camera::Camera;
+use crate::scoring_view::ScoringView;
+
+mod fill;
+#[cfg(test)]
+mod tests;
+mod vector;
+
+use fill::{fill_holes, FillScratch};
+use vector::{
+    shifted_pixel, to_i32, truncate_below_2_24, BLOCK, NARROW, NEAR_SHIFT, PAST_SPLAT, SHIFT,
+    VISIBLE_AMONG_EIGHT,
+};
+
+/// Depth and class buffers of one rendering, reused between particles.
+#[derive(Debug, Clone, Default)]
+pub struct RenderBuffers {
+    /// Class per pixel (`ClassId::UNLABELED` where empty), row by row, the holes between a
+    /// surface's points closed ([`fill_holes`]).
+    pub class: Vec<u8>,
+    /// Points projected by the last rendering.
+    pub points_drawn: usize,
+    /// Pixels their splats covered (with overdraw), last rendering.
+    pub splat_pixels: usize,
+    /// The chunks the last rendering drew.
+    pub runs: Vec<Draw>,
+    /// The z-buffer ([`depth_key`] per pixel, `u32::MAX` where empty) with a margin of
+    /// `margin` pixels around the image, where splats are drawn.
+    padded_keys: Vec<u32>,
+    /// Its row length, pixels.
+    pitch: usize,
+    /// The hole filling's images.
+    scratch: FillScratch,
+    /// The margin, pixels.
+    margin: usize,
+}
+
+impl RenderBuffers {
+    /// The [`depth_key`] per pixel of the last rendering, row by row (`u32::MAX` where empty;
+    /// the splats' own keys, holes left empty).
+    pub fn depth_keys(&self) -> Vec<u32> {
+        let w = self.pitch.saturating_sub(2 * self.margin);
+        let h = self.class.len() / w.max(1);
+        (0..h)
+            .flat_map(|v| {
+                let start = (v + self.margin) * self.pitch + self.margin;
+                self.padded_keys[start..start + w].iter().copied()
+            })
+            .collect()
+    }
+
+    /// The depth per pixel of the last rendering with `cfg`, metres (to the key's step,
+    /// `max_range_m` / 2²⁴; infinity where empty).
+    pub fn depth_m(&self, cfg: &RenderConfig) -> Vec<f32> {
+        let step_m = 1.0 / key_scale(cfg);
+        self.depth_keys()
+            .iter()
+            .map(|&k| {
+                if k == u32::MAX {
+                    f32::INFINITY
+                } else {
+                    (k >> 8) as f32 * step_m
+                }
+            })
+            .collect()
+    }
+}
+
+/// What the renderer looks at.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RenderConfig {
+    /// Nearest distance drawn, metres.
+    pub near_m: f32,
+    /// Farthest distance drawn, metres.
+    pub max_range_m: f32,
+    /// Largest splat half-width, pixels.
+    pub max_splat_px: i32,
+    /// A splat is this many point spacings wide (above 1, so that an unevenly sampled
+    /// surface stays closed).
+    pub splat_factor: f32,
+    /// A chunk renders the coarsest level whose spacing is at most this many pixels at the
+    /// chunk's nearest distance.
+    pub lod_pixels: f32,
+    /// A chunk of ground alone may be up to this many times coarser, as far as the ground's
+    /// foreshortening makes up for it (its points keep about `lod_pixels`² pixels apiece).
+    pub flat_stretch: f32,
+}
+
+impl Default for RenderConfig {
+    /// 0.3 m to 40 m; splats up to 9 px wide, 1.2 point spacings; the coarsest level whose
+    /// spacing is at most a pixel, up to 4 times coarser on foreshortened ground.
+    fn default() -> Self {
+        RenderConfig {
+            near_m: 0.3,
+            max_range_m: 40.0,
+            max_splat_px: 4,
+            splat_factor: 1.2,
+            lod_pixels: 1.0,
+            flat_stretch: 4.0,
+        }
+    }
+}
+
+/// A run of points to draw: one chunk at its level of detail.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Draw {
+    /// First point.
+    pub start: u32,
+    /// One past the last point.
+    pub end: u32,
+    /// Point spacing at that level, metres.
+    pub spacing_m: f32,
+}
+
+/// Renders `view` from `map_from_camera` (optical frame) into `out` at `camera`'s size:
+/// [`cull`] then [`draw`].
+pub fn render(
+    view: &ScoringView,
+    camera: &Camera,
+    map_from_camera: &Isometry3<f64>,
+    cfg: &RenderConfig,
+    out: &mut RenderBuffers,
+) {
+    let mut runs = std::mem::take(&mut out.runs);
+    cull(view, camera, map_from_camera, cfg, &mut runs);
+    draw(view, camera, map_from_camera, cfg, &runs, out);
+    out.runs = runs;
+}
+
+/// Stage 1: the chunks inside the frustum, each at the coarsest level whose spacing is at most
+/// `cfg.lod_pixels` at the chunk's nearest distance.
+pub fn cull(
+    view: &ScoringView,
+    camera: &Camera,
+    map_from_camera: &Isometry3<f64>,
+    cfg: &RenderConfig,
+    runs: &mut Vec<Draw>,
+) {
+    runs.clear();
+    let center = map_from_camera.translation.vector - Vector3::from(view.origin);
+    let c = [center.x as f32, center.y as f32, center.z as f32];
+    let planes = frustum_planes(camera, map_from_camera, &center, cfg);
+    let px_per_m = camera.fx as f32 / cfg.lod_pixels;
+    let finest = view.level_spacing_m.len() - 1;
+    view.visit_chunks(&planes, |chunk| {
+        let d2: f32 = (0..3)
+            .map(|k| (c[k].clamp(chunk.min[k], chunk.max[k]) - c[k]).powi(2))
+            .sum();
+        let d = d2.sqrt().max(cfg.near_m);
+        // The ground is foreshortened by the camera's height over it to the distance.
+        let stretch = if chunk.flat {
+            let below = (c[2] - chunk.max[2]).max(0.01);
+            (d / below).sqrt().clamp(1.0, cfg.flat_stretch.max(1.0))
+        } else {
+            1.0
+        };
+        let max_spacing = d * stretch / px_per_m;
+        let level = view
+            .level_spacing_m
+            .iter()
+            .position(|&s| s <= max_spacing)
+            .unwrap_or(finest);
+        runs.push(Draw {
+            start: chunk.start,
+            end: chunk.level_end[level],
+            spacing_m: view.level_spacing_m[level],
+        });
+    });
+}
+
+/// Stage 2: projects the points of `runs` and splats them into the z-buffer, nearest winning.
+pub fn draw(
+    view: &ScoringView,
+    camera: &Camera,
+    map_from_camera: &Isometry3<f64>,
+    cfg: &RenderConfig,
+    runs: &[Draw],
+    out: &mut RenderBuffers,
+) {
+    // Compiled for the widest vector instructions the CPU has (AVX2 on most x86-64), chosen
+    // at run time; the results are the same bits either way (no fused multiply-adds).
+    pulp::Arch::new().dispatch(Drawing {
+        view,
+        camera,
+        map_from_camera,
+        cfg,
+        runs,
+        out,
+    });
+}
+
+/// [`draw`]'s arguments, for [`pulp`]'s dispatch (a closure would not be inlined into the
+/// copy compiled for each instruction set).
+struct Drawing<'a> {
+    view: &'a ScoringView,
+    camera: &'a Camera,
+    map_from_camera: &'a Isometry3<f64>,
+    cfg: &'a RenderConfig,
+    runs: &'a [Draw],
+    out: &'a mut RenderBuffers,
+}
+
+impl pulp::WithSimd for Drawing<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        draw_with(self);
+    }
+}
+
+/// [`draw`]'s body, inlined into each instruction set's copy.
+#[inline(always)]
+fn draw_with(
+    Drawing {
+        view,
+        camera,
+        map_from_camera,
+        cfg,
+        runs,
+        out,
+    }: Drawing,
+) {
+    let (w, h) = (camera.width as i32, camera.height as i32);
+    // The z-buffer has a margin as wide as the largest splat on every side, so that a splat
+    // touching the image is drawn whole, without clipping.
+    let max_size = 2 * cfg.max_splat_px.max(0) + 1;
+    let margin = max_size.max(NARROW as i32);
+    let pitch = w + 2 * margin;
+    let pitch_usize = pitch as usize;
+    let (max_size_f, margin_f) = (max_size as f32, margin as f32);
+    let (w_f, h_f) = (w as f32, h as f32);
+    let (near_m, max_range_m) = (cfg.near_m, cfg.max_range_m);
+    let keys = &mut out.padded_keys;
+    keys.clear();
+    keys.resize((pitch * (h + 2 * margin)) as usize, u32::MAX);
+    // The camera axes in the view frame (rows of camera_from_view's rotation).
+    let center = map_from_camera.translation.vector - Vector3::from(view.origin);
+    let c = [center.x as f32, center.y as f32, center.z as f32];
+    let r = map_from_camera.rotation.to_rotation_matrix();
+    let r = r.matrix();
+    let axis = |k: usize| [r[(0, k)] as f32, r[(1, k)] as f32, r[(2, k)] as f32];
+    let (ax, ay, az) = (axis(0), axis(1), axis(2));
+    let dot = |a: &[f32; 3], b: &[f32; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
+    let (fx, fy, cx, cy) = (
+        camera.fx as f32,
+        camera.fy as f32,
+        camera.cx as f32 + 0.5,
+        camera.cy as f32 + 0.5,
+    );
+    let distortion = camera.distortion.map(|d| d as f32);
+    let distorted = camera.is_distorted();
+    let key_scale = key_scale(cfg);
+    let (mut drawn, mut splat_pixels) = (0, 0);
+    let (mut depth, mut image_x, mut image_y) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
+    let mut tall = [0f32; BLOCK];
+    let mut inverse = [0f32; BLOCK];
+    let (mut at, mut width, mut height) = ([0i32; BLOCK], [0i32; BLOCK], [0i32; BLOCK]);
+    let mut steps = [0u32; BLOCK];
+    // (Room for the eight lanes written past the last visible point.)
+    let mut visible = [0u16; BLOCK + 8];
+    for run in runs {
+        let size_scale = cfg.splat_factor * run.spacing_m * fx;
+        for block_start in (run.start as usize..run.end as usize).step_by(BLOCK) {
+            let block = block_start..(block_start + BLOCK).min(run.end as usize);
+            let n = block.len();
+            let (xs, ys, zs) = (
+                &view.x[block.clone()],
+                &view.y[block.clone()],
+                &view.z[block.clone()],
+            );
+            let flat = &view.flat[block.clone()];
+            // a. Project a block of points without branches (so it vectorizes). A point on the
+            //    ground is seen foreshortened by the sine of the ray's depression (at most the
+            //    camera's height over it by the depth): `tall` is its splat's height over its
+            //    width (1 for other points). The depth's inverse is kept for the splats.
+            for k in 0..n {
+                let rel = [xs[k] - c[0], ys[k] - c[1], zs[k] - c[2]];
+                depth[k] = dot(&az, &rel);
+                let inv_z = 1.0 / depth[k];
+                inverse[k] = inv_z;
+                image_x[k] = dot(&ax, &rel) * inv_z;
+                image_y[k] = dot(&ay, &rel) * inv_z;
+                let sine = (-rel[2] * inv_z).clamp(0.0, 1.0);
+                tall[k] = 1.0 - flat[k] as f32 * (1.0 - sine);
+            }
+            if distorted {
+                for k in 0..n {
+                    (image_x[k], image_y[k]) = distort_f32(&distortion, image_x[k], image_y[k]);
+                }
+            }
+            // b. Each point's splat: the pixels whose centres lie within its footprint, a
+            //    square `splat_factor` point spacings wide (`tall` times as high) centred on
+            //    the point; none when it is out of range, off the image, or covers no centre
+            //    (a point smaller than a pixel is seen only where it lies on a centre, as a
+            //    ray through the centre would see it).
+            let (block_widths, height, at) = (&mut width, &mut height[..n], &mut at[..n]);
+            let width = &mut block_widths[..n];
+            let (zs, steps, tall) = (&depth[..n], &mut steps[..n], &tall[..n]);
+            let (xs, ys, inverse) = (&image_x[..n], &image_y[..n], &inverse[..n]);
+            for k in 0..n {
+                let (z, x, y) = (zs[k], xs[k], ys[k]);
+                // (In floats, so that it vectorizes; every value is an integer below 2²¹,
+                // exact in an f32.)
+                let size_px = size_scale * inverse[k];
+                let half_w = 0.5 * size_px.min(max_size_f);
+                let half_h = half_w * tall[k];
+                // The centre's pixel coordinates kept within ±2²⁰ (less a margin) once, so
+                // that its edges need no clamp: a point beyond is off any image either way.
+                let xe = (fx * x + cx).clamp(-NEAR_SHIFT, NEAR_SHIFT);
+                let ye = (fy * y + cy).clamp(-NEAR_SHIFT, NEAR_SHIFT);
+                let (left, right) = (
+                    shifted_pixel(xe - half_w + 0.5),
+                    shifted_pixel(xe + half_w - 0.5),
+                );
+                let (top, bottom) = (
+                    shifted_pixel(ye - half_h + 0.5),
+                    shifted_pixel(ye + half_h - 0.5),
+                );
+                let (u0, v0) = (left - SHIFT, top - SHIFT);
+                let size = (right - left + 1.0).max(0.0);
+                let rows = (bottom - top + 1.0).max(0.0);
+                let visible = (z > near_m)
+                    & (z <= max_range_m)
+                    & (size > 0.0)
+                    & (rows > 0.0)
+                    & (u0 + size > 0.0)
+                    & (u0 < w_f)
+                    & (v0 + rows > 0.0)
+                    & (v0 < h_f);
+                width[k] = if visible { to_i32(size) } else { 0 };
+                height[k] = to_i32(rows);
+                // The depth part of the key (as `depth_key`; below 2²⁴, so the truncation is
+                // exact).
+                steps[k] = truncate_below_2_24((z * key_scale).max(0.0).min(DEPTH_STEPS as f32));
+                // The splat's first pixel in integers: worked out in floats it was exact only
+                // below 2²² pixels (the rounding trick), fewer than a 4K image holds.
+                at[k] = if visible {
+                    let (row, col) = (to_i32(v0 + margin_f), to_i32(u0 + margin_f));
+                    row.wrapping_mul(pitch).wrapping_add(col)
+                } else {
+                    0
+                };
+            }
+            // c. The visible ones, listed without branches (which of them are is random, so
+            //    a branch per point would mostly be mispredicted), eight at a time: the
+            //    mask of the visible among eight picks their offsets from a table.
+            let padded = n.next_multiple_of(8);
+            block_widths[n..padded].fill(0);
+            let mut visible_count = 0;
+            for (g, eight) in block_widths[..padded].chunks_exact(8).enumerate() {
+                let mask = eight
+                    .iter()
+                    .enumerate()
+                    .fold(0, |m, (j, &size)| m | usize::from(size != 0) << j);
+                let base = (8 * g) as u16;
+                let dst = &mut visible[visible_count..visible_count + 8];
+                for (d, &pick) in dst.iter_mut().zip(&VISIBLE_AMONG_EIGHT[mask]) {
+                    *d = base + pick as u16;
+                }
+                visible_count += mask.count_ones() as usize;
+            }
+            // d. Splat them into the z-buffer, nearest winning.
+            let classes = &view.class[block];
+            for &k in &visible[..visible_count] {
+                let k = k as usize;
+                let size = block_widths[k] as usize;
+                let rows = height[k] as usize;
+                drawn += 1;
+                let key = steps[k] << 8 | classes[k] as u32;
+                let first = at[k] as usize;
+                splat_pixels += size * rows;
+                if size <= NARROW && rows <= NARROW {
+                    // Small splats (most) as rows of a fixed width, one vector each, the lanes
+                    // past the splat keeping their keys (the margin leaves room); most are
+                    // one row high.
+                    let past = &PAST_SPLAT[size];
+                    for row in 0..rows {
+                        let start = first + row * pitch_usize;
+                        let dst = &mut keys[start..start + NARROW];
+                        let old: [u32; NARROW] = (&*dst).try_into().unwrap_or_default();
+                        let new: [u32; NARROW] = std::array::from_fn(|j| old[j].min(key | past[j]));
+                        dst.copy_from_slice(&new);
+                    }
+                    continue;
+                }
+                for row in 0..rows {
+                    let start = first + row * pitch_usize;
+                    for d in &mut keys[start..start + size] {
+                        *d = (*d).min(key);
+                    }
+                }
+            }
+        }
+    }
+    // e. The classes of the image (the low byte of each key) without the margin, with the
+    //    holes between a surface's points closed (see [`fill_holes`]).
+    fill_holes(
+        keys,
+        pitch_usize,
+        margin as usize,
+        w as usize,
+        h as usize,
+        &mut out.class,
+        &mut out.scratch,
+    );
+    (out.pitch, out.margin) = (pitch as usize, margin as usize);
+    out.points_drawn = drawn;
+    out.splat_pixels = splat_pixels;
+}
+
+/// The visibility key of a point at depth `z_m` (metres, within the range) of `class`: the
+/// depth in steps of `1 / key_scale` metres in the high 24 bits, the class in the low 8, so
+/// that the nearer point wins and equally near ones (within a step) go to the lower class.
+#[inline]
+pub fn depth_key(z_m: f32, class: u8, key_scale: f32) -> u32 {
+    ((z_m * key_scale) as u32).min(DEPTH_STEPS) << 8 | class as u32
+}
+
+/// The depth steps of [`depth_key`] per metre for `cfg`'s range (2²⁴ − 1 over the range).
+pub fn key_scale(cfg: &RenderConfig) -> f32 {
+    DEPTH_STEPS as f32 / cfg.max_range_m
+}
+
+/// The largest depth step of a key.
+const DEPTH_STEPS: u32 = (1 << 24) - 1;
+
+/// Plumb-bob distortion of normalized image coordinates in `f32` (k1, k2, p1, p2, k3), as
+/// the GPU backend computes it.
+#[inline]
+pub fn distort_f32(d: &[f32; 5], x: f32, y: f32) -> (f32, f32) {
+    let [k1, k2, p1, p2, k3] = *d;
+    let r2 = x * x + y * y;
+    let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+    (
+        x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+        y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+    )
+}
+
+/// The frustum's near, far and four side planes in the view frame, inward normals.
+fn frustum_planes(
+    camera: &Camera,
+    map_from_camera: &Isometry3<f64>,
+    center: &Vector3<f64>,
+    cfg: &RenderConfig,
+) -> [([f32; 3], f32); 6] {
+    let to_view = |v: Vector3<f64>| map_from_camera.rotation * v;
+    let forward = to_view(Vector3::z());
+    // Rays through the image corners, widened a little for splats reaching in from outside.
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    let margin = cfg.max_splat_px as f64 + 1.0;
+    let corners = [
+        (-0.5 - margin, -0.5 - margin),
+        (w - 0.5 + margin, -0.5 - margin),
+        (w - 0.5 + margin, h - 0.5 + margin),
+        (-0.5 - margin, h - 0.5 + margin),
+    ]
+    .map(|(u, v)| to_view(camera.unproject(u, v)));
+    let plane = |n: Vector3<f64>, through: &Vector3<f64>| {
+        let n = n.normalize();
+        (
+            [n.x as f32, n.y as f32, n.z as f32],
+            -(n.dot(through)) as f32,
+        )
+    };
+    let side = |a: usize, b: usize| {
+        let mut n = corners[a].cross(&corners[b]);
+        if n.dot(&forward) < 0.0 {
+            n = -n;
+        }
+        plane(n, center)
+    };
+    [
+        plane(forward, &(center + forward * cfg.near_m as f64)),
+        plane(-forward, &(center + forward * cfg.max_range_m as f64)),
+        side(0, 1),
+        side(1, 2),
+        side(2, 3),
+        side(3, 0),
+    ]
+}
