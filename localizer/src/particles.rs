@@ -259,7 +259,8 @@ pub fn localize_with<S: ParticleScorer>(
             &fine
         };
         scored.extend(score_all(scorer, at, first, cfg, &mut count)?);
-        // 3. Rounds of resampling around the best, the spread halving each round.
+        // 3. Rounds of resampling around the best, the spread shrinking by `shrink` each
+        //    round.
         for round in 0..cfg.rounds {
             scored.sort_by(|a, b| b.score.total_cmp(&a.score));
             if round == cfg.coarse_rounds && !std::ptr::eq(at, &fine) {
