@@ -109,7 +109,9 @@ impl Camera {
     }
 
     /// The pixel (u right, v down; may lie outside the image) of a point in the camera's
-    /// optical frame, metres; `None` behind the camera.
+    /// optical frame, metres; `None` behind the camera. (A point wider off the axis than
+    /// [`Camera::unfolded_r2`] gets the pixel the model folds it to, which no lens images:
+    /// callers leave such points out.)
     pub fn project(&self, p: &Vector3<f64>) -> Option<(f64, f64)> {
         if p.z <= 0.0 {
             return None;
@@ -132,16 +134,75 @@ impl Camera {
         )
     }
 
-    /// The unit ray (optical frame) through pixel (u, v): distortion undone by fixed-point
-    /// iteration (converges for the moderate distortion of such cameras).
+    /// The squared radius (at depth 1: x² + y² of a ray (x, y, 1)) up to which the radial
+    /// distortion still grows with the radius, where 1 + 3k₁r² + 5k₂r⁴ + 7k₃r⁶ first falls to
+    /// 0; infinite where it does not below 10⁴ (no distortion, or pincushion). A barrel
+    /// model folds a wider ray back towards the image's middle, where no real lens images
+    /// it, so a point beyond belongs to no pixel.
+    ///
+    /// ```
+    /// use priormap_formats::camera::Camera;
+    /// let mut camera = Camera::pinhole(848, 480, 606.0, 606.0, 423.5, 239.5);
+    /// assert_eq!(camera.unfolded_r2(), f64::INFINITY);
+    /// camera.distortion = [-0.1, 0.0, 0.0, 0.0, 0.0];
+    /// assert!((camera.unfolded_r2() - 1.0 / 0.3).abs() < 1e-9);
+    /// ```
+    pub fn unfolded_r2(&self) -> f64 {
+        let [k1, k2, _, _, k3] = self.distortion;
+        let growth = |q: f64| 1.0 + q * (3.0 * k1 + q * (5.0 * k2 + q * 7.0 * k3));
+        // Squared radii a percent apart from 10⁻⁴ to 10⁴, then bisection.
+        let at = |k: i32| 1e-4 * 1.01f64.powi(k);
+        let Some(first) = (0..=1852).find(|&k| growth(at(k)) <= 0.0) else {
+            return f64::INFINITY;
+        };
+        let (mut lo, mut hi) = (if first == 0 { 0.0 } else { at(first - 1) }, at(first));
+        for _ in 0..60 {
+            let mid = 0.5 * (lo + hi);
+            if growth(mid) > 0.0 {
+                lo = mid;
+            } else {
+                hi = mid;
+            }
+        }
+        lo
+    }
+
+    /// The unit ray (optical frame) through pixel (u, v): distortion undone by Newton's method
+    /// on the distortion and its Jacobian, from the distorted coordinates (to within 10⁻¹²
+    /// in a few steps, strong pincushion included). Where the model reaches no ray, as past
+    /// the largest radius a strong barrel distortion gives, the result is some ray that
+    /// [`Camera::project`] does not take back to (u, v).
     pub fn unproject(&self, u: f64, v: f64) -> Vector3<f64> {
         let (xd, yd) = ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
         let (mut x, mut y) = (xd, yd);
         if self.is_distorted() {
-            for _ in 0..20 {
+            let [k1, k2, p1, p2, k3] = self.distortion;
+            for _ in 0..50 {
                 let (dx, dy) = self.distort(x, y);
-                x += xd - dx;
-                y += yd - dy;
+                let (ex, ey) = (dx - xd, dy - yd);
+                if ex.abs().max(ey.abs()) < 1e-14 {
+                    break;
+                }
+                let r2 = x * x + y * y;
+                let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+                // d radial / d(r²), twice: d radial / dx = 2x · slope.
+                let slope = k1 + r2 * (2.0 * k2 + r2 * 3.0 * k3);
+                let j = [
+                    [
+                        radial + 2.0 * x * x * slope + 2.0 * p1 * y + 6.0 * p2 * x,
+                        2.0 * x * y * slope + 2.0 * p1 * x + 2.0 * p2 * y,
+                    ],
+                    [
+                        2.0 * x * y * slope + 2.0 * p1 * x + 2.0 * p2 * y,
+                        radial + 2.0 * y * y * slope + 6.0 * p1 * y + 2.0 * p2 * x,
+                    ],
+                ];
+                let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+                if !det.is_finite() || det.abs() <= 1e-12 {
+                    break;
+                }
+                x -= (j[1][1] * ex - j[0][1] * ey) / det;
+                y -= (j[0][0] * ey - j[1][0] * ex) / det;
             }
         }
         Vector3::new(x, y, 1.0).normalize()
@@ -169,6 +230,22 @@ mod tests {
             );
         }
         assert!(camera.project(&Vector3::new(0.0, 0.0, -1.0)).is_none());
+        // Strong pincushion and barrel lenses too, out to the corners of a wide image (45°
+        // off the axis), where iterating the distortion on its own diverges.
+        for distortion in [[0.5, 0.1, 0.0, 0.0, 0.0], [-0.1, 0.0, 0.002, 0.001, 0.0]] {
+            let camera = Camera {
+                distortion,
+                ..Camera::pinhole(212, 120, 106.0, 106.0, 105.5, 59.5)
+            };
+            for p in [Vector3::new(1.0, 0.6, 1.0), Vector3::new(-0.8, 0.5, 1.0)] {
+                let (u, v) = camera.project(&p).unwrap();
+                let ray = camera.unproject(u, v);
+                assert!(
+                    (ray - p.normalize()).norm() < 1e-9,
+                    "{distortion:?}: {p} → ({u}, {v}) → {ray}"
+                );
+            }
+        }
     }
 
     #[test]

@@ -86,6 +86,8 @@ impl LabelTransfer {
         let (zw, zh) = (zb.width as usize, zb.height as usize);
         let eye = map_from_camera.translation.vector;
         let range2 = cfg.max_range_m * cfg.max_range_m;
+        // (A ray the lens model folds back into the image belongs to no pixel.)
+        let unfolded_r2 = camera.unfolded_r2();
         // 1. Projection of the points within range.
         let projected: Vec<Option<(u32, f32)>> = (0..cloud.len())
             .into_par_iter()
@@ -96,7 +98,7 @@ impl LabelTransfer {
                     return None;
                 }
                 let c = camera_from_map * Point3::new(p[0], p[1], p[2]);
-                if c.z <= 0.1 {
+                if c.z <= 0.1 || (c.x * c.x + c.y * c.y) / (c.z * c.z) > unfolded_r2 {
                     return None;
                 }
                 let (u, v) = camera.project(&c.coords)?;
@@ -195,3 +197,28 @@ impl LabelTransfer {
 
 // The vote covers every class the bird's-eye priority knows.
 const _: () = assert!(BEV_PRIORITY.len() + 1 == VOTE_CLASSES);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_point_the_lens_model_folds_into_the_image_gets_no_vote() {
+        // A barrel lens whose model turns rays wider than 61° back towards the middle: a
+        // point 73° off the axis would land 85 px left of the centre.
+        let camera = Camera {
+            distortion: [-0.1, 0.0, 0.0, 0.0, 0.0],
+            ..Camera::pinhole(848, 480, 606.0, 606.0, 423.5, 239.5)
+        };
+        assert!(camera
+            .project(&nalgebra::Vector3::new(3.23, 0.0, 1.0))
+            .is_some_and(|(u, _)| (0.0..848.0).contains(&u)));
+        let labels = vec![ClassId::ROAD.0; 848 * 480];
+        for (point, seen) in [([3.23, 0.0, 1.0], 0), ([0.0, 0.0, 3.0], 1)] {
+            let cloud = PointCloud::from_points([0.0; 3], [point]);
+            let mut transfer = LabelTransfer::new(1, TransferConfig::default());
+            let votes = transfer.add_frame(&cloud, &camera, &Isometry3::identity(), &labels);
+            assert_eq!((votes.visible, votes.voted), (seen, seen), "{point:?}");
+        }
+    }
+}

@@ -28,6 +28,7 @@ struct Params {
     groups_x: u32,  // workgroups per row of the draw dispatch
     unlabeled: u32,
     ignored: u32,
+    widest_r2: f32, // the frustum's widest ray (`render::widest_ray_r2`)
 };
 
 // A particle's camera in the view frame: its axes (x right, y down, z forward) and centre.
@@ -90,6 +91,11 @@ fn draw(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index
         var y = (pose.ay.x * rel.x + pose.ay.y * rel.y + pose.ay.z * rel.z) * inv_z;
         if (params.distorted != 0u) {
             let r2 = x * x + y * y;
+            // A ray wider than the frustum's widest, which the lens model may fold back into
+            // the image, is not drawn.
+            if (!(r2 <= params.widest_r2)) {
+                continue;
+            }
             let radial = 1.0 + r2 * (params.k1 + r2 * (params.k2 + r2 * params.k3));
             let xd = x * radial + 2.0 * params.p1 * x * y + params.p2 * (r2 + 2.0 * x * x);
             let yd = y * radial + params.p1 * (r2 + 2.0 * y * y) + 2.0 * params.p2 * x * y;

@@ -8,7 +8,7 @@ use wgpu::util::DeviceExt;
 
 use super::{GpuContext, GpuError};
 use crate::camera::Camera;
-use crate::render::{cull, key_scale, Draw, RenderConfig};
+use crate::render::{cull, key_scale, widest_ray_r2, Draw, RenderConfig};
 use crate::score::{Confusion, Segmentation, CLASS_SLOTS, IGNORED};
 use crate::scorer::ParticleScorer;
 use crate::scoring_view::ScoringView;
@@ -384,7 +384,7 @@ fn pose_words(map_from_camera: &Isometry3<f64>, origin: &Vector3<f64>) -> [f32; 
 }
 
 /// The shader's `Params`, word by word.
-fn params_words(camera: &Camera, cfg: &RenderConfig, runs: u32, groups_x: u32) -> [u32; 20] {
+fn params_words(camera: &Camera, cfg: &RenderConfig, runs: u32, groups_x: u32) -> [u32; 21] {
     let f = f32::to_bits;
     let [k1, k2, p1, p2, k3] = camera.distortion.map(|d| f(d as f32));
     [
@@ -408,6 +408,7 @@ fn params_words(camera: &Camera, cfg: &RenderConfig, runs: u32, groups_x: u32) -
         groups_x,
         ClassId::UNLABELED.0 as u32,
         IGNORED as u32,
+        f(widest_ray_r2(camera, cfg)),
     ]
 }
 

@@ -18,11 +18,14 @@ use crate::camera::Camera;
 use crate::scoring_view::ScoringView;
 
 mod fill;
+mod frustum;
 #[cfg(test)]
 mod tests;
 mod vector;
 
 use fill::{fill_holes, FillScratch};
+use frustum::frustum_planes;
+pub use frustum::widest_ray_r2;
 use vector::{
     shifted_pixel, to_i32, truncate_below_2_24, BLOCK, NARROW, NEAR_SHIFT, PAST_SPLAT, SHIFT,
     VISIBLE_AMONG_EIGHT,
@@ -266,6 +269,7 @@ fn draw_with(
     );
     let distortion = camera.distortion.map(|d| d as f32);
     let distorted = camera.is_distorted();
+    let widest_r2 = widest_ray_r2(camera, cfg);
     let key_scale = key_scale(cfg);
     let (mut drawn, mut splat_pixels) = (0, 0);
     let (mut depth, mut image_x, mut image_y) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
@@ -301,7 +305,11 @@ fn draw_with(
                 tall[k] = 1.0 - flat[k] as f32 * (1.0 - sine);
             }
             if distorted {
+                // (A ray wider than the frustum's widest, which a lens model may fold back
+                // into the image, is not drawn.)
                 for k in 0..n {
+                    let r2 = image_x[k] * image_x[k] + image_y[k] * image_y[k];
+                    depth[k] = if r2 <= widest_r2 { depth[k] } else { -1.0 };
                     (image_x[k], image_y[k]) = distort_f32(&distortion, image_x[k], image_y[k]);
                 }
             }
@@ -452,47 +460,4 @@ pub fn distort_f32(d: &[f32; 5], x: f32, y: f32) -> (f32, f32) {
         x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
         y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
     )
-}
-
-/// The frustum's near, far and four side planes in the view frame, inward normals.
-fn frustum_planes(
-    camera: &Camera,
-    map_from_camera: &Isometry3<f64>,
-    center: &Vector3<f64>,
-    cfg: &RenderConfig,
-) -> [([f32; 3], f32); 6] {
-    let to_view = |v: Vector3<f64>| map_from_camera.rotation * v;
-    let forward = to_view(Vector3::z());
-    // Rays through the image corners, widened a little for splats reaching in from outside.
-    let (w, h) = (camera.width as f64, camera.height as f64);
-    let margin = cfg.max_splat_px as f64 + 1.0;
-    let corners = [
-        (-0.5 - margin, -0.5 - margin),
-        (w - 0.5 + margin, -0.5 - margin),
-        (w - 0.5 + margin, h - 0.5 + margin),
-        (-0.5 - margin, h - 0.5 + margin),
-    ]
-    .map(|(u, v)| to_view(camera.unproject(u, v)));
-    let plane = |n: Vector3<f64>, through: &Vector3<f64>| {
-        let n = n.normalize();
-        (
-            [n.x as f32, n.y as f32, n.z as f32],
-            -(n.dot(through)) as f32,
-        )
-    };
-    let side = |a: usize, b: usize| {
-        let mut n = corners[a].cross(&corners[b]);
-        if n.dot(&forward) < 0.0 {
-            n = -n;
-        }
-        plane(n, center)
-    };
-    [
-        plane(forward, &(center + forward * cfg.near_m as f64)),
-        plane(-forward, &(center + forward * cfg.max_range_m as f64)),
-        side(0, 1),
-        side(1, 2),
-        side(2, 3),
-        side(3, 0),
-    ]
 }

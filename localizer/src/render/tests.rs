@@ -102,9 +102,24 @@ fn scattered_cloud(n: usize, seed: u64) -> PointCloud {
     labelled_cloud(xyz, ids)
 }
 
+/// The `k`-th of the poses the scattered clouds are seen from: turned and shifted about the
+/// origin, some seeing the curb and the poles close up, some mostly the far ground.
+fn scattered_pose(k: usize) -> Isometry3<f64> {
+    let turn = UnitQuaternion::from_euler_angles(
+        0.05 * (k % 3) as f64,
+        0.4 * k as f64 - 2.0,
+        0.02 * k as f64,
+    );
+    Isometry3::from_parts(
+        Translation3::new(0.7 * k as f64 - 4.0, 0.1 * (k % 2) as f64, 0.5 * k as f64),
+        turn,
+    )
+}
+
 /// The z-buffer of the chunks `runs` of `view` drawn one point at a time in plain scalar
 /// arithmetic, as the renderer is specified: each point's splat the pixel centres in its
-/// footprint, the smallest key winning (holes not filled; `u32::MAX` where empty).
+/// footprint, the smallest key winning (holes not filled; `u32::MAX` where empty), a point
+/// the lens model folds back left out.
 fn plain_zbuffer(
     view: &ScoringView,
     camera: &Camera,
@@ -124,12 +139,18 @@ fn plain_zbuffer(
     let distortion = camera.distortion.map(|d| d as f32);
     let pixel = |x: f32| (x.clamp(-SHIFT, SHIFT) + SHIFT).floor() - SHIFT;
     let max_size = (2 * cfg.max_splat_px + 1) as f32;
+    let unfolded_r2 = camera.unfolded_r2();
     for run in runs {
         for i in run.start as usize..run.end as usize {
             let rel = [view.x[i] - c[0], view.y[i] - c[1], view.z[i] - c[2]];
             let z = dot(axis(2), rel);
             let inv_z = 1.0 / z;
             let (mut x, mut y) = (dot(axis(0), rel) * inv_z, dot(axis(1), rel) * inv_z);
+            // A ray the lens model folds back (past where the distorted radius stops growing
+            // with the radius) is not imaged.
+            if (x * x + y * y) as f64 > unfolded_r2 {
+                continue;
+            }
             if camera.is_distorted() {
                 (x, y) = distort_f32(&distortion, x, y);
             }
@@ -170,17 +191,7 @@ fn the_splats_are_those_drawn_one_point_at_a_time() {
     let mut out = RenderBuffers::default();
     let mut drawn = 0;
     for (k, camera) in [pinhole, distorted].iter().cycle().take(12).enumerate() {
-        // Poses turned and shifted about the origin, some seeing the curb and the poles
-        // close up, some mostly the far ground.
-        let turn = UnitQuaternion::from_euler_angles(
-            0.05 * (k % 3) as f64,
-            0.4 * k as f64 - 2.0,
-            0.02 * k as f64,
-        );
-        let pose = Isometry3::from_parts(
-            Translation3::new(0.7 * k as f64 - 4.0, 0.1 * (k % 2) as f64, 0.5 * k as f64),
-            turn,
-        );
+        let pose = scattered_pose(k);
         render(&view, camera, &pose, &cfg, &mut out);
         let expected = plain_zbuffer(&view, camera, &pose, &cfg, &out.runs);
         assert_eq!(out.depth_keys(), expected, "pose {k}");
@@ -331,4 +342,52 @@ fn the_image_does_not_depend_on_the_order_points_are_drawn_in() {
         "the nearer point hides the farther"
     );
     assert!(forward.contains(&pole));
+}
+
+#[test]
+fn culling_keeps_every_point_the_image_shows_under_any_distortion() {
+    // Every chunk at the finest level (a level of detail finer than any spacing), drawn
+    // without culling, against the rendering with it: the frustum must not cut off what a
+    // barrel or pincushion lens shows near the image's edges (the side planes through the
+    // corners alone lost up to 7 pixels at k1 = 0.3, and corners widened past a strong barrel
+    // model's reach gave planes that lost 183 at k1 = −0.1), and a point of a chunk the
+    // frustum cuts, folded back into the image by the model, must not be drawn (252 pixels
+    // at k1 = −0.05, from points over 69° off the axis).
+    let view = ScoringView::new(
+        &scattered_cloud(40_000, 9),
+        &crate::scoring_view::ViewConfig::default(),
+    );
+    let cfg = RenderConfig {
+        lod_pixels: 1e-6,
+        ..RenderConfig::default()
+    };
+    let finest = *view.level_spacing_m.last().unwrap();
+    let all: Vec<Draw> = view
+        .chunks
+        .iter()
+        .map(|c| Draw {
+            start: c.start,
+            end: c.level_end[crate::scoring_view::MAX_LEVELS - 1],
+            spacing_m: finest,
+        })
+        .collect();
+    let mut out = RenderBuffers::default();
+    for k1 in [-0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2, 0.3, 0.5] {
+        let camera = Camera {
+            distortion: [k1, 0.0, 0.0, 0.0, 0.0],
+            ..Camera::pinhole(212, 120, 106.0, 106.0, 105.5, 59.5)
+        };
+        for k in 0..12 {
+            let pose = scattered_pose(k);
+            render(&view, &camera, &pose, &cfg, &mut out);
+            let expected = plain_zbuffer(&view, &camera, &pose, &cfg, &all);
+            let got = out.depth_keys();
+            let differ = got.iter().zip(&expected).filter(|(a, b)| a != b).count();
+            let extra = got.iter().zip(&expected).filter(|(a, b)| a < b).count();
+            assert_eq!(
+                differ, 0,
+                "k1 {k1}, pose {k}: {differ} pixels differ, {extra} drawn nearer than they are"
+            );
+        }
+    }
 }

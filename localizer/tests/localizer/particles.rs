@@ -420,10 +420,16 @@ mod gpu {
         let poses = particles(&truth, 600, 3);
         let mut distorted = camera();
         distorted.distortion = [-0.05, 0.03, 0.001, -0.0005, -0.01];
+        // A wide lens whose model folds rays wider than 56° back into the image.
+        let wide = Camera {
+            distortion: [-0.15, 0.0, 0.0, 0.0, 0.0],
+            ..Camera::pinhole(848, 480, 500.0, 500.0, 423.7, 241.2)
+        };
         for (name, cam, scale) in [
             ("quarter", camera(), 0.25),
             ("eighth", camera(), 0.125),
             ("distorted quarter", distorted, 0.25),
+            ("wide-angle eighth", wide, 0.125),
         ] {
             let cam = cam.scaled(scale);
             let seg = seg.downsampled(cam.width, cam.height);
