@@ -85,6 +85,7 @@ fn side_lines(camera: &Camera, margin_px: f64) -> Sides {
     lines
 }
 
+/// [`side_lines`], worked out.
 fn compute_side_lines(camera: &Camera, margin_px: f64) -> Sides {
     let (w, h) = (camera.width as f64, camera.height as f64);
     let (lo_u, hi_u) = (-0.5 - margin_px, w - 0.5 + margin_px);
@@ -139,18 +140,22 @@ fn compute_side_lines(camera: &Camera, margin_px: f64) -> Sides {
 }
 
 /// The ray at depth 1 through pixel (`u`, `v`), or where the lens model reaches no ray
-/// there, the outermost one towards it from the principal point.
+/// there (none within [`Camera::unfolded_r2`] projects to it), the outermost one towards it
+/// from the principal point.
 fn ray_towards(camera: &Camera, u: f64, v: f64) -> Vector2<f64> {
+    let unfolded_r2 = camera.unfolded_r2();
     let ray_at = |s: f64| {
         let (pu, pv) = (
             camera.cx + s * (u - camera.cx),
             camera.cy + s * (v - camera.cy),
         );
         let r = camera.unproject(pu, pv);
-        let reached = camera
-            .project(&r)
-            .is_some_and(|(ru, rv)| (ru - pu).abs() < 1e-3 && (rv - pv).abs() < 1e-3);
-        (Vector2::new(r.x / r.z, r.y / r.z), reached)
+        let ray = Vector2::new(r.x / r.z, r.y / r.z);
+        let reached = ray.norm_squared() <= unfolded_r2
+            && camera
+                .project(&r)
+                .is_some_and(|(ru, rv)| (ru - pu).abs() < 1e-3 && (rv - pv).abs() < 1e-3);
+        (ray, reached)
     };
     let (ray, reached) = ray_at(1.0);
     if reached {
