@@ -168,10 +168,10 @@ impl Camera {
     }
 
     /// The unit ray (optical frame) through pixel (u, v): distortion undone by Newton's method
-    /// on the distortion and its Jacobian, from the distorted coordinates (to within 10⁻¹²
-    /// in a few steps, strong pincushion included). Where the model reaches no ray, as past
-    /// the largest radius a strong barrel distortion gives, the result is some ray that
-    /// [`Camera::project`] does not take back to (u, v).
+    /// on the distortion and its Jacobian, from the distorted coordinates (a few steps;
+    /// iterating the distortion on its own diverged for strong pincushion). Where the model
+    /// reaches no ray, as past the largest radius a strong barrel distortion gives, the
+    /// result is some ray that [`Camera::project`] does not take back to (u, v).
     pub fn unproject(&self, u: f64, v: f64) -> Vector3<f64> {
         let (xd, yd) = ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
         let (mut x, mut y) = (xd, yd);
@@ -230,8 +230,8 @@ mod tests {
             );
         }
         assert!(camera.project(&Vector3::new(0.0, 0.0, -1.0)).is_none());
-        // Strong pincushion and barrel lenses too, out to the corners of a wide image (45°
-        // off the axis), where iterating the distortion on its own diverges.
+        // Strong pincushion and barrel lenses too, out to the corners of a wide image (43° and
+        // 49° off the axis): for the pincushion, iterating the distortion on its own diverged.
         for distortion in [[0.5, 0.1, 0.0, 0.0, 0.0], [-0.1, 0.0, 0.002, 0.001, 0.0]] {
             let camera = Camera {
                 distortion,

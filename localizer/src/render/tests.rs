@@ -352,7 +352,7 @@ fn culling_keeps_every_point_the_image_shows_under_any_distortion() {
     // corners alone lost up to 7 pixels at k1 = 0.3, and corners widened past a strong barrel
     // model's reach gave planes that lost 183 at k1 = −0.1), and a point of a chunk the
     // frustum cuts, folded back into the image by the model, must not be drawn (252 pixels
-    // at k1 = −0.05, from points over 69° off the axis).
+    // at k1 = −0.05, from points more than about 69° off the axis).
     let view = ScoringView::new(
         &scattered_cloud(40_000, 9),
         &crate::scoring_view::ViewConfig::default(),
