@@ -27,8 +27,8 @@ use fill::{fill_holes, FillScratch};
 use frustum::frustum_planes;
 pub use frustum::widest_ray_r2;
 use vector::{
-    shifted_pixel, to_i32, truncate_below_2_24, BLOCK, NARROW, NEAR_SHIFT, PAST_SPLAT, SHIFT,
-    VISIBLE_AMONG_EIGHT,
+    group, shifted_pixel, to_i32, truncate_below_2_24, Tail, BLOCK, GROUPS, LANES, NARROW,
+    NEAR_SHIFT, PAST_SPLAT, SHIFT, VISIBLE_AMONG_EIGHT,
 };
 
 /// Depth and class buffers of one rendering, reused between particles.
@@ -272,11 +272,19 @@ fn draw_with(
     let widest_r2 = widest_ray_r2(camera, cfg);
     let key_scale = key_scale(cfg);
     let (mut drawn, mut splat_pixels) = (0, 0);
-    let (mut depth, mut image_x, mut image_y) = ([0f32; BLOCK], [0f32; BLOCK], [0f32; BLOCK]);
-    let mut tall = [0f32; BLOCK];
-    let mut inverse = [0f32; BLOCK];
-    let (mut at, mut width, mut height) = ([0i32; BLOCK], [0i32; BLOCK], [0i32; BLOCK]);
-    let mut steps = [0u32; BLOCK];
+    // Per block, lanes in groups of [`LANES`] (the last group running past the block's end
+    // into the points after it, or zeros past the view's end, and never drawn), so that
+    // every loop runs in whole vectors: a chunk at a coarse level holds few points, and the
+    // scalar remainders of the loops took a tenth of each rendering.
+    let mut depth = [[0f32; LANES]; GROUPS];
+    let mut image_x = [[0f32; LANES]; GROUPS];
+    let mut image_y = [[0f32; LANES]; GROUPS];
+    let mut tall = [[0f32; LANES]; GROUPS];
+    let mut inverse = [[0f32; LANES]; GROUPS];
+    let (mut at, mut width) = ([[0i32; LANES]; GROUPS], [[0i32; LANES]; GROUPS]);
+    let mut height = [[0i32; LANES]; GROUPS];
+    let mut steps = [[0u32; LANES]; GROUPS];
+    let mut tail = Tail::default();
     // (Room for the eight lanes written past the last visible point.)
     let mut visible = [0u16; BLOCK + 8];
     for run in runs {
@@ -284,30 +292,34 @@ fn draw_with(
         for block_start in (run.start as usize..run.end as usize).step_by(BLOCK) {
             let block = block_start..(block_start + BLOCK).min(run.end as usize);
             let n = block.len();
-            let (xs, ys, zs) = (
-                &view.x[block.clone()],
-                &view.y[block.clone()],
-                &view.z[block.clone()],
-            );
-            let flat = &view.flat[block.clone()];
+            let groups = n.div_ceil(LANES);
+            let lanes = groups * LANES;
+            let (xs, ys, zs, flat) = tail.lanes(view, block_start, lanes);
             // a. Project a block of points without branches (so it vectorizes). A point on the
             //    ground is seen foreshortened by the sine of the ray's depression (at most the
             //    camera's height over it by the depth): `tall` is its splat's height over its
             //    width (1 for other points). The depth's inverse is kept for the splats.
-            for k in 0..n {
-                let rel = [xs[k] - c[0], ys[k] - c[1], zs[k] - c[2]];
-                depth[k] = dot(&az, &rel);
-                let inv_z = 1.0 / depth[k];
-                inverse[k] = inv_z;
-                image_x[k] = dot(&ax, &rel) * inv_z;
-                image_y[k] = dot(&ay, &rel) * inv_z;
-                let sine = (-rel[2] * inv_z).clamp(0.0, 1.0);
-                tall[k] = 1.0 - flat[k] as f32 * (1.0 - sine);
+            for g in 0..groups {
+                let s = g * LANES;
+                let (x, y, z, f) = (group(xs, s), group(ys, s), group(zs, s), group(flat, s));
+                for j in 0..LANES {
+                    let rel = [x[j] - c[0], y[j] - c[1], z[j] - c[2]];
+                    let d = dot(&az, &rel);
+                    let inv_z = 1.0 / d;
+                    depth[g][j] = d;
+                    inverse[g][j] = inv_z;
+                    image_x[g][j] = dot(&ax, &rel) * inv_z;
+                    image_y[g][j] = dot(&ay, &rel) * inv_z;
+                    let sine = (-rel[2] * inv_z).clamp(0.0, 1.0);
+                    tall[g][j] = 1.0 - f[j] as f32 * (1.0 - sine);
+                }
             }
             if distorted {
                 // (A ray wider than the frustum's widest, which a lens model may fold back
                 // into the image, is not drawn.)
-                for k in 0..n {
+                let (depth, image_x) = (depth.as_flattened_mut(), image_x.as_flattened_mut());
+                let image_y = image_y.as_flattened_mut();
+                for k in 0..lanes {
                     let r2 = image_x[k] * image_x[k] + image_y[k] * image_y[k];
                     depth[k] = if r2 <= widest_r2 { depth[k] } else { -1.0 };
                     (image_x[k], image_y[k]) = distort_f32(&distortion, image_x[k], image_y[k]);
@@ -318,61 +330,61 @@ fn draw_with(
             //    the point; none when it is out of range, off the image, or covers no centre
             //    (a point smaller than a pixel is seen only where it lies on a centre, as a
             //    ray through the centre would see it).
-            let (block_widths, height, at) = (&mut width, &mut height[..n], &mut at[..n]);
-            let width = &mut block_widths[..n];
-            let (zs, steps, tall) = (&depth[..n], &mut steps[..n], &tall[..n]);
-            let (xs, ys, inverse) = (&image_x[..n], &image_y[..n], &inverse[..n]);
-            for k in 0..n {
-                let (z, x, y) = (zs[k], xs[k], ys[k]);
-                // (In floats, so that it vectorizes; every value is an integer below 2²¹,
-                // exact in an f32.)
-                let size_px = size_scale * inverse[k];
-                let half_w = 0.5 * size_px.min(max_size_f);
-                let half_h = half_w * tall[k];
-                // The centre's pixel coordinates kept within ±2²⁰ (less a margin) once, so
-                // that its edges need no clamp: a point beyond is off any image either way.
-                let xe = (fx * x + cx).clamp(-NEAR_SHIFT, NEAR_SHIFT);
-                let ye = (fy * y + cy).clamp(-NEAR_SHIFT, NEAR_SHIFT);
-                let (left, right) = (
-                    shifted_pixel(xe - half_w + 0.5),
-                    shifted_pixel(xe + half_w - 0.5),
-                );
-                let (top, bottom) = (
-                    shifted_pixel(ye - half_h + 0.5),
-                    shifted_pixel(ye + half_h - 0.5),
-                );
-                let (u0, v0) = (left - SHIFT, top - SHIFT);
-                let size = (right - left + 1.0).max(0.0);
-                let rows = (bottom - top + 1.0).max(0.0);
-                let visible = (z > near_m)
-                    & (z <= max_range_m)
-                    & (size > 0.0)
-                    & (rows > 0.0)
-                    & (u0 + size > 0.0)
-                    & (u0 < w_f)
-                    & (v0 + rows > 0.0)
-                    & (v0 < h_f);
-                width[k] = if visible { to_i32(size) } else { 0 };
-                height[k] = to_i32(rows);
-                // The depth part of the key (as `depth_key`; below 2²⁴, so the truncation is
-                // exact).
-                steps[k] = truncate_below_2_24((z * key_scale).max(0.0).min(DEPTH_STEPS as f32));
-                // The splat's first pixel in integers: worked out in floats it was exact only
-                // below 2²² pixels (the rounding trick), fewer than a 4K image holds.
-                at[k] = if visible {
-                    let (row, col) = (to_i32(v0 + margin_f), to_i32(u0 + margin_f));
-                    row.wrapping_mul(pitch).wrapping_add(col)
-                } else {
-                    0
-                };
+            for g in 0..groups {
+                for j in 0..LANES {
+                    let (z, x, y) = (depth[g][j], image_x[g][j], image_y[g][j]);
+                    // (In floats, so that it vectorizes; every value is an integer below 2²¹,
+                    // exact in an f32.)
+                    let size_px = size_scale * inverse[g][j];
+                    let half_w = 0.5 * size_px.min(max_size_f);
+                    let half_h = half_w * tall[g][j];
+                    // The centre's pixel coordinates kept within ±2²⁰ (less a margin) once, so
+                    // that its edges need no clamp: a point beyond is off any image either way.
+                    let xe = (fx * x + cx).clamp(-NEAR_SHIFT, NEAR_SHIFT);
+                    let ye = (fy * y + cy).clamp(-NEAR_SHIFT, NEAR_SHIFT);
+                    let (left, right) = (
+                        shifted_pixel(xe - half_w + 0.5),
+                        shifted_pixel(xe + half_w - 0.5),
+                    );
+                    let (top, bottom) = (
+                        shifted_pixel(ye - half_h + 0.5),
+                        shifted_pixel(ye + half_h - 0.5),
+                    );
+                    let (u0, v0) = (left - SHIFT, top - SHIFT);
+                    let size = (right - left + 1.0).max(0.0);
+                    let rows = (bottom - top + 1.0).max(0.0);
+                    let visible = (z > near_m)
+                        & (z <= max_range_m)
+                        & (size > 0.0)
+                        & (rows > 0.0)
+                        & (u0 + size > 0.0)
+                        & (u0 < w_f)
+                        & (v0 + rows > 0.0)
+                        & (v0 < h_f);
+                    width[g][j] = if visible { to_i32(size) } else { 0 };
+                    height[g][j] = to_i32(rows);
+                    // The depth part of the key (as `depth_key`; below 2²⁴, so the truncation
+                    // is exact).
+                    steps[g][j] =
+                        truncate_below_2_24((z * key_scale).max(0.0).min(DEPTH_STEPS as f32));
+                    // The splat's first pixel in integers: worked out in floats it was exact
+                    // only below 2²² pixels (the rounding trick), fewer than a 4K image holds.
+                    at[g][j] = if visible {
+                        let (row, col) = (to_i32(v0 + margin_f), to_i32(u0 + margin_f));
+                        row.wrapping_mul(pitch).wrapping_add(col)
+                    } else {
+                        0
+                    };
+                }
             }
+            // (The lanes past the block are not drawn.)
+            let widths = &mut width.as_flattened_mut()[..lanes];
+            widths[n..].fill(0);
             // c. The visible ones, listed without branches (which of them are is random, so
             //    a branch per point would mostly be mispredicted), eight at a time: the
             //    mask of the visible among eight picks their offsets from a table.
-            let padded = n.next_multiple_of(8);
-            block_widths[n..padded].fill(0);
             let mut visible_count = 0;
-            for (g, eight) in block_widths[..padded].chunks_exact(8).enumerate() {
+            for (g, eight) in widths.chunks_exact(8).enumerate() {
                 let mask = eight
                     .iter()
                     .enumerate()
@@ -384,11 +396,13 @@ fn draw_with(
                 }
                 visible_count += mask.count_ones() as usize;
             }
+            let (widths, height) = (&*widths, height.as_flattened());
+            let (steps, at) = (steps.as_flattened(), at.as_flattened());
             // d. Splat them into the z-buffer, nearest winning.
             let classes = &view.class[block];
             for &k in &visible[..visible_count] {
                 let k = k as usize;
-                let size = block_widths[k] as usize;
+                let size = widths[k] as usize;
                 let rows = height[k] as usize;
                 drawn += 1;
                 let key = steps[k] << 8 | classes[k] as u32;

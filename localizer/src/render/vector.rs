@@ -1,6 +1,8 @@
 //! What lets the splat stage run in vector lanes: integer conversions from the floats' bits
 //! (baseline x86-64 has no vector float-to-int with clamps) and the lookup tables of the
-//! splats' rows and of the visible points.
+//! splats' rows and of the visible points, and the groups of lanes points are projected in.
+
+use crate::scoring_view::ScoringView;
 
 /// Splats at most this wide are drawn as fixed-width rows.
 pub(super) const NARROW: usize = 4;
@@ -39,9 +41,83 @@ pub(super) const VISIBLE_AMONG_EIGHT: [[u8; 8]; 256] = {
     picks
 };
 
-/// Points projected per block (whole eights, for the visible list).
+/// Points projected per block (whole groups of [`LANES`]).
 pub(super) const BLOCK: usize = 256;
-const _: () = assert!(BLOCK.is_multiple_of(8));
+
+/// Points projected together: a vector of 16 floats (AVX-512), two of 8 (AVX2). Whole
+/// eights, for the visible list.
+pub(super) const LANES: usize = 16;
+const _: () = assert!(BLOCK.is_multiple_of(LANES) && LANES.is_multiple_of(8));
+
+/// Groups of [`LANES`] in a block.
+pub(super) const GROUPS: usize = BLOCK / LANES;
+
+/// The group of [`LANES`] values of `values` from `start`.
+#[inline(always)]
+pub(super) fn group<T>(values: &[T], start: usize) -> &[T; LANES] {
+    match values[start..start + LANES].try_into() {
+        Ok(group) => group,
+        Err(_) => unreachable!("a slice of LANES values"),
+    }
+}
+
+/// The last block of a view's points, copied with zeros past the view's end so that it
+/// holds whole groups of [`LANES`].
+#[derive(Debug)]
+pub(super) struct Tail {
+    x: [f32; BLOCK],
+    y: [f32; BLOCK],
+    z: [f32; BLOCK],
+    flat: [u8; BLOCK],
+}
+
+impl Default for Tail {
+    fn default() -> Self {
+        Tail {
+            x: [0.0; BLOCK],
+            y: [0.0; BLOCK],
+            z: [0.0; BLOCK],
+            flat: [0; BLOCK],
+        }
+    }
+}
+
+impl Tail {
+    /// The x, y, z and flatness of `view`'s `lanes` points from `start` (at most [`BLOCK`]):
+    /// the view's own where it holds that many, else a copy padded with zeros.
+    #[inline(always)]
+    pub(super) fn lanes<'a>(
+        &'a mut self,
+        view: &'a ScoringView,
+        start: usize,
+        lanes: usize,
+    ) -> (&'a [f32], &'a [f32], &'a [f32], &'a [u8]) {
+        let end = start + lanes;
+        if end <= view.len() {
+            return (
+                &view.x[start..end],
+                &view.y[start..end],
+                &view.z[start..end],
+                &view.flat[start..end],
+            );
+        }
+        let held = view.len() - start;
+        self.x[..held].copy_from_slice(&view.x[start..]);
+        self.y[..held].copy_from_slice(&view.y[start..]);
+        self.z[..held].copy_from_slice(&view.z[start..]);
+        self.flat[..held].copy_from_slice(&view.flat[start..]);
+        self.x[held..lanes].fill(0.0);
+        self.y[held..lanes].fill(0.0);
+        self.z[held..lanes].fill(0.0);
+        self.flat[held..lanes].fill(0);
+        (
+            &self.x[..lanes],
+            &self.y[..lanes],
+            &self.z[..lanes],
+            &self.flat[..lanes],
+        )
+    }
+}
 
 /// Adding this rounds an f32 below 2²² in magnitude to the nearest integer (ties to even):
 /// 1.5 · 2²³, whose bit pattern has no fraction bits left.
