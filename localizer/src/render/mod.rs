@@ -253,6 +253,8 @@ fn draw_with(
     let keys = &mut out.padded_keys;
     keys.clear();
     keys.resize((pitch * (h + 2 * margin)) as usize, u32::MAX);
+    // (A slice, whose start and length stay in registers through the splats.)
+    let keys = keys.as_mut_slice();
     // The camera axes in the view frame (rows of camera_from_view's rotation).
     let center = map_from_camera.translation.vector - Vector3::from(view.origin);
     let c = [center.x as f32, center.y as f32, center.z as f32];
@@ -271,7 +273,7 @@ fn draw_with(
     let distorted = camera.is_distorted();
     let widest_r2 = widest_ray_r2(camera, cfg);
     let key_scale = key_scale(cfg);
-    let (mut drawn, mut splat_pixels) = (0, 0);
+    let mut drawn = 0;
     // Per block, lanes in groups of [`LANES`] (the last group running past the block's end
     // into the points after it, or zeros past the view's end, and never drawn), so that
     // every loop runs in whole vectors: a chunk at a coarse level holds few points, and the
@@ -283,18 +285,24 @@ fn draw_with(
     let mut inverse = [[0f32; LANES]; GROUPS];
     let (mut at, mut width) = ([[0i32; LANES]; GROUPS], [[0i32; LANES]; GROUPS]);
     let mut height = [[0i32; LANES]; GROUPS];
-    let mut steps = [[0u32; LANES]; GROUPS];
+    let mut key = [[0u32; LANES]; GROUPS];
+    // Per lane, its bit among eight where visible.
+    let mut bit = [[0u32; LANES]; GROUPS];
+    // Pixels the splats cover, per lane.
+    let mut area = [0u32; LANES];
     let mut tail = Tail::default();
     // (Room for the eight lanes written past the last visible point.)
-    let mut visible = [0u16; BLOCK + 8];
+    let mut visible = [0u8; BLOCK + 8];
     for run in runs {
         let size_scale = cfg.splat_factor * run.spacing_m * fx;
         for block_start in (run.start as usize..run.end as usize).step_by(BLOCK) {
             let block = block_start..(block_start + BLOCK).min(run.end as usize);
             let n = block.len();
+            let n_f = n as f32;
             let groups = n.div_ceil(LANES);
             let lanes = groups * LANES;
-            let (xs, ys, zs, flat) = tail.lanes(view, block_start, lanes);
+            let points = tail.lanes(view, block_start, lanes);
+            let (xs, ys, zs, flat) = (points.x, points.y, points.z, points.flat);
             // a. Project a block of points without branches (so it vectorizes). A point on the
             //    ground is seen foreshortened by the sine of the ray's depression (at most the
             //    camera's height over it by the depth): `tall` is its splat's height over its
@@ -310,7 +318,7 @@ fn draw_with(
                     inverse[g][j] = inv_z;
                     image_x[g][j] = dot(&ax, &rel) * inv_z;
                     image_y[g][j] = dot(&ay, &rel) * inv_z;
-                    let sine = (-rel[2] * inv_z).clamp(0.0, 1.0);
+                    let sine = at_most(at_least(-rel[2] * inv_z, 0.0), 1.0);
                     tall[g][j] = 1.0 - f[j] as f32 * (1.0 - sine);
                 }
             }
@@ -331,17 +339,27 @@ fn draw_with(
             //    (a point smaller than a pixel is seen only where it lies on a centre, as a
             //    ray through the centre would see it).
             for g in 0..groups {
+                let classes = group(points.class, g * LANES);
+                let live = n_f - (g * LANES) as f32;
                 for j in 0..LANES {
                     let (z, x, y) = (depth[g][j], image_x[g][j], image_y[g][j]);
                     // (In floats, so that it vectorizes; every value is an integer below 2²¹,
                     // exact in an f32.)
+                    // (Minima and maxima written as comparisons, one instruction each: every
+                    // value stays finite, a NaN (from a point at the camera's centre, say)
+                    // taking the bound.)
                     let size_px = size_scale * inverse[g][j];
-                    let half_w = 0.5 * size_px.min(max_size_f);
+                    let half_w = 0.5
+                        * if size_px < max_size_f {
+                            size_px
+                        } else {
+                            max_size_f
+                        };
                     let half_h = half_w * tall[g][j];
                     // The centre's pixel coordinates kept within ±2²⁰ (less a margin) once, so
                     // that its edges need no clamp: a point beyond is off any image either way.
-                    let xe = (fx * x + cx).clamp(-NEAR_SHIFT, NEAR_SHIFT);
-                    let ye = (fy * y + cy).clamp(-NEAR_SHIFT, NEAR_SHIFT);
+                    let xe = at_most(at_least(fx * x + cx, -NEAR_SHIFT), NEAR_SHIFT);
+                    let ye = at_most(at_least(fy * y + cy, -NEAR_SHIFT), NEAR_SHIFT);
                     let (left, right) = (
                         shifted_pixel(xe - half_w + 0.5),
                         shifted_pixel(xe + half_w - 0.5),
@@ -351,74 +369,71 @@ fn draw_with(
                         shifted_pixel(ye + half_h - 0.5),
                     );
                     let (u0, v0) = (left - SHIFT, top - SHIFT);
-                    let size = (right - left + 1.0).max(0.0);
-                    let rows = (bottom - top + 1.0).max(0.0);
-                    let visible = (z > near_m)
-                        & (z <= max_range_m)
-                        & (size > 0.0)
-                        & (rows > 0.0)
-                        & (u0 + size > 0.0)
-                        & (u0 < w_f)
-                        & (v0 + rows > 0.0)
-                        & (v0 < h_f);
-                    width[g][j] = if visible { to_i32(size) } else { 0 };
+                    let size = right - left + 1.0;
+                    let rows = bottom - top + 1.0;
+                    // Drawn where in range, covering a centre and overlapping the image: the
+                    // least of the splat's extents and overlaps with the image is positive.
+                    let overlap = at_most(
+                        at_most(at_most(size, rows), at_most(u0 + size, w_f - u0)),
+                        at_most(v0 + rows, h_f - v0),
+                    );
+                    // (The lanes past the block are not drawn.)
+                    let visible =
+                        LANE_INDEX[j] < live && z > near_m && z <= max_range_m && overlap > 0.0;
+                    let keep = if visible { -1 } else { 0 };
+                    width[g][j] = to_i32(size) & keep;
+                    bit[g][j] = (1 << (j % 8)) & keep as u32;
                     height[g][j] = to_i32(rows);
-                    // The depth part of the key (as `depth_key`; below 2²⁴, so the truncation
-                    // is exact).
-                    steps[g][j] =
-                        truncate_below_2_24((z * key_scale).max(0.0).min(DEPTH_STEPS as f32));
+                    area[j] += (width[g][j] * height[g][j]) as u32;
+                    // The key, as `depth_key` (the depth below 2²⁴, so its truncation is
+                    // exact).
+                    let steps = at_most(at_least(z * key_scale, 0.0), DEPTH_STEPS as f32);
+                    key[g][j] = truncate_below_2_24(steps) << 8 | classes[j] as u32;
                     // The splat's first pixel in integers: worked out in floats it was exact
                     // only below 2²² pixels (the rounding trick), fewer than a 4K image holds.
-                    at[g][j] = if visible {
-                        let (row, col) = (to_i32(v0 + margin_f), to_i32(u0 + margin_f));
-                        row.wrapping_mul(pitch).wrapping_add(col)
-                    } else {
-                        0
-                    };
+                    let (row, col) = (to_i32(v0 + margin_f), to_i32(u0 + margin_f));
+                    at[g][j] = row.wrapping_mul(pitch).wrapping_add(col) & keep;
                 }
             }
-            // (The lanes past the block are not drawn.)
-            let widths = &mut width.as_flattened_mut()[..lanes];
-            widths[n..].fill(0);
             // c. The visible ones, listed without branches (which of them are is random, so
             //    a branch per point would mostly be mispredicted), eight at a time: the
             //    mask of the visible among eight picks their offsets from a table.
             let mut visible_count = 0;
-            for (g, eight) in widths.chunks_exact(8).enumerate() {
-                let mask = eight
-                    .iter()
-                    .enumerate()
-                    .fold(0, |m, (j, &size)| m | usize::from(size != 0) << j);
-                let base = (8 * g) as u16;
+            for (g, eight) in bit.as_flattened()[..lanes].chunks_exact(8).enumerate() {
+                let mask = eight.iter().fold(0, |m, &bit| m | bit) as usize;
+                let base = (8 * g) as u8;
                 let dst = &mut visible[visible_count..visible_count + 8];
                 for (d, &pick) in dst.iter_mut().zip(&VISIBLE_AMONG_EIGHT[mask]) {
-                    *d = base + pick as u16;
+                    *d = base + pick;
                 }
                 visible_count += mask.count_ones() as usize;
             }
-            let (widths, height) = (&*widths, height.as_flattened());
-            let (steps, at) = (steps.as_flattened(), at.as_flattened());
+            drawn += visible_count;
+            // (Indexed by a u8, within the blocks' 256 lanes: no bounds checks.)
+            let (widths, height) = (lanes_of(&width), lanes_of(&height));
+            let (keys_of, at) = (lanes_of(&key), lanes_of(&at));
             // d. Splat them into the z-buffer, nearest winning.
-            let classes = &view.class[block];
             for &k in &visible[..visible_count] {
                 let k = k as usize;
                 let size = widths[k] as usize;
                 let rows = height[k] as usize;
-                drawn += 1;
-                let key = steps[k] << 8 | classes[k] as u32;
+                let key = keys_of[k];
                 let first = at[k] as usize;
-                splat_pixels += size * rows;
                 if size <= NARROW && rows <= NARROW {
                     // Small splats (most) as rows of a fixed width, one vector each, the lanes
                     // past the splat keeping their keys (the margin leaves room); most are
                     // one row high.
                     let past = &PAST_SPLAT[size];
-                    for row in 0..rows {
-                        let start = first + row * pitch_usize;
-                        let dst = &mut keys[start..start + NARROW];
-                        let old: [u32; NARROW] = (&*dst).try_into().unwrap_or_default();
-                        let new: [u32; NARROW] = std::array::from_fn(|j| old[j].min(key | past[j]));
-                        dst.copy_from_slice(&new);
+                    let splat: [u32; NARROW] = std::array::from_fn(|j| key | past[j]);
+                    // (A visible splat has a row at least: the loop tests after each.)
+                    let mut start = first;
+                    let end = first + rows * pitch_usize;
+                    while let Some(dst) = keys[start..].first_chunk_mut::<NARROW>() {
+                        *dst = std::array::from_fn(|j| dst[j].min(splat[j]));
+                        start += pitch_usize;
+                        if start >= end {
+                            break;
+                        }
                     }
                     continue;
                 }
@@ -443,8 +458,50 @@ fn draw_with(
         &mut out.scratch,
     );
     (out.pitch, out.margin) = (pitch as usize, margin as usize);
+    let splat_pixels: u32 = area.iter().sum();
     out.points_drawn = drawn;
-    out.splat_pixels = splat_pixels;
+    out.splat_pixels = splat_pixels as usize;
+}
+
+/// The larger of `v` and `bound`, `bound` where `v` is NaN (one instruction, unlike
+/// `f32::max`).
+#[inline(always)]
+fn at_least(v: f32, bound: f32) -> f32 {
+    if v > bound {
+        v
+    } else {
+        bound
+    }
+}
+
+/// The smaller of `v` and `bound`, `bound` where `v` is NaN.
+#[inline(always)]
+fn at_most(v: f32, bound: f32) -> f32 {
+    if v < bound {
+        v
+    } else {
+        bound
+    }
+}
+
+/// Each lane's index in its group, as a float.
+const LANE_INDEX: [f32; LANES] = {
+    let mut index = [0.0; LANES];
+    let mut j = 0;
+    while j < LANES {
+        index[j] = j as f32;
+        j += 1;
+    }
+    index
+};
+
+/// A block's lanes as one array.
+#[inline(always)]
+fn lanes_of<T>(groups: &[[T; LANES]; GROUPS]) -> &[T; BLOCK] {
+    match groups.as_flattened().try_into() {
+        Ok(lanes) => lanes,
+        Err(_) => unreachable!("GROUPS groups of LANES lanes"),
+    }
 }
 
 /// The visibility key of a point at depth `z_m` (metres, within the range) of `class`: the

@@ -69,6 +69,7 @@ pub(super) struct Tail {
     y: [f32; BLOCK],
     z: [f32; BLOCK],
     flat: [u8; BLOCK],
+    class: [u8; BLOCK],
 }
 
 impl Default for Tail {
@@ -78,45 +79,64 @@ impl Default for Tail {
             y: [0.0; BLOCK],
             z: [0.0; BLOCK],
             flat: [0; BLOCK],
+            class: [0; BLOCK],
         }
     }
 }
 
 impl Tail {
-    /// The x, y, z and flatness of `view`'s `lanes` points from `start` (at most [`BLOCK`]):
-    /// the view's own where it holds that many, else a copy padded with zeros.
+    /// The x, y, z, flatness and class of `view`'s `lanes` points from `start` (at most
+    /// [`BLOCK`]): the view's own where it holds that many, else a copy padded with zeros.
     #[inline(always)]
     pub(super) fn lanes<'a>(
         &'a mut self,
         view: &'a ScoringView,
         start: usize,
         lanes: usize,
-    ) -> (&'a [f32], &'a [f32], &'a [f32], &'a [u8]) {
+    ) -> Lanes<'a> {
         let end = start + lanes;
         if end <= view.len() {
-            return (
-                &view.x[start..end],
-                &view.y[start..end],
-                &view.z[start..end],
-                &view.flat[start..end],
-            );
+            return Lanes {
+                x: &view.x[start..end],
+                y: &view.y[start..end],
+                z: &view.z[start..end],
+                flat: &view.flat[start..end],
+                class: &view.class[start..end],
+            };
         }
         let held = view.len() - start;
         self.x[..held].copy_from_slice(&view.x[start..]);
         self.y[..held].copy_from_slice(&view.y[start..]);
         self.z[..held].copy_from_slice(&view.z[start..]);
         self.flat[..held].copy_from_slice(&view.flat[start..]);
+        self.class[..held].copy_from_slice(&view.class[start..]);
         self.x[held..lanes].fill(0.0);
         self.y[held..lanes].fill(0.0);
         self.z[held..lanes].fill(0.0);
         self.flat[held..lanes].fill(0);
-        (
-            &self.x[..lanes],
-            &self.y[..lanes],
-            &self.z[..lanes],
-            &self.flat[..lanes],
-        )
+        self.class[held..lanes].fill(0);
+        Lanes {
+            x: &self.x[..lanes],
+            y: &self.y[..lanes],
+            z: &self.z[..lanes],
+            flat: &self.flat[..lanes],
+            class: &self.class[..lanes],
+        }
     }
+}
+
+/// A block's points in whole groups of [`LANES`] ([`Tail::lanes`]).
+pub(super) struct Lanes<'a> {
+    /// x, view frame, metres.
+    pub x: &'a [f32],
+    /// y, view frame, metres.
+    pub y: &'a [f32],
+    /// z, view frame, metres.
+    pub z: &'a [f32],
+    /// 1 on a horizontal surface.
+    pub flat: &'a [u8],
+    /// Class.
+    pub class: &'a [u8],
 }
 
 /// Adding this rounds an f32 below 2²² in magnitude to the nearest integer (ties to even):
