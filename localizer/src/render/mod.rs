@@ -286,7 +286,7 @@ fn draw_with(
     let (mut at, mut width) = ([[0i32; LANES]; GROUPS], [[0i32; LANES]; GROUPS]);
     let mut height = [[0i32; LANES]; GROUPS];
     let mut key = [[0u32; LANES]; GROUPS];
-    // Per lane, its bit among eight where visible.
+    // Per lane, its bit among eight (1 << lane % 8) where visible, else 0.
     let mut bit = [[0u32; LANES]; GROUPS];
     // Pixels the splats cover, per lane.
     let mut area = [0u32; LANES];
@@ -396,8 +396,10 @@ fn draw_with(
                 }
             }
             // c. The visible ones, listed without branches (which of them are is random, so
-            //    a branch per point would mostly be mispredicted), eight at a time: the
-            //    mask of the visible among eight picks their offsets from a table.
+            //    a branch per point would mostly be mispredicted), eight at a time: the mask
+            //    of the visible among eight (their bits, set in b, or-ed; a mask built here
+            //    from the widths compiled to twice the instructions) picks their offsets
+            //    from a table.
             let mut visible_count = 0;
             for (g, eight) in bit.as_flattened()[..lanes].chunks_exact(8).enumerate() {
                 let mask = eight.iter().fold(0, |m, &bit| m | bit) as usize;
@@ -409,7 +411,7 @@ fn draw_with(
                 visible_count += mask.count_ones() as usize;
             }
             drawn += visible_count;
-            // (Indexed by a u8, within the blocks' 256 lanes: no bounds checks.)
+            // (Arrays of a block's 256 lanes indexed by a u8: no bounds checks.)
             let (widths, height) = (lanes_of(&width), lanes_of(&height));
             let (keys_of, at) = (lanes_of(&key), lanes_of(&at));
             // d. Splat them into the z-buffer, nearest winning.

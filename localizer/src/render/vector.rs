@@ -135,7 +135,7 @@ pub(super) struct Lanes<'a> {
     pub z: &'a [f32],
     /// 1 on a horizontal surface.
     pub flat: &'a [u8],
-    /// Class.
+    /// Class id (the map's taxonomy).
     pub class: &'a [u8],
 }
 
