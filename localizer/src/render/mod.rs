@@ -344,17 +344,11 @@ fn draw_with(
                 for j in 0..LANES {
                     let (z, x, y) = (depth[g][j], image_x[g][j], image_y[g][j]);
                     // (In floats, so that it vectorizes; every value is an integer below 2²¹,
-                    // exact in an f32.)
-                    // (Minima and maxima written as comparisons, one instruction each: every
-                    // value stays finite, a NaN (from a point at the camera's centre, say)
-                    // taking the bound.)
+                    // exact in an f32. Minima and maxima are comparisons, one instruction
+                    // each: every value stays finite, a NaN (from a point at the camera's
+                    // centre, say) taking the bound.)
                     let size_px = size_scale * inverse[g][j];
-                    let half_w = 0.5
-                        * if size_px < max_size_f {
-                            size_px
-                        } else {
-                            max_size_f
-                        };
+                    let half_w = 0.5 * at_most(size_px, max_size_f);
                     let half_h = half_w * tall[g][j];
                     // The centre's pixel coordinates kept within ±2²⁰ (less a margin) once, so
                     // that its edges need no clamp: a point beyond is off any image either way.
