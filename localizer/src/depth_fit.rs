@@ -361,8 +361,7 @@ fn points_near(view: &ScoringView, centre: &Vector3<f64>, reach_m: f64) -> [Vec<
         if d2 as f64 > reach_m * reach_m {
             continue;
         }
-        let end = chunk.level_end[crate::scoring_view::MAX_LEVELS - 1] as usize;
-        for i in chunk.start as usize..end {
+        for i in chunk.all_points() {
             out[usize::from(view.flat[i] != 0)].push([view.x[i], view.y[i], view.z[i]]);
         }
     }

@@ -3,10 +3,11 @@
 //! once and scores batches of particles, giving the same counts as [`crate::scorer::CpuScorer`].
 //!
 //! Per batch, the CPU culls each particle's chunks (the same BVH walk and level-of-detail
-//! choice as the CPU path) and uploads only the poses and the runs of points to draw; the GPU
-//! projects, splats into one z-buffer per particle (`atomicMax` of the inverted
-//! [`crate::render::depth_key`], so drawing order does not matter), and reduces each image
-//! against the segmentation into per-class counts: 96 numbers per particle come back.
+//! choice as the CPU path) and uploads only the poses and the runs of points and of ground
+//! patches to draw; the GPU projects, splats the points and rasterizes the patches into one
+//! z-buffer per particle (`atomicMax` of the inverted [`crate::render::depth_key`], so
+//! drawing order does not matter), and reduces each image against the segmentation into
+//! per-class counts: 96 numbers per particle come back.
 //!
 //! Any adapter wgpu finds will do, a software one too (Mesa's lavapipe, `mesa-vulkan-drivers`
 //! on Debian): `WGPU_BACKEND` and `VK_ICD_FILENAMES` pick one.
@@ -70,6 +71,7 @@ pub struct GpuContext {
     device: wgpu::Device,
     queue: wgpu::Queue,
     draw: wgpu::ComputePipeline,
+    draw_patches: wgpu::ComputePipeline,
     reduce: wgpu::ComputePipeline,
     adapter: String,
     software: bool,
@@ -139,10 +141,12 @@ impl GpuContext {
             })
         };
         let (draw, reduce) = (pipeline("draw"), pipeline("reduce"));
+        let draw_patches = pipeline("draw_patches");
         let context = GpuContext {
             device,
             queue,
             draw,
+            draw_patches,
             reduce,
             adapter: name,
             software: info.device_type == wgpu::DeviceType::Cpu,

@@ -1,7 +1,9 @@
-// Particle scoring on the GPU, two passes per batch of particles:
+// Particle scoring on the GPU, three passes per batch of particles:
 //   draw:   one workgroup per run of points (one chunk at its level of detail, culled on the
 //           CPU for one particle); each point projected, its splat resolved in the particle's
 //           z-buffer by atomicMax of the inverted depth key (nearest wins, in any order);
+//   draw_patches: one workgroup per run of ground patches (one chunk's, for one particle);
+//           each patch's rows shared among the lanes, its pixels resolved the same way;
 //   reduce: one workgroup per particle; its image, holes between drawn pixels closed,
 //           counted against the segmentation into per-class segmentation, rendering and
 //           intersection counts (96 numbers back).
@@ -29,6 +31,8 @@ struct Params {
     unlabeled: u32,
     ignored: u32,
     widest_r2: f32, // the frustum's widest ray (`render::widest_ray_r2`)
+    patch_run_count: u32,
+    patch_groups_x: u32, // workgroups per row of the patch dispatch
 };
 
 // A particle's camera in the view frame: its axes (x right, y down, z forward) and centre.
@@ -129,6 +133,157 @@ fn draw(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index
                 atomicMax(&zbuffer[row + u32(u)], inverted);
             }
         }
+    }
+}
+
+// Per ground patch two words: least x, y and greatest x, y (f32 bits, view frame); its
+// plane's height at the least corner and slopes along x and y (f32 bits), and its class.
+@group(0) @binding(8) var<storage, read> patches: array<vec4<u32>>;
+// Patches [start, end) drawn for particle `particle` (`size_scale` unused).
+@group(0) @binding(9) var<storage, read> patch_runs: array<Run>;
+
+fn to_camera(pose: Pose, v: vec3<f32>) -> vec3<f32> {
+    return vec3<f32>(
+        pose.ax.x * v.x + pose.ax.y * v.y + pose.ax.z * v.z,
+        pose.ay.x * v.x + pose.ay.y * v.y + pose.ay.z * v.z,
+        pose.az.x * v.x + pose.az.y * v.y + pose.az.z * v.z,
+    );
+}
+
+// Draws patch `k` for `pose` into the z-buffer at `image`, its rows from `lane` in steps of
+// 64: operation for operation as `render::patch::draw_patch`.
+fn draw_patch(k: u32, pose: Pose, image: u32, lane: u32) {
+    let box_words = patches[2u * k];
+    let plane_words = patches[2u * k + 1u];
+    let x0 = bitcast<f32>(box_words.x);
+    let y0 = bitcast<f32>(box_words.y);
+    let x1 = bitcast<f32>(box_words.z);
+    let y1 = bitcast<f32>(box_words.w);
+    let height = bitcast<f32>(plane_words.x);
+    let slope_x = bitcast<f32>(plane_words.y);
+    let slope_y = bitcast<f32>(plane_words.z);
+    let patch_class = plane_words.w & 0xFFu;
+    let first = vec3<f32>(x0 - pose.center.x, y0 - pose.center.y, height - pose.center.z);
+    let q = to_camera(pose, first);
+    let along_x = to_camera(pose, vec3<f32>(x1 - x0, 0.0, slope_x * (x1 - x0)));
+    let along_y = to_camera(pose, vec3<f32>(0.0, y1 - y0, slope_y * (y1 - y0)));
+    var corners = array<vec3<f32>, 4>(q, q + along_x, (q + along_x) + along_y, q + along_y);
+    var nearest = corners[0].z;
+    var farthest = corners[0].z;
+    for (var c = 1; c < 4; c += 1) {
+        nearest = min(nearest, corners[c].z);
+        farthest = max(farthest, corners[c].z);
+    }
+    let near_m = params.near_m;
+    if (farthest < near_m || nearest > params.max_range_m) {
+        return;
+    }
+    // Clipped to the near plane, projected (pixel p's centre at p + 0.5).
+    var image_xy: array<vec2<f32>, 5>;
+    var n = 0;
+    for (var c = 0; c < 4; c += 1) {
+        let a = corners[c];
+        let b = corners[(c + 1) % 4];
+        if (a.z >= near_m) {
+            let inverse = 1.0 / a.z;
+            image_xy[n] = vec2<f32>(params.fx * a.x * inverse + params.cx, params.fy * a.y * inverse + params.cy);
+            n += 1;
+        }
+        if (nearest < near_m && (a.z >= near_m) != (b.z >= near_m)) {
+            let t = (near_m - a.z) / (b.z - a.z);
+            let p = a + t * (b - a);
+            let inverse = 1.0 / p.z;
+            image_xy[n] = vec2<f32>(params.fx * p.x * inverse + params.cx, params.fy * p.y * inverse + params.cy);
+            n += 1;
+        }
+    }
+    if (n < 3) {
+        return;
+    }
+    var low = image_xy[0];
+    var high = image_xy[0];
+    for (var c = 1; c < n; c += 1) {
+        low = min(low, image_xy[c]);
+        high = max(high, image_xy[c]);
+    }
+    let w = i32(params.width);
+    let h = i32(params.height);
+    let first_row = max(ceil(low.y - 0.5), 0.0);
+    let last_row = min(floor(high.y - 0.5), f32(h - 1));
+    if (high.x < 0.5 || low.x > f32(w) - 0.5 || first_row > last_row) {
+        return;
+    }
+    // The inverse depth, affine in the pixel coordinates over the plane.
+    let normal_view = vec3<f32>(-slope_x, -slope_y, 1.0);
+    let normal = to_camera(pose, normal_view);
+    let k_plane = normal_view.x * first.x + normal_view.y * first.y + normal_view.z * first.z;
+    if (abs(k_plane) < 1e-4) {
+        return;
+    }
+    let per_x = normal.x / (params.fx * k_plane);
+    let per_y = normal.y / (params.fy * k_plane);
+    let constant = ((normal.z - normal.x * params.cx / params.fx) - normal.y * params.cy / params.fy) / k_plane;
+    // Its edges: upper and lower y, x at the upper, x's change per row.
+    var edges: array<vec4<f32>, 5>;
+    var m = 0;
+    for (var e = 0; e < n; e += 1) {
+        let a = image_xy[e];
+        let b = image_xy[(e + 1) % n];
+        if (a.y == b.y) {
+            continue;
+        }
+        var top = a;
+        var bottom = b;
+        if (!(a.y < b.y)) {
+            top = b;
+            bottom = a;
+        }
+        edges[m] = vec4<f32>(top.y, bottom.y, top.x, (bottom.x - top.x) / (bottom.y - top.y));
+        m += 1;
+    }
+    for (var v = i32(first_row) + i32(lane); v <= i32(last_row); v += 64) {
+        let y = f32(v) + 0.5;
+        var left = 3.4028235e38;
+        var right = -3.4028235e38;
+        for (var e = 0; e < m; e += 1) {
+            let edge = edges[e];
+            if (edge.x <= y && y < edge.y) {
+                let x = edge.z + (y - edge.x) * edge.w;
+                left = min(left, x);
+                right = max(right, x);
+            }
+        }
+        let first_u = max(ceil(left - 0.5), 0.0);
+        let last_u = min(floor(right - 0.5), f32(w - 1));
+        if (first_u > last_u) {
+            continue;
+        }
+        let row_inverse = per_y * y + constant;
+        let row = image + u32(v * w);
+        let x_first = first_u + 0.5;
+        for (var offset = 0.0; offset <= last_u - first_u; offset += 1.0) {
+            let z = 1.0 / (per_x * (x_first + offset) + row_inverse);
+            if (!(z > near_m && z <= params.max_range_m)) {
+                continue;
+            }
+            let steps = min(max(z * params.key_scale, 0.0), 16777215.0);
+            let key = (u32(steps) << 8u) | patch_class;
+            atomicMax(&zbuffer[row + u32(first_u + offset)], ~key);
+        }
+    }
+}
+
+@compute @workgroup_size(64)
+fn draw_patches(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index) lane: u32) {
+    let r = group.y * params.patch_groups_x + group.x;
+    if (r >= params.patch_run_count) {
+        return;
+    }
+    let run = patch_runs[r];
+    let pose = poses[run.particle];
+    let image = run.particle * params.width * params.height;
+    for (var k = run.start; k < run.end; k += 1u) {
+        draw_patch(k, pose, image, lane);
     }
 }
 

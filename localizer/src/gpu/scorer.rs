@@ -27,6 +27,8 @@ pub struct GpuScorer<'a> {
     view: &'a ScoringView,
     /// x, y, z (f32 bits) and class per point (bit 8 set on the ground).
     points: wgpu::Buffer,
+    /// Two words of four per ground patch: its box, and its plane and class.
+    patches: wgpu::Buffer,
     /// Buffers of the batches, grown as needed and reused.
     work: Mutex<Work>,
 }
@@ -37,6 +39,7 @@ struct Work {
     params: Option<wgpu::Buffer>,
     poses: Option<wgpu::Buffer>,
     runs: Option<wgpu::Buffer>,
+    patch_runs: Option<wgpu::Buffer>,
     zbuffer: Option<wgpu::Buffer>,
     counts: Option<wgpu::Buffer>,
     readback: Option<wgpu::Buffer>,
@@ -100,11 +103,33 @@ impl<'a> GpuScorer<'a> {
                 contents: bytemuck::cast_slice(&words),
                 usage: wgpu::BufferUsages::STORAGE,
             });
+        let patch_words: Vec<[u32; 4]> = view
+            .patches
+            .iter()
+            .flat_map(|p| {
+                let f = f32::to_bits;
+                [
+                    [f(p.min[0]), f(p.min[1]), f(p.max[0]), f(p.max[1])],
+                    [f(p.plane[0]), f(p.plane[1]), f(p.plane[2]), p.class as u32],
+                ]
+            })
+            .chain(view.patches.is_empty().then_some([0; 4]))
+            .collect();
+        let bytes = std::mem::size_of_val(patch_words.as_slice()) as u64;
+        fits(context, "the map view's ground patches", bytes)?;
+        let patches = context
+            .device
+            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                label: Some("view patches"),
+                contents: bytemuck::cast_slice(&patch_words),
+                usage: wgpu::BufferUsages::STORAGE,
+            });
         context.check()?;
         Ok(GpuScorer {
             context,
             view,
             points,
+            patches,
             work: Mutex::default(),
         })
     }
@@ -138,11 +163,25 @@ impl<'a> GpuScorer<'a> {
                 })
             })
             .collect();
+        let patch_runs: Vec<[u32; 4]> = culled
+            .iter()
+            .enumerate()
+            .flat_map(|(particle, draws)| {
+                draws
+                    .iter()
+                    .filter(|d| d.patches[1] > d.patches[0])
+                    .map(move |d| [particle as u32, d.patches[0], d.patches[1], 0])
+            })
+            .collect();
         let runs_bytes = std::mem::size_of_val(runs.as_slice()) as u64;
+        let patch_runs_bytes = std::mem::size_of_val(patch_runs.as_slice()) as u64;
         let max_groups = self.context.limits.max_compute_workgroups_per_dimension as usize;
         let groups_x = runs.len().clamp(1, max_groups);
         let groups_y = runs.len().div_ceil(groups_x);
-        let too_many = runs_bytes > self.context.max_binding_bytes() || groups_y > max_groups;
+        let patch_groups_x = patch_runs.len().clamp(1, max_groups);
+        let patch_groups_y = patch_runs.len().div_ceil(patch_groups_x);
+        let too_many = runs_bytes.max(patch_runs_bytes) > self.context.max_binding_bytes()
+            || groups_y.max(patch_groups_y) > max_groups;
         if too_many && poses.len() > 1 {
             // Too many runs for one binding or one dispatch: two half batches.
             let (a, b) = poses.split_at(poses.len() / 2);
@@ -150,10 +189,19 @@ impl<'a> GpuScorer<'a> {
             return self.batch(camera, seg, b, cfg, out);
         }
         fits(self.context, "one particle's runs of points", runs_bytes)?;
+        fits(
+            self.context,
+            "one particle's runs of patches",
+            patch_runs_bytes,
+        )?;
         // 2. Upload the poses, the runs and the parameters.
         let origin = Vector3::from(self.view.origin);
         let pose_words: Vec<[f32; 16]> = poses.iter().map(|p| pose_words(p, &origin)).collect();
-        let params = params_words(camera, cfg, runs.len() as u32, groups_x as u32);
+        let params = params_words(
+            camera,
+            cfg,
+            [runs.len(), groups_x, patch_runs.len(), patch_groups_x].map(|n| n as u32),
+        );
         let device = &self.context.device;
         let queue = &self.context.queue;
         let mut work = self.lock_work()?;
@@ -182,6 +230,16 @@ impl<'a> GpuScorer<'a> {
             "runs",
             U::STORAGE,
             bytemuck::cast_slice(if runs.is_empty() { &[[0u32; 4]] } else { &runs }),
+        );
+        let patch_runs_buffer = upload(
+            &mut work.patch_runs,
+            "patch runs",
+            U::STORAGE,
+            bytemuck::cast_slice(if patch_runs.is_empty() {
+                &[[0u32; 4]]
+            } else {
+                &patch_runs
+            }),
         );
         let image_bytes = (camera.width * camera.height) as u64 * 4;
         let zbuffer_bytes = image_bytes * poses.len() as u64;
@@ -231,6 +289,16 @@ impl<'a> GpuScorer<'a> {
                 (4, zbuffer),
             ],
         );
+        let patch_group = bind(
+            &self.context.draw_patches,
+            &[
+                (0, &params),
+                (2, &poses_buffer),
+                (4, zbuffer),
+                (8, &self.patches),
+                (9, &patch_runs_buffer),
+            ],
+        );
         let reduce_group = bind(
             &self.context.reduce,
             &[(0, &params), (5, seg), (6, zbuffer), (7, counts)],
@@ -244,6 +312,11 @@ impl<'a> GpuScorer<'a> {
                 pass.set_pipeline(&self.context.draw);
                 pass.set_bind_group(0, &draw_group, &[]);
                 pass.dispatch_workgroups(groups_x as u32, groups_y as u32, 1);
+            }
+            if !patch_runs.is_empty() {
+                pass.set_pipeline(&self.context.draw_patches);
+                pass.set_bind_group(0, &patch_group, &[]);
+                pass.dispatch_workgroups(patch_groups_x as u32, patch_groups_y as u32, 1);
             }
             pass.set_pipeline(&self.context.reduce);
             pass.set_bind_group(0, &reduce_group, &[]);
@@ -383,8 +456,10 @@ fn pose_words(map_from_camera: &Isometry3<f64>, origin: &Vector3<f64>) -> [f32; 
     w
 }
 
-/// The shader's `Params`, word by word.
-fn params_words(camera: &Camera, cfg: &RenderConfig, runs: u32, groups_x: u32) -> [u32; 21] {
+/// The shader's `Params`, word by word: the camera, the renderer's settings, and the runs of points and of
+/// patches with their dispatches' workgroups per row.
+fn params_words(camera: &Camera, cfg: &RenderConfig, counts: [u32; 4]) -> [u32; 23] {
+    let [runs, groups_x, patch_runs, patch_groups_x] = counts;
     let f = f32::to_bits;
     let [k1, k2, p1, p2, k3] = camera.distortion.map(|d| f(d as f32));
     [
@@ -409,6 +484,8 @@ fn params_words(camera: &Camera, cfg: &RenderConfig, runs: u32, groups_x: u32) -
         ClassId::UNLABELED.0 as u32,
         IGNORED as u32,
         f(widest_ray_r2(camera, cfg)),
+        patch_runs,
+        patch_groups_x,
     ]
 }
 

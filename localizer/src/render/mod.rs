@@ -5,7 +5,9 @@
 //! covers the pixels whose centres lie in the point's footprint (as rays through the pixel
 //! centres would see it), and a point on the ground has a footprint foreshortened as the
 //! ground is: splats neither widen what they draw nor bleed the ground up over what stands
-//! behind it, which would pull the best score away from the true pose.
+//! behind it, which would pull the best score away from the true pose. The ground's
+//! patches (planar rectangles of one class) are rasterized instead of their points where the
+//! camera is undistorted (`patch.rs`).
 //!
 //! Visibility is decided by a [`depth_key`]: the depth quantized to 2⁻²⁴ of the range with the
 //! class in the low byte, the smallest key winning. The result is the same whatever order the
@@ -19,6 +21,7 @@ use crate::scoring_view::ScoringView;
 
 mod fill;
 mod frustum;
+mod patch;
 #[cfg(test)]
 mod tests;
 mod vector;
@@ -26,6 +29,7 @@ mod vector;
 use fill::{fill_holes, FillScratch};
 use frustum::frustum_planes;
 pub use frustum::widest_ray_r2;
+use patch::{draw_patch, PatchFrame};
 use vector::{
     group, shifted_pixel, to_i32, truncate_below_2_24, Tail, BLOCK, GROUPS, LANES, NARROW,
     NEAR_SHIFT, PAST_SPLAT, SHIFT, VISIBLE_AMONG_EIGHT,
@@ -41,6 +45,10 @@ pub struct RenderBuffers {
     pub points_drawn: usize,
     /// Pixels their splats covered (with overdraw), last rendering.
     pub splat_pixels: usize,
+    /// Ground patches drawn by the last rendering.
+    pub patches_drawn: usize,
+    /// Pixels they covered (with overdraw).
+    pub patch_pixels: usize,
     /// The chunks the last rendering drew.
     pub runs: Vec<Draw>,
     /// The z-buffer ([`depth_key`] per pixel, `u32::MAX` where empty) with a margin of
@@ -103,11 +111,15 @@ pub struct RenderConfig {
     /// A chunk of ground alone may be up to this many times coarser, as far as the ground's
     /// foreshortening makes up for it (its points keep about `lod_pixels`² pixels apiece).
     pub flat_stretch: f32,
+    /// Whether the ground's patches are drawn whole (rasterized) rather than as their points;
+    /// only for an undistorted camera (a distorted one draws the points either way).
+    pub patches: bool,
 }
 
 impl Default for RenderConfig {
     /// 0.3 m to 40 m; splats up to 9 px wide, 1.2 point spacings; the coarsest level whose
-    /// spacing is at most a pixel, up to 4 times coarser on foreshortened ground.
+    /// spacing is at most a pixel, up to 4 times coarser on foreshortened ground; ground
+    /// patches drawn whole.
     fn default() -> Self {
         RenderConfig {
             near_m: 0.3,
@@ -116,11 +128,18 @@ impl Default for RenderConfig {
             splat_factor: 1.2,
             lod_pixels: 1.0,
             flat_stretch: 4.0,
+            patches: true,
         }
     }
 }
 
-/// A run of points to draw: one chunk at its level of detail.
+/// A chunk draws its patches where they replace at least this many points apiece at its
+/// level of detail, else the points (a patch costs about as much as 8 points to set up; at 4,
+/// 8, 16 and 32 the t-junction's renderings took about the same time).
+const POINTS_PER_PATCH: u32 = 8;
+
+/// A run of points to draw (one chunk at its level of detail), and the ground patches drawn
+/// with it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Draw {
     /// First point.
@@ -129,6 +148,8 @@ pub struct Draw {
     pub end: u32,
     /// Point spacing at that level, metres.
     pub spacing_m: f32,
+    /// Its patches: indices into the view's patches, first and one past the last.
+    pub patches: [u32; 2],
 }
 
 /// Renders `view` from `map_from_camera` (optical frame) into `out` at `camera`'s size:
@@ -147,7 +168,8 @@ pub fn render(
 }
 
 /// Stage 1: the chunks inside the frustum, each at the coarsest level whose spacing is at most
-/// `cfg.lod_pixels` at the chunk's nearest distance.
+/// `cfg.lod_pixels` at the chunk's nearest distance, with its ground patches (where
+/// `cfg.patches` and the camera is undistorted) or else the points they replace.
 pub fn cull(
     view: &ScoringView,
     camera: &Camera,
@@ -161,6 +183,7 @@ pub fn cull(
     let planes = frustum_planes(camera, map_from_camera, &center, cfg);
     let px_per_m = camera.fx as f32 / cfg.lod_pixels;
     let finest = view.level_spacing_m.len() - 1;
+    let patches = cfg.patches && !camera.is_distorted();
     view.visit_chunks(&planes, |chunk| {
         let d2: f32 = (0..3)
             .map(|k| (c[k].clamp(chunk.min[k], chunk.max[k]) - c[k]).powi(2))
@@ -179,11 +202,26 @@ pub fn cull(
             .iter()
             .position(|&s| s <= max_spacing)
             .unwrap_or(finest);
+        let spacing_m = view.level_spacing_m[level];
+        // A far chunk's patches cost more than the few points they replace at its level.
+        let covered_start = chunk.level_end[finest];
+        let covered = chunk.covered_end[level] - covered_start;
+        let patch_count = chunk.patches[1] - chunk.patches[0];
+        let whole = patches && covered >= POINTS_PER_PATCH * patch_count;
         runs.push(Draw {
             start: chunk.start,
             end: chunk.level_end[level],
-            spacing_m: view.level_spacing_m[level],
+            spacing_m,
+            patches: if whole { chunk.patches } else { [0; 2] },
         });
+        if !whole && covered > 0 {
+            runs.push(Draw {
+                start: covered_start,
+                end: chunk.covered_end[level],
+                spacing_m,
+                patches: [0; 2],
+            });
+        }
     });
 }
 
@@ -442,7 +480,28 @@ fn draw_with(
             }
         }
     }
-    // e. The classes of the image (the low byte of each key) without the margin, with the
+    // e. The ground's patches, whole.
+    let frame = PatchFrame {
+        center: c,
+        axes: [ax, ay, az],
+        focal: [fx, fy],
+        principal: [cx, cy],
+        size: [w, h],
+        pitch: pitch_usize,
+        margin: margin as usize,
+        range_m: [near_m, max_range_m],
+        key_scale,
+    };
+    let (mut patches_drawn, mut patch_pixels) = (0, 0);
+    for run in runs {
+        for patch in &view.patches[run.patches[0] as usize..run.patches[1] as usize] {
+            patch_pixels += draw_patch(patch, &frame, keys);
+            patches_drawn += 1;
+        }
+    }
+    out.patches_drawn = patches_drawn;
+    out.patch_pixels = patch_pixels;
+    // f. The classes of the image (the low byte of each key) without the margin, with the
     //    holes between a surface's points closed (see [`fill_holes`]).
     fill_holes(
         keys,
@@ -514,7 +573,7 @@ pub fn key_scale(cfg: &RenderConfig) -> f32 {
 }
 
 /// The largest depth step of a key.
-const DEPTH_STEPS: u32 = (1 << 24) - 1;
+pub(crate) const DEPTH_STEPS: u32 = (1 << 24) - 1;
 
 /// Plumb-bob distortion of normalized image coordinates in `f32` (k1, k2, p1, p2, k3), as
 /// the GPU backend computes it.

@@ -182,7 +182,11 @@ fn the_splats_are_those_drawn_one_point_at_a_time() {
         &scattered_cloud(40_000, 7),
         &crate::scoring_view::ViewConfig::default(),
     );
-    let cfg = RenderConfig::default();
+    // (Points alone: the patches have their own test.)
+    let cfg = RenderConfig {
+        patches: false,
+        ..RenderConfig::default()
+    };
     let pinhole = Camera::pinhole(106, 60, 53.0, 53.0, 52.5, 29.5);
     let distorted = Camera {
         distortion: [-0.1, 0.02, 0.001, -0.002, 0.0],
@@ -359,16 +363,25 @@ fn culling_keeps_every_point_the_image_shows_under_any_distortion() {
     );
     let cfg = RenderConfig {
         lod_pixels: 1e-6,
+        patches: false,
         ..RenderConfig::default()
     };
     let finest = *view.level_spacing_m.last().unwrap();
+    let last = crate::scoring_view::MAX_LEVELS - 1;
     let all: Vec<Draw> = view
         .chunks
         .iter()
-        .map(|c| Draw {
-            start: c.start,
-            end: c.level_end[crate::scoring_view::MAX_LEVELS - 1],
+        .flat_map(|c| {
+            [
+                [c.start, c.level_end[last]],
+                [c.level_end[last], c.covered_end[last]],
+            ]
+        })
+        .map(|[start, end]| Draw {
+            start,
+            end,
             spacing_m: finest,
+            patches: [0; 2],
         })
         .collect();
     let mut out = RenderBuffers::default();
@@ -390,4 +403,190 @@ fn culling_keeps_every_point_the_image_shows_under_any_distortion() {
             );
         }
     }
+}
+
+/// Ground of three classes in bands across x (road, crosswalk, sidewalk raised 15 cm), its
+/// points jittered about two per 10 cm cell, with a few gaps.
+fn ground_cloud(seed: u64) -> PointCloud {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let (mut xyz, mut ids) = (Vec::new(), Vec::new());
+    for j in 0..300 {
+        for i in 0..300 {
+            for _ in 0..2 {
+                let x = (i as f32 + rng.random::<f32>()) * 0.07 - 6.0;
+                let y = (j as f32 + rng.random::<f32>()) * 0.07 - 4.0;
+                if rng.random::<f32>() < 0.05 {
+                    continue;
+                }
+                let (class, z) = match x {
+                    x if x < 1.0 => (ClassId::ROAD, 0.0),
+                    x if x < 4.0 => (ClassId::CROSSWALK, 0.005),
+                    _ => (ClassId::SIDEWALK, 0.15),
+                };
+                xyz.push([x, y, z]);
+                ids.push(class.0 as u32);
+            }
+        }
+    }
+    labelled_cloud(xyz, ids)
+}
+
+/// Of `view`'s `patches`, the nearest that the ray from `origin` along `ray` (view frame)
+/// meets within `range_m` of depth `ray` · `axis`: its depth along the optical axis and
+/// class; `Err(())` where the ray passes within 2 mm of an edge of one (either answer holds).
+fn traced_patch(
+    patches: &[crate::scoring_view::Patch],
+    origin: [f64; 3],
+    ray: [f64; 3],
+    range_m: [f64; 2],
+) -> Result<Option<(f64, u8)>, ()> {
+    let mut nearest: Option<(f64, u8)> = None;
+    for p in patches {
+        let [a, b, c] = p.plane.map(f64::from);
+        let (x0, y0) = (p.min[0] as f64, p.min[1] as f64);
+        // z = a + b (x − x0) + c (y − y0) along origin + t·ray.
+        let height =
+            |t: f64| a + b * (origin[0] + t * ray[0] - x0) + c * (origin[1] + t * ray[1] - y0);
+        let gap0 = origin[2] - height(0.0);
+        let per_t = ray[2] - (height(1.0) - height(0.0));
+        if per_t.abs() < 1e-12 {
+            continue;
+        }
+        let t = -gap0 / per_t;
+        if !(t > range_m[0] && t <= range_m[1]) {
+            continue;
+        }
+        let (x, y) = (origin[0] + t * ray[0], origin[1] + t * ray[1]);
+        let inside = [x - x0, p.max[0] as f64 - x, y - y0, p.max[1] as f64 - y];
+        let least = inside.iter().copied().fold(f64::MAX, f64::min);
+        if least.abs() < 0.002 {
+            return Err(());
+        }
+        if least > 0.0 && nearest.is_none_or(|(z, _)| t < z) {
+            nearest = Some((t, p.class));
+        }
+    }
+    Ok(nearest)
+}
+
+#[test]
+fn patches_fill_the_pixels_whose_rays_meet_them_at_their_depth() {
+    let view = ScoringView::new(
+        &ground_cloud(3),
+        &crate::scoring_view::ViewConfig::default(),
+    );
+    assert!(view.patches.len() > 50, "{} patches", view.patches.len());
+    let camera = Camera::pinhole(212, 120, 106.0, 106.0, 105.5, 59.5);
+    let cfg = RenderConfig::default();
+    let (mut checked, mut drawn) = (0, 0);
+    // Level and turned views 1.6 m up, and one 0.5 m up looking down steeply, whose near
+    // patches the near plane cuts.
+    for k in 0..8 {
+        let (height_m, pitch) = if k == 7 {
+            (0.5, 1.2)
+        } else {
+            (1.6, 0.15 + 0.05 * k as f64)
+        };
+        let look =
+            UnitQuaternion::from_euler_angles(-std::f64::consts::FRAC_PI_2 - pitch, 0.0, 0.0);
+        let turn = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.7 * k as f64);
+        let roll = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.05 * (k % 3) as f64);
+        let pose = Isometry3::from_parts(
+            Translation3::new(-2.0 + 0.5 * k as f64, 0.3 * k as f64 - 1.0, height_m),
+            turn * look * roll,
+        );
+        // The patches of every chunk, and no points.
+        let runs: Vec<Draw> = view
+            .chunks
+            .iter()
+            .map(|c| Draw {
+                start: c.start,
+                end: c.start,
+                spacing_m: 0.1,
+                patches: c.patches,
+            })
+            .collect();
+        let mut out = RenderBuffers::default();
+        draw(&view, &camera, &pose, &cfg, &runs, &mut out);
+        let keys = out.depth_keys();
+        let origin: [f64; 3] = std::array::from_fn(|i| pose.translation.vector[i] - view.origin[i]);
+        let range = [cfg.near_m as f64, cfg.max_range_m as f64];
+        for v in 0..camera.height {
+            for u in 0..camera.width {
+                let ray_camera = Vector3::new(
+                    (u as f64 - camera.cx) / camera.fx,
+                    (v as f64 - camera.cy) / camera.fy,
+                    1.0,
+                );
+                let ray = pose.rotation * ray_camera;
+                let Ok(expected) = traced_patch(&view.patches, origin, ray.into(), range) else {
+                    continue;
+                };
+                let got = keys[(v * camera.width + u) as usize];
+                checked += 1;
+                match expected {
+                    None => assert_eq!(got, u32::MAX, "pose {k}, pixel ({u}, {v}) drawn"),
+                    Some((z, class)) => {
+                        drawn += 1;
+                        assert_eq!(got & 0xff, class as u32, "pose {k}, pixel ({u}, {v})");
+                        let got_z = (got >> 8) as f64 / key_scale(&cfg) as f64;
+                        assert!(
+                            (got_z - z).abs() < 1e-3,
+                            "pose {k}, ({u}, {v}): {got_z} m, not {z}"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    assert!(drawn > checked / 2, "{drawn} of {checked} pixels drawn");
+}
+
+#[test]
+fn patches_and_points_render_the_ground_alike() {
+    // The same ground drawn with its patches and as points alone, looking down so that it
+    // fills the image: the classes agree on nearly every pixel, and the patches leave no
+    // more holes than the points.
+    let view = ScoringView::new(
+        &ground_cloud(5),
+        &crate::scoring_view::ViewConfig::default(),
+    );
+    let camera = Camera::pinhole(212, 120, 106.0, 106.0, 105.5, 59.5);
+    let look = UnitQuaternion::from_euler_angles(-std::f64::consts::FRAC_PI_2 - 0.75, 0.0, 0.0);
+    let pose = Isometry3::from_parts(
+        Translation3::new(-3.0, 0.0, 1.6),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, 0.4) * look,
+    );
+    let (mut with, mut without) = (RenderBuffers::default(), RenderBuffers::default());
+    render(&view, &camera, &pose, &RenderConfig::default(), &mut with);
+    let points = RenderConfig {
+        patches: false,
+        ..RenderConfig::default()
+    };
+    render(&view, &camera, &pose, &points, &mut without);
+    assert!(with.patches_drawn > 20 && without.patches_drawn == 0);
+    assert!(with.points_drawn < without.points_drawn / 2);
+    let both = with
+        .class
+        .iter()
+        .zip(&without.class)
+        .filter(|(a, b)| **a != ClassId::UNLABELED.0 && **b != ClassId::UNLABELED.0)
+        .count();
+    let same = with
+        .class
+        .iter()
+        .zip(&without.class)
+        .filter(|(a, b)| a == b && **a != ClassId::UNLABELED.0)
+        .count();
+    assert!(
+        same as f64 >= 0.97 * both as f64,
+        "{same} of {both} pixels agree"
+    );
+    let holes = |c: &[u8]| c.iter().filter(|&&k| k == ClassId::UNLABELED.0).count();
+    assert!(
+        holes(&with.class) <= holes(&without.class),
+        "{} holes against {}",
+        holes(&with.class),
+        holes(&without.class)
+    );
 }

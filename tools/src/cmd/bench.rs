@@ -47,6 +47,10 @@ pub struct Args {
     /// searches also run on the CPU in the same run, for the ratio.
     #[arg(long, value_enum, default_value = "cpu")]
     pub backend: crate::scoring::Backend,
+    /// `particles`: draw the ground's patches as their points (the renderer before patches,
+    /// for comparison).
+    #[arg(long)]
+    pub ground_points: bool,
     /// Print a JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -102,6 +106,7 @@ pub fn run(args: Args) -> Result<()> {
                 args.queries,
                 args.backend,
                 &query_config(&args),
+                !args.ground_points,
             )?;
             print_report(&report, args.json)
         }

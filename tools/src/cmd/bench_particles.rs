@@ -39,9 +39,15 @@ use priormap_localizer::scorer::ParticleScorer;
 const MAP_SPACING_M: f64 = 0.07;
 
 /// Runs the benchmark on `preset` with `count` queries drawn as `query_cfg` says, scoring on
-/// `backend`; returns the JSON report. On a GPU the same searches also run on the CPU, for
+/// `backend`, the ground drawn as patches where `patches`; returns the JSON report. On a GPU the same searches also run on the CPU, for
 /// the ratio.
-pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig) -> Result<Value> {
+pub fn run(
+    preset: &str,
+    count: usize,
+    backend: Backend,
+    query_cfg: &QueryConfig,
+    patches: bool,
+) -> Result<Value> {
     let Some(params) = SceneParams::preset(preset) else {
         bail!("unknown preset {preset:?}");
     };
@@ -51,7 +57,8 @@ pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig
     let view = ScoringView::new(&cloud, &ViewConfig::default());
     let view_build_s = t.elapsed().as_secs_f64();
     let ground = GroundGrid::new(&cloud, 1.0);
-    let cfg = ParticleConfig::default();
+    let mut cfg = ParticleConfig::default();
+    cfg.render.patches = patches;
     let queries = queries(&scene, count.max(1), query_cfg);
     // 1. Whole searches, all cores (or the GPU).
     let scoring = backend.open()?;
@@ -172,12 +179,15 @@ pub fn run(preset: &str, count: usize, backend: Backend, query_cfg: &QueryConfig
     Ok(json!({
         "benchmark": "particles",
         "preset": preset,
+        "ground_patches": patches,
         "seg_error_rate": query_cfg.seg_error_rate,
         "depth_noise_per_m2": query_cfg.depth_noise_per_m2,
         "backend": scorer.name(),
         "versus_cpu_same_run": versus_cpu,
         "map_points": cloud.len(),
         "view_points": view.len(),
+        "view_patches": view.patches.len(),
+        "view_points_in_patches": view.patched_points(),
         "view_bytes": view.bytes(),
         "view_build_s": view_build_s,
         "threads": rayon::current_num_threads(),
@@ -298,6 +308,7 @@ fn stage_times(
 ) -> Value {
     let (mut cull_s, mut draw_s, mut score_s, mut points, mut n) = (0.0, 0.0, 0.0, 0usize, 0);
     let (mut iterated, mut splat_pixels) = (0usize, 0usize);
+    let (mut patches, mut patch_pixels) = (0usize, 0usize);
     let runs_len = |r: &[priormap_localizer::render::Draw]| {
         r.iter().map(|d| (d.end - d.start) as usize).sum::<usize>()
     };
@@ -328,6 +339,8 @@ fn stage_times(
             points += buffers.points_drawn;
             iterated += runs_len(&buffers.runs);
             splat_pixels += buffers.splat_pixels;
+            patches += buffers.patches_drawn;
+            patch_pixels += buffers.patch_pixels;
             n += 1;
         }
     }
@@ -341,5 +354,7 @@ fn stage_times(
         "particle_us": us(cull_s + draw_s + score_s),
         "points_per_particle": points as f64 / n.max(1) as f64,
         "overdraw": splat_pixels as f64 / (n.max(1) * pixels.max(1)) as f64,
+        "patches_per_particle": patches as f64 / n.max(1) as f64,
+        "patch_overdraw": patch_pixels as f64 / (n.max(1) * pixels.max(1)) as f64,
     })
 }

@@ -1,7 +1,8 @@
 //! The map view organized for rendering many particles: labelled points grouped into cubic
 //! chunks, a BVH (obvhs) over the chunks' boxes for frustum culling, and within each chunk
 //! the points ordered coarse to fine so that a prefix is an even subsample: distant chunks
-//! render from a short prefix (level of detail).
+//! render from a short prefix (level of detail). The ground of each chunk is also cut into
+//! planar rectangles of one class ([`patches`]), drawn whole instead of their points.
 
 use std::collections::HashMap;
 use std::time::Duration;
@@ -14,6 +15,11 @@ use obvhs::bvh2::Bvh2;
 use obvhs::BvhBuildParams;
 use priormap_formats::taxonomy::ClassKind;
 use priormap_formats::{ClassId, PointCloud};
+
+pub mod patches;
+
+use patches::ground_patches;
+pub use patches::Patch;
 
 /// How the view is organized. Lengths in metres.
 #[derive(Debug, Clone, PartialEq)]
@@ -37,19 +43,33 @@ impl Default for ViewConfig {
     }
 }
 
-/// One chunk: a run of points, finest level last.
+/// One chunk: a run of the points drawn as points, finest level last, then a run of the
+/// points its ground patches replace (for cameras that draw no patches), finest level last.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Chunk {
     /// First point.
     pub start: u32,
-    /// Points up to the end of each level (coarsest first); the last is the chunk's length.
+    /// Points drawn as points up to the end of each level (coarsest first); the last ends
+    /// the run.
     pub level_end: [u32; MAX_LEVELS],
+    /// The points its patches replace, from the end of the first run up to the end of each
+    /// level (coarsest first).
+    pub covered_end: [u32; MAX_LEVELS],
+    /// Its ground patches: indices into [`ScoringView::patches`], first and one past the last.
+    pub patches: [u32; 2],
     /// Box, view frame (metres from the view's origin).
     pub min: [f32; 3],
     /// Box, view frame.
     pub max: [f32; 3],
     /// Whether every point lies on a horizontal surface ([`is_flat`]).
     pub flat: bool,
+}
+
+impl Chunk {
+    /// All its points (finest level), those its patches replace with them.
+    pub fn all_points(&self) -> std::ops::Range<usize> {
+        self.start as usize..self.covered_end[MAX_LEVELS - 1] as usize
+    }
 }
 
 /// The most levels of detail a view holds.
@@ -72,6 +92,8 @@ pub struct ScoringView {
     pub flat: Vec<u8>,
     /// The chunks.
     pub chunks: Vec<Chunk>,
+    /// The chunks' ground patches ([`patches`]), chunk by chunk.
+    pub patches: Vec<Patch>,
     /// Spacing of each level, metres (coarsest first).
     pub level_spacing_m: Vec<f32>,
     /// BVH over the chunk boxes.
@@ -85,15 +107,8 @@ impl ScoringView {
         let classes = cloud.classes().unwrap_or_default();
         let origin = cloud.origin;
         // 1. Thin to the finest spacing (first point per voxel) and bucket by chunk.
-        // Voxel keys: a floor without libm's call (a truncating cast, one less where it
-        // rounded up), hashed with foldhash's fixed state.
-        let key = |p: &[f32; 3], size: f64| -> [i64; 3] {
-            std::array::from_fn(|k| {
-                let v = (origin[k] + p[k] as f64) / size;
-                let t = v as i64;
-                t.saturating_sub(i64::from((t as f64) > v))
-            })
-        };
+        // (Voxel keys hashed with foldhash's fixed state.)
+        let key = |p: &[f32; 3], size: f64| voxel_key(&origin, p, size);
         let mut seen: HashMap<[i64; 3], (), FixedState> = HashMap::default();
         let mut by_chunk: HashMap<[i64; 3], Vec<usize>, FixedState> = HashMap::default();
         for (i, p) in cloud.xyz.iter().enumerate() {
@@ -111,7 +126,8 @@ impl ScoringView {
         let level_spacing_m: Vec<f32> = (0..levels)
             .map(|l| (cfg.base_spacing_m * (1 << (levels - 1 - l)) as f64) as f32)
             .collect();
-        // 2. Within a chunk, order points by the coarsest level they represent.
+        // 2. Per chunk, its ground patches, then its points ordered by the coarsest level
+        //    they represent: those drawn as points, then those the patches replace.
         let mut view = ScoringView {
             origin,
             x: Vec::new(),
@@ -120,81 +136,68 @@ impl ScoringView {
             class: Vec::new(),
             flat: Vec::new(),
             chunks: Vec::with_capacity(chunk_keys.len()),
+            patches: Vec::new(),
             level_spacing_m,
             bvh: Bvh2::default(),
         };
         for ck in chunk_keys {
             let members = &by_chunk[&ck];
-            // Each coarser level's representative of a voxel is the point nearest its
-            // centre (the first point would shift coarse renderings towards the scan order).
-            let mut level_of: Vec<usize> = vec![levels - 1; members.len()];
-            for l in 0..levels - 1 {
-                let size = view.level_spacing_m[l] as f64;
-                let mut nearest: HashMap<[i64; 3], (f64, usize), FixedState> = HashMap::default();
-                for (m, &i) in members.iter().enumerate() {
-                    if level_of[m] < l {
-                        continue;
-                    }
-                    let p = &cloud.xyz[i];
-                    let k = key(p, size);
-                    let d2: f64 = (0..3)
-                        .map(|a| {
-                            let centre = (k[a] as f64 + 0.5) * size - origin[a];
-                            (p[a] as f64 - centre).powi(2)
-                        })
-                        .sum();
-                    let e = nearest.entry(k).or_insert((f64::MAX, m));
-                    if d2 < e.0 {
-                        *e = (d2, m);
-                    }
-                }
-                // A voxel already represented at a coarser level needs no new point.
-                let represented: std::collections::HashSet<[i64; 3]> = members
-                    .iter()
-                    .enumerate()
-                    .filter(|(m, _)| level_of[*m] < l)
-                    .map(|(_, &i)| key(&cloud.xyz[i], size))
-                    .collect();
-                for (k, (_, m)) in nearest {
-                    if !represented.contains(&k) {
-                        level_of[m] = level_of[m].min(l);
-                    }
-                }
-            }
-            let mut ranked: Vec<(usize, usize)> = members
-                .iter()
-                .enumerate()
-                .map(|(m, &i)| (level_of[m], i))
-                .collect();
-            ranked.sort_by_key(|r| r.0);
+            // The ground's patches, and which points they replace.
+            let positions: Vec<[f32; 3]> = members.iter().map(|&i| cloud.xyz[i]).collect();
+            let member_classes: Vec<ClassId> = members.iter().map(|&i| classes[i]).collect();
+            let flat: Vec<bool> = member_classes.iter().map(|&c| is_flat(c)).collect();
+            let patched = ground_patches(
+                &positions,
+                &member_classes,
+                &flat,
+                origin,
+                cfg.base_spacing_m,
+            );
+            let (covered, drawn): (Vec<usize>, Vec<usize>) =
+                (0..members.len()).partition(|&m| patched.covered[m]);
             let start = view.x.len() as u32;
-            let mut level_end = [0u32; MAX_LEVELS];
             let (mut min, mut max) = ([f32::MAX; 3], [f32::MIN; 3]);
-            let flat = ranked.iter().all(|&(_, i)| is_flat(classes[i]));
-            for &(level, i) in &ranked {
-                let p = cloud.xyz[i];
-                for k in 0..3 {
-                    min[k] = min[k].min(p[k]);
-                    max[k] = max[k].max(p[k]);
+            let mut level_ends = [[0u32; MAX_LEVELS]; 2];
+            for (part, ends) in [drawn, covered].iter().zip(&mut level_ends) {
+                let part_start = view.x.len() as u32;
+                let part: Vec<usize> = part.iter().map(|&m| members[m]).collect();
+                for (level, i) in levels_of(cloud, &part, &view.level_spacing_m) {
+                    let p = cloud.xyz[i];
+                    for k in 0..3 {
+                        min[k] = min[k].min(p[k]);
+                        max[k] = max[k].max(p[k]);
+                    }
+                    view.x.push(p[0]);
+                    view.y.push(p[1]);
+                    view.z.push(p[2]);
+                    view.class.push(classes[i].0);
+                    view.flat.push(u8::from(is_flat(classes[i])));
+                    ends[level] = view.x.len() as u32;
                 }
-                view.x.push(p[0]);
-                view.y.push(p[1]);
-                view.z.push(p[2]);
-                view.class.push(classes[i].0);
-                view.flat.push(u8::from(is_flat(classes[i])));
-                level_end[level] = view.x.len() as u32;
+                // Empty levels end where the previous one does.
+                for l in 0..MAX_LEVELS {
+                    let previous = if l == 0 { part_start } else { ends[l - 1] };
+                    ends[l] = ends[l].max(previous);
+                }
             }
-            // Empty levels end where the previous one does.
-            for l in 0..MAX_LEVELS {
-                let previous = if l == 0 { start } else { level_end[l - 1] };
-                level_end[l] = level_end[l].max(previous);
+            let patch_start = view.patches.len() as u32;
+            for patch in &patched.patches {
+                for corner in patch.corners() {
+                    for k in 0..3 {
+                        min[k] = min[k].min(corner[k]);
+                        max[k] = max[k].max(corner[k]);
+                    }
+                }
             }
+            view.patches.extend_from_slice(&patched.patches);
             view.chunks.push(Chunk {
                 start,
-                level_end,
+                level_end: level_ends[0],
+                covered_end: level_ends[1],
+                patches: [patch_start, view.patches.len() as u32],
                 min,
                 max,
-                flat,
+                flat: flat.iter().all(|&f| f),
             });
         }
         // 3. The BVH over the chunk boxes.
@@ -223,10 +226,19 @@ impl ScoringView {
         self.x.is_empty()
     }
 
+    /// Points its patches replace (drawn only by cameras that draw no patches).
+    pub fn patched_points(&self) -> usize {
+        let last = MAX_LEVELS - 1;
+        let patched = |c: &Chunk| (c.covered_end[last] - c.level_end[last]) as usize;
+        self.chunks.iter().map(patched).sum()
+    }
+
     /// Bytes its points and chunks take (the BVH aside).
     pub fn bytes(&self) -> usize {
         let per_point = 3 * std::mem::size_of::<f32>() + 2 * std::mem::size_of::<u8>();
-        self.len() * per_point + self.chunks.len() * std::mem::size_of::<Chunk>()
+        self.len() * per_point
+            + self.chunks.len() * std::mem::size_of::<Chunk>()
+            + self.patches.len() * std::mem::size_of::<Patch>()
     }
 
     /// Calls `visit(chunk)` for every chunk whose box is not wholly outside one of `planes`
@@ -283,6 +295,68 @@ impl ScoringView {
     pub fn class_of(&self, i: usize) -> ClassId {
         ClassId(self.class[i])
     }
+}
+
+/// The points `members` of `cloud` with the coarsest level each represents, coarsest first:
+/// each level's representative of a voxel is the point nearest its centre (the first point
+/// would shift coarse renderings towards the scan order), one per voxel not represented at a
+/// coarser level already; the rest are of the finest level.
+fn levels_of(cloud: &PointCloud, members: &[usize], spacing_m: &[f32]) -> Vec<(usize, usize)> {
+    let levels = spacing_m.len();
+    let origin = cloud.origin;
+    let key = |p: &[f32; 3], size: f64| voxel_key(&origin, p, size);
+    let mut level_of: Vec<usize> = vec![levels - 1; members.len()];
+    for (l, &spacing) in spacing_m[..levels - 1].iter().enumerate() {
+        let size = spacing as f64;
+        let mut nearest: HashMap<[i64; 3], (f64, usize), FixedState> = HashMap::default();
+        for (m, &i) in members.iter().enumerate() {
+            if level_of[m] < l {
+                continue;
+            }
+            let p = &cloud.xyz[i];
+            let k = key(p, size);
+            let d2: f64 = (0..3)
+                .map(|a| {
+                    let centre = (k[a] as f64 + 0.5) * size - origin[a];
+                    (p[a] as f64 - centre).powi(2)
+                })
+                .sum();
+            let e = nearest.entry(k).or_insert((f64::MAX, m));
+            if d2 < e.0 {
+                *e = (d2, m);
+            }
+        }
+        // A voxel already represented at a coarser level needs no new point.
+        let represented: std::collections::HashSet<[i64; 3]> = members
+            .iter()
+            .enumerate()
+            .filter(|(m, _)| level_of[*m] < l)
+            .map(|(_, &i)| key(&cloud.xyz[i], size))
+            .collect();
+        for (k, (_, m)) in nearest {
+            if !represented.contains(&k) {
+                level_of[m] = level_of[m].min(l);
+            }
+        }
+    }
+    let mut ranked: Vec<(usize, usize)> = members
+        .iter()
+        .enumerate()
+        .map(|(m, &i)| (level_of[m], i))
+        .collect();
+    ranked.sort_by_key(|r| r.0);
+    ranked
+}
+
+/// The voxel of `size` metres holding `p` (view frame with `origin`): a floor without libm's
+/// call (a truncating cast, one less where it rounded up).
+#[inline]
+pub(crate) fn voxel_key(origin: &[f64; 3], p: &[f32; 3], size: f64) -> [i64; 3] {
+    std::array::from_fn(|k| {
+        let v = (origin[k] + p[k] as f64) / size;
+        let t = v as i64;
+        t.saturating_sub(i64::from((t as f64) > v))
+    })
 }
 
 /// Whether points of `class` lie on a horizontal surface (the ground classes, but for the
