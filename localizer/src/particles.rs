@@ -54,7 +54,10 @@ pub struct ParticleConfig {
     /// Spread of the first resampling round: metres, radians (yaw), radians (tilt), metres
     /// (height); each round multiplies it by `shrink`.
     pub spread: [f64; 4],
-    /// Factor of the spread from one round to the next.
+    /// Factor of the spread from one round to the next. With patches drawn the score peaks
+    /// more sharply: at 0.6 over 9 rounds (5 coarse), 86 of 100 wide-avenue frames came
+    /// within 30 cm and 3°, the search missing the truth's mode along the view; at 0.7 over
+    /// 10 (6 coarse), 91, and 92 and 99 on the t-junction and plain presets.
     pub shrink: f64,
     /// Scoring resolution of the last rounds and the answer, relative to the segmentation
     /// (0.25: a quarter per side).
@@ -85,8 +88,10 @@ pub struct ParticleConfig {
     /// covariance. An estimate scoring lower than the best by more than this is `ambiguous`.
     pub plausible_margin: f64,
     /// A plausible spread wider than this (metres, radians of yaw; 1σ) is `ambiguous`. At
-    /// 25 cm, 2.6σ lie within a white cane's reach (65 cm); over 100 simulated frames on
-    /// each of three presets, no right `ok` answer was spread wider than 24 cm.
+    /// 20 cm, 3.2σ lie within a white cane's reach (65 cm). With patches drawn, over 100
+    /// simulated frames on each of two presets (plain, t-junction), no right `ok` answer was
+    /// spread wider than 19.5 cm, and an `ok` one 1.09 m off was spread 25 cm (the limit
+    /// was 25 cm: with the ground as points no right answer had spread wider than 24 cm).
     pub max_ok_sigma: (f64, f64),
     /// The neighbourhood check: poses this far from the estimate in eight level directions,
     /// every 45° from straight ahead (metres; the estimate's own angles to start from) …
@@ -101,7 +106,10 @@ pub struct ParticleConfig {
     /// the 178 right ones; at 0.03, 5 and 63. Later, over 100 frames on each of three
     /// presets (t-junction, plain, wide-avenue): at 0.02, 4 of 234 `ok` answers were off
     /// (0.43–1.01 m, all within 0.027 of the best); at 0.025, 1 of 211 (0.43 m); at 0.028,
-    /// none of 187.
+    /// none of 187. With patches drawn and the search's spread shrinking by 0.7 over 10
+    /// rounds, on the same presets: at 0.025, 1 of 204 (1.01 m, within 0.026, a frame that
+    /// scored 0.02 higher 1 m ahead of the truth whatever the renderer); at 0.028, none of
+    /// 185.
     pub probe_margin: f64,
     /// A best score below this is `ambiguous`: the map explains too little of the image to
     /// trust the match (right answers score 0.55–0.75 with 10% of the segmentation wrong; a
@@ -112,26 +120,26 @@ pub struct ParticleConfig {
 }
 
 impl Default for ParticleConfig {
-    /// 2000 particles from the prior, then 9 rounds of 800 around the best 40, spreads from
-    /// 1.5 m / 8° / 1° / 5 cm shrinking ×0.6 each round; the first round and 5 resampling
+    /// 2000 particles from the prior, then 10 rounds of 800 around the best 40, spreads from
+    /// 1.5 m / 8° / 1° / 5 cm shrinking ×0.7 each round; the first round and 6 resampling
     /// rounds at an eighth of the segmentation's resolution, the last 4 at a quarter (levels
     /// of detail up to a pixel apart at both); classes weighted up to 0.5% of the scored
     /// pixels; at least 5% of the image labelled; the estimate from the best 20; plausible
     /// poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15° away scores within
-    /// 0.02, or the best of 8 × 80 particles 30 cm away scores within 0.025, the plausible
-    /// poses spread wider than 25 cm or 3°, the estimate itself scores more than 0.03 below
+    /// 0.02, or the best of 8 × 80 particles 30 cm away scores within 0.028, the plausible
+    /// poses spread wider than 20 cm or 3°, the estimate itself scores more than 0.03 below
     /// the best particle, or the best scores under 0.4.
     fn default() -> Self {
         ParticleConfig {
             first_round: 2000,
             per_round: 800,
-            rounds: 9,
+            rounds: 10,
             elite: 40,
             spread: [1.5, 8f64.to_radians(), 1f64.to_radians(), 0.05],
-            shrink: 0.6,
+            shrink: 0.7,
             scoring_scale: 0.25,
             coarse_scale: 0.125,
-            coarse_rounds: 5,
+            coarse_rounds: 6,
             coarse_lod_pixels: 1.0,
             render: RenderConfig::default(),
             weights: None,
@@ -141,10 +149,10 @@ impl Default for ParticleConfig {
             separation: (1.5, 15f64.to_radians()),
             ambiguity_margin: 0.02,
             plausible_margin: 0.03,
-            max_ok_sigma: (0.25, 3f64.to_radians()),
+            max_ok_sigma: (0.2, 3f64.to_radians()),
             probe_m: 0.3,
             probe_particles: 80,
-            probe_margin: 0.025,
+            probe_margin: 0.028,
             min_ok_score: 0.4,
             seed: 1,
         }

@@ -2,7 +2,7 @@
 //   draw:   one workgroup per run of points (one chunk at its level of detail, culled on the
 //           CPU for one particle); each point projected, its splat resolved in the particle's
 //           z-buffer by atomicMax of the inverted depth key (nearest wins, in any order);
-//   draw_patches: one workgroup per run of ground patches (one chunk's, for one particle);
+//   draw_patches: one workgroup per run of patches (one chunk's, for one particle);
 //           each patch's rows shared among the lanes, its pixels resolved the same way;
 //   reduce: one workgroup per particle; its image, holes between drawn pixels closed,
 //           counted against the segmentation into per-class segmentation, rendering and
@@ -136,8 +136,8 @@ fn draw(@builtin(workgroup_id) group: vec3<u32>, @builtin(local_invocation_index
     }
 }
 
-// Per ground patch two words: least x, y and greatest x, y (f32 bits, view frame); its
-// plane's height at the least corner and slopes along x and y (f32 bits), and its class.
+// Per patch three words: its first corner (f32 bits, view frame) and class, then its two
+// sides (f32 bits).
 @group(0) @binding(8) var<storage, read> patches: array<vec4<u32>>;
 // Patches [start, end) drawn for particle `particle` (`size_scale` unused).
 @group(0) @binding(9) var<storage, read> patch_runs: array<Run>;
@@ -153,20 +153,14 @@ fn to_camera(pose: Pose, v: vec3<f32>) -> vec3<f32> {
 // Draws patch `k` for `pose` into the z-buffer at `image`, its rows from `lane` in steps of
 // 64: operation for operation as `render::patch::draw_patch`.
 fn draw_patch(k: u32, pose: Pose, image: u32, lane: u32) {
-    let box_words = patches[2u * k];
-    let plane_words = patches[2u * k + 1u];
-    let x0 = bitcast<f32>(box_words.x);
-    let y0 = bitcast<f32>(box_words.y);
-    let x1 = bitcast<f32>(box_words.z);
-    let y1 = bitcast<f32>(box_words.w);
-    let height = bitcast<f32>(plane_words.x);
-    let slope_x = bitcast<f32>(plane_words.y);
-    let slope_y = bitcast<f32>(plane_words.z);
-    let patch_class = plane_words.w & 0xFFu;
-    let first = vec3<f32>(x0 - pose.center.x, y0 - pose.center.y, height - pose.center.z);
+    let corner_words = patches[3u * k];
+    let side_u = bitcast<vec3<f32>>(patches[3u * k + 1u].xyz);
+    let side_v = bitcast<vec3<f32>>(patches[3u * k + 2u].xyz);
+    let patch_class = corner_words.w & 0xFFu;
+    let first = bitcast<vec3<f32>>(corner_words.xyz) - pose.center.xyz;
     let q = to_camera(pose, first);
-    let along_x = to_camera(pose, vec3<f32>(x1 - x0, 0.0, slope_x * (x1 - x0)));
-    let along_y = to_camera(pose, vec3<f32>(0.0, y1 - y0, slope_y * (y1 - y0)));
+    let along_x = to_camera(pose, side_u);
+    let along_y = to_camera(pose, side_v);
     var corners = array<vec3<f32>, 4>(q, q + along_x, (q + along_x) + along_y, q + along_y);
     var nearest = corners[0].z;
     var farthest = corners[0].z;
@@ -214,10 +208,15 @@ fn draw_patch(k: u32, pose: Pose, image: u32, lane: u32) {
         return;
     }
     // The inverse depth, affine in the pixel coordinates over the plane.
-    let normal_view = vec3<f32>(-slope_x, -slope_y, 1.0);
+    let normal_view = vec3<f32>(
+        side_u.y * side_v.z - side_u.z * side_v.y,
+        side_u.z * side_v.x - side_u.x * side_v.z,
+        side_u.x * side_v.y - side_u.y * side_v.x,
+    );
     let normal = to_camera(pose, normal_view);
     let k_plane = normal_view.x * first.x + normal_view.y * first.y + normal_view.z * first.z;
-    if (abs(k_plane) < 1e-4) {
+    let normal2 = normal_view.x * normal_view.x + normal_view.y * normal_view.y + normal_view.z * normal_view.z;
+    if (k_plane * k_plane < 1e-8 * normal2) {
         return;
     }
     let per_x = normal.x / (params.fx * k_plane);

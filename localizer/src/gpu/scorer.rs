@@ -27,7 +27,7 @@ pub struct GpuScorer<'a> {
     view: &'a ScoringView,
     /// x, y, z (f32 bits) and class per point (bit 8 set on the ground).
     points: wgpu::Buffer,
-    /// Two words of four per ground patch: its box, and its plane and class.
+    /// Three words of four per patch: its corner and class, and its two sides.
     patches: wgpu::Buffer,
     /// Buffers of the batches, grown as needed and reused.
     work: Mutex<Work>,
@@ -108,15 +108,17 @@ impl<'a> GpuScorer<'a> {
             .iter()
             .flat_map(|p| {
                 let f = f32::to_bits;
+                let word = |v: [f32; 3], last: u32| [f(v[0]), f(v[1]), f(v[2]), last];
                 [
-                    [f(p.min[0]), f(p.min[1]), f(p.max[0]), f(p.max[1])],
-                    [f(p.plane[0]), f(p.plane[1]), f(p.plane[2]), p.class as u32],
+                    word(p.corner, p.class as u32),
+                    word(p.side_u, 0),
+                    word(p.side_v, 0),
                 ]
             })
             .chain(view.patches.is_empty().then_some([0; 4]))
             .collect();
         let bytes = std::mem::size_of_val(patch_words.as_slice()) as u64;
-        fits(context, "the map view's ground patches", bytes)?;
+        fits(context, "the map view's patches", bytes)?;
         let patches = context
             .device
             .create_buffer_init(&wgpu::util::BufferInitDescriptor {

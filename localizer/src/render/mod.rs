@@ -5,8 +5,8 @@
 //! covers the pixels whose centres lie in the point's footprint (as rays through the pixel
 //! centres would see it), and a point on the ground has a footprint foreshortened as the
 //! ground is: splats neither widen what they draw nor bleed the ground up over what stands
-//! behind it, which would pull the best score away from the true pose. The ground's
-//! patches (planar rectangles of one class) are rasterized instead of their points where the
+//! behind it, which would pull the best score away from the true pose. The patches of
+//! ground and walls (planar rectangles of one class) are rasterized instead of their points where the
 //! camera is undistorted (`patch.rs`).
 //!
 //! Visibility is decided by a [`depth_key`]: the depth quantized to 2⁻²⁴ of the range with the
@@ -45,7 +45,7 @@ pub struct RenderBuffers {
     pub points_drawn: usize,
     /// Pixels their splats covered (with overdraw), last rendering.
     pub splat_pixels: usize,
-    /// Ground patches drawn by the last rendering.
+    /// Patches (of ground and walls) drawn by the last rendering.
     pub patches_drawn: usize,
     /// Pixels they covered (with overdraw).
     pub patch_pixels: usize,
@@ -111,7 +111,7 @@ pub struct RenderConfig {
     /// A chunk of ground alone may be up to this many times coarser, as far as the ground's
     /// foreshortening makes up for it (its points keep about `lod_pixels`² pixels apiece).
     pub flat_stretch: f32,
-    /// Whether the ground's patches are drawn whole (rasterized) rather than as their points;
+    /// Whether the patches of ground and walls are drawn whole (rasterized) rather than as their points;
     /// only for an undistorted camera (a distorted one draws the points either way).
     pub patches: bool,
 }
@@ -133,12 +133,7 @@ impl Default for RenderConfig {
     }
 }
 
-/// A chunk draws its patches where they replace at least this many points apiece at its
-/// level of detail, else the points (a patch costs about as much as 8 points to set up; at 4,
-/// 8, 16 and 32 the t-junction's renderings took about the same time).
-const POINTS_PER_PATCH: u32 = 8;
-
-/// A run of points to draw (one chunk at its level of detail), and the ground patches drawn
+/// A run of points to draw (one chunk at its level of detail), and the patches drawn
 /// with it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Draw {
@@ -168,7 +163,7 @@ pub fn render(
 }
 
 /// Stage 1: the chunks inside the frustum, each at the coarsest level whose spacing is at most
-/// `cfg.lod_pixels` at the chunk's nearest distance, with its ground patches (where
+/// `cfg.lod_pixels` at the chunk's nearest distance, with its patches (where
 /// `cfg.patches` and the camera is undistorted) or else the points they replace.
 pub fn cull(
     view: &ScoringView,
@@ -203,18 +198,17 @@ pub fn cull(
             .position(|&s| s <= max_spacing)
             .unwrap_or(finest);
         let spacing_m = view.level_spacing_m[level];
-        // A far chunk's patches cost more than the few points they replace at its level.
+        // (Every chunk draws its patches whatever its distance: drawing a far chunk's points
+        // instead, where they were fewer than 8 a patch, made poses that turned more chunks
+        // into patches score higher, and 2 of 100 t-junction answers `ok` 35-47 cm off.)
         let covered_start = chunk.level_end[finest];
-        let covered = chunk.covered_end[level] - covered_start;
-        let patch_count = chunk.patches[1] - chunk.patches[0];
-        let whole = patches && covered >= POINTS_PER_PATCH * patch_count;
         runs.push(Draw {
             start: chunk.start,
             end: chunk.level_end[level],
             spacing_m,
-            patches: if whole { chunk.patches } else { [0; 2] },
+            patches: if patches { chunk.patches } else { [0; 2] },
         });
-        if !whole && covered > 0 {
+        if !patches && chunk.covered_end[level] > covered_start {
             runs.push(Draw {
                 start: covered_start,
                 end: chunk.covered_end[level],
@@ -480,7 +474,7 @@ fn draw_with(
             }
         }
     }
-    // e. The ground's patches, whole.
+    // e. The patches, whole.
     let frame = PatchFrame {
         center: c,
         axes: [ax, ay, az],

@@ -1,4 +1,4 @@
-//! Drawing a ground patch (a planar rectangle of one class) into the z-buffer: the pixels
+//! Drawing a patch (a planar rectangle of one class, of ground or wall) into the z-buffer: the pixels
 //! whose centres its rectangle covers, each at the depth where the ray through the centre
 //! meets its plane, so that it meets the points drawn around it as their own splats would.
 //! Straight edges stay straight only in an undistorted image: a distorted camera draws the
@@ -50,12 +50,10 @@ pub(super) fn draw_patch(patch: &Patch, frame: &PatchFrame, keys: &mut [u32]) ->
     let c = &frame.center;
     let [near_m, max_range_m] = frame.range_m;
     // 1. The corners in the camera's frame: the first and its two sides.
-    let ([x0, y0], [x1, y1]) = (patch.min, patch.max);
-    let [height, slope_x, slope_y] = patch.plane;
-    let first = [x0 - c[0], y0 - c[1], height - c[2]];
+    let first: [f32; 3] = std::array::from_fn(|k| patch.corner[k] - c[k]);
     let q = to_camera(&first);
-    let along_x = to_camera(&[x1 - x0, 0.0, slope_x * (x1 - x0)]);
-    let along_y = to_camera(&[0.0, y1 - y0, slope_y * (y1 - y0)]);
+    let along_x = to_camera(&patch.side_u);
+    let along_y = to_camera(&patch.side_v);
     let add = |a: [f32; 3], b: [f32; 3]| [a[0] + b[0], a[1] + b[1], a[2] + b[2]];
     let corners = [
         q,
@@ -117,11 +115,16 @@ pub(super) fn draw_patch(patch: &Patch, frame: &PatchFrame, keys: &mut [u32]) ->
     }
     // 3. The inverse depth is affine in the pixel coordinates over a plane: with the plane's
     //    normal n (camera frame) and n·X = k on it, 1/z = (n·ray)/k for the ray (x, y, 1).
-    let normal_view = [-slope_x, -slope_y, 1.0];
+    let (u, v) = (&patch.side_u, &patch.side_v);
+    let normal_view = [
+        u[1] * v[2] - u[2] * v[1],
+        u[2] * v[0] - u[0] * v[2],
+        u[0] * v[1] - u[1] * v[0],
+    ];
     let normal = to_camera(&normal_view);
     let k = dot(&normal_view, &first);
-    if k.abs() < 1e-4 {
-        // (The camera lies in its plane: it covers no area.)
+    if k * k < 1e-8 * dot(&normal_view, &normal_view) {
+        // (The camera lies within 0.1 mm of its plane: it covers no area.)
         return 0;
     }
     let per_x = normal[0] / (fx * k);

@@ -406,7 +406,8 @@ fn culling_keeps_every_point_the_image_shows_under_any_distortion() {
 }
 
 /// Ground of three classes in bands across x (road, crosswalk, sidewalk raised 15 cm), its
-/// points jittered about two per 10 cm cell, with a few gaps.
+/// points jittered about two per 10 cm cell, with a few gaps, and a building front beyond
+/// it.
 fn ground_cloud(seed: u64) -> PointCloud {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let (mut xyz, mut ids) = (Vec::new(), Vec::new());
@@ -428,6 +429,18 @@ fn ground_cloud(seed: u64) -> PointCloud {
             }
         }
     }
+    // A building front 12 m long and 4 m tall beyond the ground, turned 0.3 rad.
+    let along = [0.3f32.cos(), 0.3f32.sin()];
+    for a in 0..170 {
+        for b in 0..57 {
+            let (s, z) = (
+                (a as f32 + rng.random::<f32>()) * 0.07,
+                (b as f32 + rng.random::<f32>()) * 0.07,
+            );
+            xyz.push([-4.0 + s * along[0], 17.5 + s * along[1], z]);
+            ids.push(ClassId::BUILDING.0 as u32);
+        }
+    }
     labelled_cloud(xyz, ids)
 }
 
@@ -441,23 +454,28 @@ fn traced_patch(
     range_m: [f64; 2],
 ) -> Result<Option<(f64, u8)>, ()> {
     let mut nearest: Option<(f64, u8)> = None;
+    let dot = |a: [f64; 3], b: [f64; 3]| a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
     for p in patches {
-        let [a, b, c] = p.plane.map(f64::from);
-        let (x0, y0) = (p.min[0] as f64, p.min[1] as f64);
-        // z = a + b (x − x0) + c (y − y0) along origin + t·ray.
-        let height =
-            |t: f64| a + b * (origin[0] + t * ray[0] - x0) + c * (origin[1] + t * ray[1] - y0);
-        let gap0 = origin[2] - height(0.0);
-        let per_t = ray[2] - (height(1.0) - height(0.0));
+        let [corner, u, v] = [p.corner, p.side_u, p.side_v].map(|w| w.map(f64::from));
+        let n = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        // origin + t·ray on its plane.
+        let per_t = dot(n, ray);
         if per_t.abs() < 1e-12 {
             continue;
         }
-        let t = -gap0 / per_t;
+        let t = dot(n, std::array::from_fn(|k| corner[k] - origin[k])) / per_t;
         if !(t > range_m[0] && t <= range_m[1]) {
             continue;
         }
-        let (x, y) = (origin[0] + t * ray[0], origin[1] + t * ray[1]);
-        let inside = [x - x0, p.max[0] as f64 - x, y - y0, p.max[1] as f64 - y];
+        let d: [f64; 3] = std::array::from_fn(|k| origin[k] + t * ray[k] - corner[k]);
+        // Metres inside each of its four edges.
+        let (lu, lv) = (dot(u, u).sqrt(), dot(v, v).sqrt());
+        let (a, b) = (dot(d, u) / lu, dot(d, v) / lv);
+        let inside = [a, lu - a, b, lv - b];
         let least = inside.iter().copied().fold(f64::MAX, f64::min);
         if least.abs() < 0.002 {
             return Err(());
@@ -476,6 +494,8 @@ fn patches_fill_the_pixels_whose_rays_meet_them_at_their_depth() {
         &crate::scoring_view::ViewConfig::default(),
     );
     assert!(view.patches.len() > 50, "{} patches", view.patches.len());
+    let walls = view.patches.iter().filter(|p| p.side_v[2] > 0.1).count();
+    assert!(walls > 5, "{walls} patches of the wall");
     let camera = Camera::pinhole(212, 120, 106.0, 106.0, 105.5, 59.5);
     let cfg = RenderConfig::default();
     let (mut checked, mut drawn) = (0, 0);

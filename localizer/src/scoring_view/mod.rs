@@ -1,8 +1,9 @@
 //! The map view organized for rendering many particles: labelled points grouped into cubic
 //! chunks, a BVH (obvhs) over the chunks' boxes for frustum culling, and within each chunk
 //! the points ordered coarse to fine so that a prefix is an even subsample: distant chunks
-//! render from a short prefix (level of detail). The ground of each chunk is also cut into
-//! planar rectangles of one class ([`patches`]), drawn whole instead of their points.
+//! render from a short prefix (level of detail). The ground and the wall of each chunk are
+//! also cut into planar rectangles of one class ([`patches`]), drawn whole instead of their
+//! points.
 
 use std::collections::HashMap;
 use std::time::Duration;
@@ -18,7 +19,7 @@ use priormap_formats::{ClassId, PointCloud};
 
 pub mod patches;
 
-use patches::ground_patches;
+use patches::chunk_patches;
 pub use patches::Patch;
 
 /// How the view is organized. Lengths in metres.
@@ -44,7 +45,7 @@ impl Default for ViewConfig {
 }
 
 /// One chunk: a run of the points drawn as points, finest level last, then a run of the
-/// points its ground patches replace (for cameras that draw no patches), finest level last.
+/// points its patches replace (for cameras that draw no patches), finest level last.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Chunk {
     /// First point.
@@ -55,7 +56,7 @@ pub struct Chunk {
     /// The points its patches replace, from the end of the first run up to the end of each
     /// level (coarsest first).
     pub covered_end: [u32; MAX_LEVELS],
-    /// Its ground patches: indices into [`ScoringView::patches`], first and one past the last.
+    /// Its patches: indices into [`ScoringView::patches`], first and one past the last.
     pub patches: [u32; 2],
     /// Box, view frame (metres from the view's origin).
     pub min: [f32; 3],
@@ -92,7 +93,7 @@ pub struct ScoringView {
     pub flat: Vec<u8>,
     /// The chunks.
     pub chunks: Vec<Chunk>,
-    /// The chunks' ground patches ([`patches`]), chunk by chunk.
+    /// The chunks' patches of ground and walls ([`patches`]), chunk by chunk.
     pub patches: Vec<Patch>,
     /// Spacing of each level, metres (coarsest first).
     pub level_spacing_m: Vec<f32>,
@@ -126,7 +127,7 @@ impl ScoringView {
         let level_spacing_m: Vec<f32> = (0..levels)
             .map(|l| (cfg.base_spacing_m * (1 << (levels - 1 - l)) as f64) as f32)
             .collect();
-        // 2. Per chunk, its ground patches, then its points ordered by the coarsest level
+        // 2. Per chunk, its patches, then its points ordered by the coarsest level
         //    they represent: those drawn as points, then those the patches replace.
         let mut view = ScoringView {
             origin,
@@ -142,11 +143,11 @@ impl ScoringView {
         };
         for ck in chunk_keys {
             let members = &by_chunk[&ck];
-            // The ground's patches, and which points they replace.
+            // The ground's and the wall's patches, and which points they replace.
             let positions: Vec<[f32; 3]> = members.iter().map(|&i| cloud.xyz[i]).collect();
             let member_classes: Vec<ClassId> = members.iter().map(|&i| classes[i]).collect();
             let flat: Vec<bool> = member_classes.iter().map(|&c| is_flat(c)).collect();
-            let patched = ground_patches(
+            let patched = chunk_patches(
                 &positions,
                 &member_classes,
                 &flat,

@@ -47,10 +47,10 @@ pub struct Args {
     /// searches also run on the CPU in the same run, for the ratio.
     #[arg(long, value_enum, default_value = "cpu")]
     pub backend: crate::scoring::Backend,
-    /// `particles`: draw the ground's patches as their points (the renderer before patches,
-    /// for comparison).
+    /// `particles`: draw the patches of ground and walls as their points (the renderer before
+    /// patches, for comparison).
     #[arg(long)]
-    pub ground_points: bool,
+    pub points_only: bool,
     /// Print a JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -106,7 +106,7 @@ pub fn run(args: Args) -> Result<()> {
                 args.queries,
                 args.backend,
                 &query_config(&args),
-                !args.ground_points,
+                !args.points_only,
             )?;
             print_report(&report, args.json)
         }

@@ -39,7 +39,7 @@ use priormap_localizer::scorer::ParticleScorer;
 const MAP_SPACING_M: f64 = 0.07;
 
 /// Runs the benchmark on `preset` with `count` queries drawn as `query_cfg` says, scoring on
-/// `backend`, the ground drawn as patches where `patches`; returns the JSON report. On a GPU the same searches also run on the CPU, for
+/// `backend`, ground and walls drawn as patches where `patches`; returns the JSON report. On a GPU the same searches also run on the CPU, for
 /// the ratio.
 pub fn run(
     preset: &str,
@@ -179,7 +179,7 @@ pub fn run(
     Ok(json!({
         "benchmark": "particles",
         "preset": preset,
-        "ground_patches": patches,
+        "patches": patches,
         "seg_error_rate": query_cfg.seg_error_rate,
         "depth_noise_per_m2": query_cfg.depth_noise_per_m2,
         "backend": scorer.name(),
