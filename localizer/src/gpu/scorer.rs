@@ -458,8 +458,8 @@ fn pose_words(map_from_camera: &Isometry3<f64>, origin: &Vector3<f64>) -> [f32; 
     w
 }
 
-/// The shader's `Params`, word by word: the camera, the renderer's settings, and the runs of points and of
-/// patches with their dispatches' workgroups per row.
+/// The shader's `Params`, word by word: the camera, the renderer's settings, and the runs
+/// of points and of patches with their dispatches' workgroups per row.
 fn params_words(camera: &Camera, cfg: &RenderConfig, counts: [u32; 4]) -> [u32; 23] {
     let [runs, groups_x, patch_runs, patch_groups_x] = counts;
     let f = f32::to_bits;

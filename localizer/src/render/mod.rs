@@ -6,8 +6,8 @@
 //! centres would see it), and a point on the ground has a footprint foreshortened as the
 //! ground is: splats neither widen what they draw nor bleed the ground up over what stands
 //! behind it, which would pull the best score away from the true pose. The patches of
-//! ground and walls (planar rectangles of one class) are rasterized instead of their points where the
-//! camera is undistorted (`patch.rs`).
+//! ground and walls (planar rectangles of one class) are rasterized instead of their points
+//! where the camera is undistorted (`patch.rs`).
 //!
 //! Visibility is decided by a [`depth_key`]: the depth quantized to 2⁻²⁴ of the range with the
 //! class in the low byte, the smallest key winning. The result is the same whatever order the
@@ -111,15 +111,16 @@ pub struct RenderConfig {
     /// A chunk of ground alone may be up to this many times coarser, as far as the ground's
     /// foreshortening makes up for it (its points keep about `lod_pixels`² pixels apiece).
     pub flat_stretch: f32,
-    /// Whether the patches of ground and walls are drawn whole (rasterized) rather than as their points;
-    /// only for an undistorted camera (a distorted one draws the points either way).
+    /// Whether the patches of ground and walls are drawn whole (rasterized) rather than as
+    /// their points; only for an undistorted camera (a distorted one draws the points either
+    /// way).
     pub patches: bool,
 }
 
 impl Default for RenderConfig {
     /// 0.3 m to 40 m; splats up to 9 px wide, 1.2 point spacings; the coarsest level whose
-    /// spacing is at most a pixel, up to 4 times coarser on foreshortened ground; ground
-    /// patches drawn whole.
+    /// spacing is at most a pixel, up to 4 times coarser on foreshortened ground; patches
+    /// drawn whole.
     fn default() -> Self {
         RenderConfig {
             near_m: 0.3,

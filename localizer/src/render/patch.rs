@@ -1,6 +1,7 @@
-//! Drawing a patch (a planar rectangle of one class, of ground or wall) into the z-buffer: the pixels
-//! whose centres its rectangle covers, each at the depth where the ray through the centre
-//! meets its plane, so that it meets the points drawn around it as their own splats would.
+//! Drawing a patch (a planar rectangle of one class, of ground or wall) into the z-buffer:
+//! the pixels whose centres its rectangle covers, each at the depth where the ray through the
+//! centre meets its plane, so that it meets the points drawn around it as their own splats
+//! would.
 //! Straight edges stay straight only in an undistorted image: a distorted camera draws the
 //! patches' points instead (see [`super::cull`]).
 

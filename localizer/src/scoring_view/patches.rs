@@ -363,10 +363,11 @@ fn surface_patches(
     }
 }
 
-/// The plane h = a + b·(u − u₀) + c·(v − v₀) that fits `chosen` of `local` (least squares,
-/// slopes pulled slightly towards level so that a strip one cell wide stays determined), as
-/// [a, b, c]; `None` where a point lies farther from it than [`PLANE_TOLERANCE_M`]. No points:
-/// `Some` of a level plane at 0 (an adopted cell alone, which no patch is made of).
+/// The plane h = a + b·(u − u₀) + c·(v − v₀) that fits `chosen` of `local` (least
+/// squares, slopes pulled slightly towards level so that a strip one cell wide stays
+/// determined), as [a, b, c]; `None` where a point lies farther from it than
+/// [`PLANE_TOLERANCE_M`]. No points: `Some` of a level plane at 0 (an adopted cell alone,
+/// which no patch is made of).
 fn plane_through(local: &[[f64; 3]], chosen: &[usize], origin: [f64; 2]) -> Option<[f64; 3]> {
     if chosen.is_empty() {
         return Some([0.0; 3]);

@@ -490,16 +490,11 @@ mod gpu {
         assert_eq!(on_cpu.best, on_gpu.best, "another best particle");
         assert!((on_cpu.score - on_gpu.score).abs() <= 1e-3);
         assert!(d.translation.vector.norm() <= 0.01 && d.rotation.angle().to_degrees() <= 0.1);
-        // The search itself: within 30 cm where `ok`, and never far off. (With the ground
-        // drawn as patches, seeds 1 to 8 gave 5 `ok` answers 2-10 cm off and 3 `ambiguous`
-        // ones 13-31 cm off; this is seed 1.)
         let e = truth.inverse() * on_gpu.map_from_camera;
-        let error_m = e.translation.vector.norm();
-        let limit_m = if on_gpu.status == Status::Ok {
-            0.3
-        } else {
-            0.5
-        };
-        assert!(error_m < limit_m, "{error_m} m, {:?}", on_gpu.status);
+        assert!(
+            e.translation.vector.norm() < 0.3,
+            "{}",
+            e.translation.vector.norm()
+        );
     }
 }
