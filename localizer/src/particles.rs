@@ -88,8 +88,9 @@ pub struct ParticleConfig {
     /// covariance. An estimate scoring lower than the best by more than this is `ambiguous`.
     pub plausible_margin: f64,
     /// A plausible spread wider than this (metres, radians of yaw; 1σ) is `ambiguous`. At
-    /// 20 cm, 3.2σ lie within a white cane's reach (65 cm). With patches drawn, over 100
-    /// simulated frames on each of two presets (plain, t-junction), no right `ok` answer was
+    /// 20 cm, 3.2σ lie within a white cane's reach (65 cm). With patches drawn (and the
+    /// search's spread shrinking ×0.6 over 9 rounds), over 100 simulated frames on each of
+    /// two presets (plain, t-junction), no right `ok` answer was
     /// spread wider than 19.5 cm, and an `ok` one 1.09 m off was spread 25 cm (the limit
     /// was 25 cm: with the ground as points no right answer had spread wider than 24 cm).
     pub max_ok_sigma: (f64, f64),

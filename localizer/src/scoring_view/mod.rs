@@ -157,17 +157,20 @@ impl ScoringView {
             let (covered, drawn): (Vec<usize>, Vec<usize>) =
                 (0..members.len()).partition(|&m| patched.covered[m]);
             let start = view.x.len() as u32;
+            // The chunk's box holds its points and its patches' corners.
             let (mut min, mut max) = ([f32::MAX; 3], [f32::MIN; 3]);
+            let mut hold = |p: [f32; 3]| {
+                for k in 0..3 {
+                    (min[k], max[k]) = (min[k].min(p[k]), max[k].max(p[k]));
+                }
+            };
             let mut level_ends = [[0u32; MAX_LEVELS]; 2];
             for (part, ends) in [drawn, covered].iter().zip(&mut level_ends) {
                 let part_start = view.x.len() as u32;
                 let part: Vec<usize> = part.iter().map(|&m| members[m]).collect();
                 for (level, i) in levels_of(cloud, &part, &view.level_spacing_m) {
                     let p = cloud.xyz[i];
-                    for k in 0..3 {
-                        min[k] = min[k].min(p[k]);
-                        max[k] = max[k].max(p[k]);
-                    }
+                    hold(p);
                     view.x.push(p[0]);
                     view.y.push(p[1]);
                     view.z.push(p[2]);
@@ -182,14 +185,11 @@ impl ScoringView {
                 }
             }
             let patch_start = view.patches.len() as u32;
-            for patch in &patched.patches {
-                for corner in patch.corners() {
-                    for k in 0..3 {
-                        min[k] = min[k].min(corner[k]);
-                        max[k] = max[k].max(corner[k]);
-                    }
-                }
-            }
+            patched
+                .patches
+                .iter()
+                .flat_map(Patch::corners)
+                .for_each(hold);
             view.patches.extend_from_slice(&patched.patches);
             view.chunks.push(Chunk {
                 start,
