@@ -77,6 +77,10 @@ pub struct DepthFitConfig {
     /// camera's noise, a fit at 6 cm moved a right answer 24 cm off and made it `ok`; the
     /// fits that helped were at 1.5–2.5 cm.
     pub max_applied_sigma_m: f64,
+    /// A fit is run again from where it ended; one that the second run moves farther than
+    /// this (metres, radians) is not applied ([`crate::particles::refine_on_depth`]): it
+    /// stopped between surfaces rather than on them.
+    pub max_refit_shift: (f64, f64),
 }
 
 impl Default for DepthFitConfig {
@@ -84,8 +88,8 @@ impl Default for DepthFitConfig {
     /// at most 30 cm and 3°; at most 30 iterations, done at steps under 1 mm (and 1 mrad);
     /// normals from 10 neighbours; trusted with a third of the points paired and every
     /// direction pinned by at least 0.001 per point (rotations at a 5 m lever); applied when
-    /// it moved at most 1 m and 5°, scores at most 0.1 below the best particle and is sure of
-    /// its position to 4 cm.
+    /// it moved at most 1 m and 5°, scores at most 0.1 below the best particle, is sure of
+    /// its position to 4 cm and a second fit from its end moves it at most 3 cm and 0.5°.
     fn default() -> Self {
         DepthFitConfig {
             points: 4000,
@@ -103,6 +107,7 @@ impl Default for DepthFitConfig {
             max_shift: (1.0, 5f64.to_radians()),
             max_score_drop: 0.1,
             max_applied_sigma_m: 0.04,
+            max_refit_shift: (0.03, 0.5f64.to_radians()),
         }
     }
 }

@@ -60,15 +60,27 @@ pub struct ParticleConfig {
     /// 10 (6 coarse), 91, and 92 and 99 on the t-junction and plain presets.
     pub shrink: f64,
     /// Scoring resolution of the last rounds and the answer, relative to the segmentation
-    /// (0.25: a quarter per side).
+    /// (0.5: half per side). `render.max_splat_px` is the splats' cap at it, and at the
+    /// coarser resolutions too. The score pins the position along the view by where the far
+    /// kerb and the buildings' feet lie, a pixel or less of a quarter resolution for half a
+    /// metre: with the last rounds at a quarter, 91–92% of 100 frames came within 30 cm and
+    /// 3° (wide-avenue, t-junction), most of the rest 30–100 cm along the view; with the
+    /// last 2 at half, 95%.
     pub scoring_scale: f64,
-    /// The coarser resolution of the early rounds.
+    /// The coarsest resolution, of the early rounds.
     pub coarse_scale: f64,
     /// The first round and this many resampling rounds score at `coarse_scale`.
     pub coarse_rounds: usize,
-    /// The early rounds render the coarsest level of detail whose spacing is at most this
-    /// many pixels (the last rounds, `render.lod_pixels`). At 2 they score 1.3 times faster,
-    /// but a view along a blank building front then settled 1.15 m off, `ok`.
+    /// The resolution between, of the middle rounds.
+    pub mid_scale: f64,
+    /// This many resampling rounds after the coarse ones score at `mid_scale`, the rest at
+    /// `scoring_scale`.
+    pub mid_rounds: usize,
+    /// The coarse and middle rounds render the coarsest level of detail whose spacing is at
+    /// most this many pixels (the last rounds, `render.lod_pixels`). At 2 they score 1.3
+    /// times faster, but a view along a blank building front then settled 1.15 m off, `ok`
+    /// (and with the last rounds at half resolution, 2 coarse only: 3 of 200 frames `ok`
+    /// more than 30 cm off).
     pub coarse_lod_pixels: f64,
     /// The renderer.
     pub render: RenderConfig,
@@ -123,8 +135,9 @@ pub struct ParticleConfig {
 impl Default for ParticleConfig {
     /// 2000 particles from the prior, then 10 rounds of 800 around the best 40, spreads from
     /// 1.5 m / 8° / 1° / 5 cm shrinking ×0.7 each round; the first round and 6 resampling
-    /// rounds at an eighth of the segmentation's resolution, the last 4 at a quarter (levels
-    /// of detail up to a pixel apart at both); classes weighted up to 0.5% of the scored
+    /// rounds at an eighth of the segmentation's resolution, the next 2 at a quarter, the
+    /// last 2 and the answer at half (levels of detail up to a pixel apart at each; splats
+    /// at most 17 px wide); classes weighted up to 0.5% of the scored
     /// pixels; at least 5% of the image labelled; the estimate from the best 20; plausible
     /// poses within 0.03 of the best; ambiguous when a pose 1.5 m or 15° away scores within
     /// 0.02, or the best of 8 × 80 particles 30 cm away scores within 0.028, the plausible
@@ -138,11 +151,16 @@ impl Default for ParticleConfig {
             elite: 40,
             spread: [1.5, 8f64.to_radians(), 1f64.to_radians(), 0.05],
             shrink: 0.7,
-            scoring_scale: 0.25,
+            scoring_scale: 0.5,
             coarse_scale: 0.125,
             coarse_rounds: 6,
+            mid_scale: 0.25,
+            mid_rounds: 2,
             coarse_lod_pixels: 1.0,
-            render: RenderConfig::default(),
+            render: RenderConfig {
+                max_splat_px: 8,
+                ..RenderConfig::default()
+            },
             weights: None,
             min_class_share: 0.005,
             min_labelled_share: 0.05,
@@ -228,14 +246,25 @@ pub fn localize_with<S: ParticleScorer>(
     prior: &Prior,
     cfg: &ParticleConfig,
 ) -> Result<ParticleEstimate, S::Error> {
-    // 1. Two scoring resolutions (the camera scaled, the segmentation's block majorities):
-    //    coarse for the wide early rounds, fine for the last ones and the answer.
+    // 1. Three scoring resolutions (the camera scaled, the segmentation's block majorities):
+    //    coarse for the wide early rounds, then finer as the spread shrinks, the finest for
+    //    the last ones and the answer.
     let fine = Resolution::new(camera, segmentation, cfg.scoring_scale, cfg.render);
-    let coarse_render = RenderConfig {
+    let early_render = RenderConfig {
         lod_pixels: cfg.coarse_lod_pixels as f32,
         ..cfg.render
     };
-    let coarse = Resolution::new(camera, segmentation, cfg.coarse_scale, coarse_render);
+    let coarse = Resolution::new(camera, segmentation, cfg.coarse_scale, early_render);
+    let mid = Resolution::new(camera, segmentation, cfg.mid_scale, early_render);
+    let resolution_of = |round: usize| {
+        if round < cfg.coarse_rounds {
+            &coarse
+        } else if round < cfg.coarse_rounds + cfg.mid_rounds {
+            &mid
+        } else {
+            &fine
+        }
+    };
     let labelled_share = fine.seg.labelled_share();
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let mut count = 0;
@@ -262,20 +291,16 @@ pub fn localize_with<S: ParticleScorer>(
         })
         .collect();
     if labelled_share >= cfg.min_labelled_share {
-        let mut at = if cfg.coarse_rounds > 0 {
-            &coarse
-        } else {
-            &fine
-        };
+        let mut at = resolution_of(0);
         scored.extend(score_all(scorer, at, first, cfg, &mut count)?);
         // 3. Rounds of resampling around the best, the spread shrinking by `shrink` each
         //    round.
         for round in 0..cfg.rounds {
             scored.sort_by(|a, b| b.score.total_cmp(&a.score));
-            if round == cfg.coarse_rounds && !std::ptr::eq(at, &fine) {
-                // Scores of the two resolutions do not compare: the best so far, and the best
-                // of each other mode, are scored again at the fine one.
-                at = &fine;
+            if !std::ptr::eq(at, resolution_of(round)) {
+                // Scores of two resolutions do not compare: the best so far, and the best of
+                // each other mode, are scored again at the finer one.
+                at = resolution_of(round);
                 let keep = leaders(&scored, cfg);
                 scored = score_all(scorer, at, keep, cfg, &mut count)?;
                 scored.sort_by(|a, b| b.score.total_cmp(&a.score));
@@ -370,7 +395,10 @@ pub struct DepthRefined {
 /// image: point-to-plane ICP of the depth points against the map ([`fit_depth`]). The fit's
 /// pose replaces the estimate where the fit is well posed (converged, most points paired,
 /// every direction pinned: a fit along a weakly pinned direction moved one `ok` answer on
-/// simulated frames from 20 to 46 cm off), stayed within [`DepthFitConfig::max_shift`] of its
+/// simulated frames from 20 to 46 cm off), is its own fixed point (a second fit from where
+/// it ended moves it less than [`DepthFitConfig::max_refit_shift`]: on 100 wide-avenue
+/// frames, 25 of 28 second fits moved 0–3 cm, two 7–8 cm, and one that had stopped 38 cm
+/// off, and would have been made `ok`, moved 28 cm on), stayed within [`DepthFitConfig::max_shift`] of its
 /// start, scores within [`DepthFitConfig::max_score_drop`] of the best particle (the labels
 /// agree with it) and is sure of its position to [`DepthFitConfig::max_applied_sigma_m`].
 /// The covariance is then the fit's, its residuals floored at 2 cm. An `ambiguous` estimate
@@ -397,7 +425,25 @@ pub fn refine_on_depth<S: ParticleScorer>(
             applied: false,
         });
     }
-    let fit = fit_depth(view, camera, segmentation, depth_m, &start, fit_cfg);
+    // The fit, and again from where it ended: a fit that is not its own fixed point (the
+    // second moved it on) stopped between surfaces and is not trusted.
+    let first = fit_depth(view, camera, segmentation, depth_m, &start, fit_cfg);
+    let (fit, settled) = if first.well_posed {
+        let fit = fit_depth(
+            view,
+            camera,
+            segmentation,
+            depth_m,
+            &first.map_from_camera,
+            fit_cfg,
+        );
+        let again = first.map_from_camera.inverse() * fit.map_from_camera;
+        let settled = again.translation.vector.norm() <= fit_cfg.max_refit_shift.0
+            && again.rotation.angle() <= fit_cfg.max_refit_shift.1;
+        (fit, settled)
+    } else {
+        (first, false)
+    };
     let paired = fit.inliers as f64 >= fit_cfg.min_inlier_share * fit.points as f64;
     let fit_score = if fit.converged && paired {
         let fine = Resolution::new(camera, segmentation, cfg.scoring_scale, cfg.render);
@@ -418,6 +464,7 @@ pub fn refine_on_depth<S: ParticleScorer>(
     let covariance = fit.covariance_yaw_pitch_roll(0.02);
     let sigma_m = covariance[(0, 0)].max(covariance[(1, 1)]).max(0.0).sqrt();
     let applied = fit.well_posed
+        && settled
         && near
         && fit_score >= estimate.score - fit_cfg.max_score_drop
         && sigma_m <= fit_cfg.max_applied_sigma_m;

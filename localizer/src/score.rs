@@ -126,36 +126,80 @@ pub struct Confusion {
 
 /// Counts intersection and union per class over the scored pixels of `seg`.
 pub fn confusion(seg: &[u8], rendered: &[u8]) -> Confusion {
-    // One count per (segmentation, rendering) pair of classes, in LANES interleaved copies
-    // so that neighbouring pixels (mostly the same pair) do not wait on each other's count.
-    // The pairs' indices are worked out a run of pixels at a time first, so that that part
-    // vectorizes (it took as long as the counting).
-    const ROWS: usize = CLASS_SLOTS + 1;
-    const RUN: usize = 1024;
+    // Compiled for the widest vector instructions the CPU has, chosen at run time.
+    let pairs = pulp::Arch::new().dispatch(Counting { seg, rendered });
+    from_pairs(&pairs)
+}
+
+/// Rows of the pair counts: one per class, and the ignored pixels'.
+const ROWS: usize = CLASS_SLOTS + 1;
+
+/// [`confusion`]'s arguments, for [`pulp`]'s dispatch.
+struct Counting<'a> {
+    seg: &'a [u8],
+    rendered: &'a [u8],
+}
+
+impl pulp::WithSimd for Counting<'_> {
+    type Output = [[u32; ROWS * CLASS_SLOTS]; LANES];
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> Self::Output {
+        count_pairs(self.seg, self.rendered)
+    }
+}
+
+/// The index of a (segmentation, rendering) pair of classes among the counts: ignored pixels
+/// go to the last row, anything but a scored class to column 0.
+#[inline(always)]
+fn pair_index(seg: u8, rendered: u8) -> u16 {
+    let row = (seg as u16).min(CLASS_SLOTS as u16);
+    let r = rendered as u16;
+    let col = if r < CLASS_SLOTS as u16 { r } else { 0 };
+    row * CLASS_SLOTS as u16 + col
+}
+
+/// One count per (segmentation, rendering) pair of classes, in LANES interleaved copies so
+/// that neighbouring pixels (mostly the same pair) do not wait on each other's count. Images
+/// are mostly even areas: a block of pixels that all hold one pair (checked in vector lanes)
+/// is counted at once; the others' indices are worked out a block at a time first, so that
+/// that part vectorizes too.
+#[inline(always)]
+fn count_pairs(seg: &[u8], rendered: &[u8]) -> [[u32; ROWS * CLASS_SLOTS]; LANES] {
+    const BLOCK: usize = 64;
     let mut pairs = [[0u32; ROWS * CLASS_SLOTS]; LANES];
-    let mut indices = [0u16; RUN];
     let n = seg.len().min(rendered.len());
-    for start in (0..n).step_by(RUN) {
-        let end = (start + RUN).min(n);
-        let (seg, rendered) = (&seg[start..end], &rendered[start..end]);
-        let indices = &mut indices[..end - start];
-        for (k, index) in indices.iter_mut().enumerate() {
-            // Ignored pixels go to the last row; anything but a scored class to column 0.
-            let row = (seg[k] as u16).min(CLASS_SLOTS as u16);
-            let r = rendered[k] as u16;
-            let col = if r < CLASS_SLOTS as u16 { r } else { 0 };
-            *index = row * CLASS_SLOTS as u16 + col;
+    let (seg, rendered) = (&seg[..n], &rendered[..n]);
+    let mut indices = [0u16; BLOCK];
+    let blocks = seg.chunks_exact(BLOCK).zip(rendered.chunks_exact(BLOCK));
+    for (s, r) in blocks {
+        let (s0, r0) = (s[0], r[0]);
+        let even = s
+            .iter()
+            .zip(r)
+            .fold(true, |even, (&a, &b)| even & (a == s0) & (b == r0));
+        if even {
+            pairs[0][pair_index(s0, r0) as usize] += BLOCK as u32;
+            continue;
         }
-        let whole = indices.len() / LANES * LANES;
-        for run in indices[..whole].chunks_exact(LANES) {
+        for ((index, &a), &b) in indices.iter_mut().zip(s).zip(r) {
+            *index = pair_index(a, b);
+        }
+        for run in indices.chunks_exact(LANES) {
             for lane in 0..LANES {
                 pairs[lane][run[lane] as usize] += 1;
             }
         }
-        for &index in &indices[whole..] {
-            pairs[0][index as usize] += 1;
-        }
     }
+    let whole = n / BLOCK * BLOCK;
+    for (&a, &b) in seg[whole..].iter().zip(&rendered[whole..]) {
+        pairs[0][pair_index(a, b) as usize] += 1;
+    }
+    pairs
+}
+
+/// The per-class counts from the pair counts.
+fn from_pairs(pairs: &[[u32; ROWS * CLASS_SLOTS]; LANES]) -> Confusion {
     let count = |row: usize, col: usize| {
         pairs
             .iter()
@@ -241,17 +285,22 @@ mod tests {
 
     #[test]
     fn the_interleaved_counts_equal_a_plain_count() {
-        // Runs of equal pairs (as in images), ignored pixels, empty renderings, and a length
-        // over two of the runs the indices are worked out in, not a multiple of the
-        // interleaving.
-        let n = 2051;
+        // Runs of equal pairs (as in images): short ones, and long ones that fill whole
+        // blocks counted at once; ignored pixels, empty renderings, and a length that is not
+        // a multiple of the blocks or of the interleaving.
+        for (seg_run, rendered_run) in [(7, 11), (150, 230)] {
+            counts_agree(2051, seg_run, rendered_run);
+        }
+    }
+
+    fn counts_agree(n: usize, seg_run: usize, rendered_run: usize) {
         let seg: Vec<u8> = (0..n)
-            .map(|i| match (i / 7) % 5 {
+            .map(|i| match (i / seg_run) % 5 {
                 0 => IGNORED,
                 k => k as u8,
             })
             .collect();
-        let rendered: Vec<u8> = (0..n).map(|i| ((i / 11) % 4) as u8).collect();
+        let rendered: Vec<u8> = (0..n).map(|i| ((i / rendered_run) % 4) as u8).collect();
         let c = confusion(&seg, &rendered);
         let (mut inter, mut seg_n, mut ren_n) =
             ([0u32; CLASS_SLOTS], [0; CLASS_SLOTS], [0; CLASS_SLOTS]);

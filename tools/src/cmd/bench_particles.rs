@@ -5,8 +5,8 @@
 //! occluders) with priors 5 m and 30° off. Each query is localized with the default search;
 //! the particles it scored over its wall time give the throughput, and the wall time per
 //! query the latency (`search_ms_per_query`). Stage times (cull, project, score) are measured
-//! one particle at a time on one thread, at the last rounds' resolution and at the early
-//! rounds' (`stages_one_thread_coarse`). The baseline, timed in the same run, is how the
+//! one particle at a time on one thread, at the last rounds' resolution, the early rounds'
+//! (`stages_one_thread_coarse`) and the middle rounds' (`stages_one_thread_mid`). The baseline, timed in the same run, is how the
 //! source system rendered: every point of the frustum, no level of detail, at the
 //! segmentation's full resolution. With `--backend gpu` the searches run on the GPU and
 //! again on the CPU in the same run: the ratio, and whether the estimates are the same. Each
@@ -156,6 +156,7 @@ pub fn run(
         ..cfg.render
     };
     let coarse_stages = stage_times(&view, &queries, &coarse_render, cfg.coarse_scale, 200);
+    let mid_stages = stage_times(&view, &queries, &coarse_render, cfg.mid_scale, 200);
     let full = RenderConfig {
         lod_pixels: 0.0,
         ..cfg.render
@@ -197,6 +198,7 @@ pub fn run(
         "particle_scores_per_s": per_s,
         "stages_one_thread": stages,
         "stages_one_thread_coarse": coarse_stages,
+        "stages_one_thread_mid": mid_stages,
         "baseline_full_resolution_no_lod_one_thread": baseline,
         "speedup_vs_baseline_one_thread": baseline["particle_us"].as_f64().unwrap_or(0.0)
             / stages["particle_us"].as_f64().unwrap_or(f64::INFINITY),
