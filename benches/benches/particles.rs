@@ -1,6 +1,7 @@
 //! Particle scoring benchmarks on a real labelled scan (SemanticKITTI 00/000000, in
-//! `../shared/data`): one particle's cull, projection and mIoU at the two scoring resolutions
-//! of the search (an eighth and a quarter of KITTI's 1241 × 376 camera), and the source
+//! `../shared/data`): one particle's cull, projection and mIoU at the three scoring
+//! resolutions of the search (an eighth, a quarter and half of KITTI's 1241 × 376 camera,
+//! with the search's renderer), and the source
 //! system's way (every point, full resolution) as the baseline. Run: `cd benches && cargo bench`.
 
 use std::path::PathBuf;
@@ -10,6 +11,7 @@ use nalgebra::Vector3;
 use priormap_formats::io::{read_cloud, ReadOptions};
 use priormap_localizer::camera::Camera;
 use priormap_localizer::estimate::map_from_camera;
+use priormap_localizer::particles::ParticleConfig;
 use priormap_localizer::render::{render, RenderBuffers, RenderConfig};
 use priormap_localizer::score::{confusion, Segmentation};
 use priormap_localizer::scoring_view::{ScoringView, ViewConfig};
@@ -39,17 +41,11 @@ fn particles(c: &mut Criterion) {
     render(&view, &camera, &pose, &exact, &mut buffers);
     let seg = Segmentation::new(camera.width, camera.height, buffers.class.clone())
         .unwrap_or_else(|| unreachable!());
+    let search = ParticleConfig::default().render;
     for (name, scale, cfg) in [
-        (
-            "particle 1/8 resolution, level of detail",
-            0.125,
-            RenderConfig::default(),
-        ),
-        (
-            "particle 1/4 resolution, level of detail",
-            0.25,
-            RenderConfig::default(),
-        ),
+        ("particle 1/8 resolution, level of detail", 0.125, search),
+        ("particle 1/4 resolution, level of detail", 0.25, search),
+        ("particle 1/2 resolution, level of detail", 0.5, search),
         (
             "particle full resolution, every point (baseline)",
             1.0,

@@ -234,11 +234,10 @@ mod tests {
     /// mistakes, pedestrians and cars, at 10 places around the walk's lap (on crossings and
     /// sidewalks, facing a wall after a crossing too), then refined on each frame's depth
     /// image. The goal (98% within 30 cm and 3°) is not reached by the particles
-    /// alone; this holds what is: 8 of 10 within on each preset whatever their status (10 and
-    /// 8 here; medians of 9 and 12 cm), and that no `ok` answer lies beyond a white cane's
-    /// reach (65 cm) of the truth. With depth (perfect here), as many within (10 and 8) and a
-    /// median at most three quarters of the particles' (5.3 and 5.5 cm), no `ok` answer beyond
-    /// 65 cm either.
+    /// alone; this holds what is: 8 of 10 within on each preset whatever their status, and
+    /// that no `ok` answer lies beyond a white cane's reach (65 cm) of the truth. With depth
+    /// (perfect here), as many within, no larger a median, at least 3 fits applied and each
+    /// within 3 cm and 0.3° of the truth, no `ok` answer beyond 65 cm either.
     #[test]
     fn particles_localize_simulated_frames_on_two_presets() {
         for preset in ["plain", "t-junction"] {
@@ -248,7 +247,7 @@ mod tests {
             let ground = GroundGrid::new(&cloud, 1.0);
             let queries = queries(&scene, 10, &QueryConfig::default());
             let (mut errors, mut errors_depth) = (Vec::new(), Vec::new());
-            let (mut within, mut within_depth) = (0, 0);
+            let (mut within, mut within_depth, mut applied) = (0, 0, 0);
             for q in &queries {
                 let e = localize(
                     &view,
@@ -287,6 +286,17 @@ mod tests {
                     refined.estimate.status.name()
                 );
                 within_depth += usize::from(with_depth.0 < 0.3 && with_depth.1 < 3.0);
+                // Perfect depth: a fit that is applied lands on the truth.
+                if refined.applied {
+                    applied += 1;
+                    assert!(
+                        with_depth.0 < 0.03 && with_depth.1 < 0.3,
+                        "{preset} t {:.0} s: fit applied {:.3} m, {:.2}° off",
+                        q.t_s,
+                        with_depth.0,
+                        with_depth.1
+                    );
+                }
                 assert!(
                     with_depth.0 < 0.65 || refined.estimate.status != Status::Ok,
                     "{preset} t {:.0} s, with depth",
@@ -309,13 +319,16 @@ mod tests {
             assert!(median < 0.2, "{preset}: median {median:.3} m");
             errors_depth.sort_by(f64::total_cmp);
             let median_depth = errors_depth[errors_depth.len() / 2];
-            println!("{preset}: {within_depth}/10 within with depth, median {median_depth:.3} m");
+            println!(
+                "{preset}: {within_depth}/10 within with depth, median {median_depth:.3} m, {applied} fits applied"
+            );
             assert!(
                 within_depth >= within,
                 "{preset}: {within_depth} of 10 with depth"
             );
+            assert!(applied >= 3, "{preset}: {applied} fits applied");
             assert!(
-                median_depth < 0.75 * median,
+                median_depth <= median,
                 "{preset}: median {median_depth:.3} m with depth"
             );
         }
