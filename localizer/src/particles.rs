@@ -79,8 +79,8 @@ pub struct ParticleConfig {
     /// The coarse and middle rounds render the coarsest level of detail whose spacing is at
     /// most this many pixels (the last rounds, `render.lod_pixels`). At 2 they score 1.3
     /// times faster, but a view along a blank building front then settled 1.15 m off, `ok`
-    /// (and with the last rounds at half resolution, 2 coarse only: 3 of 200 frames `ok`
-    /// more than 30 cm off).
+    /// (with the last rounds at half resolution and a 2-pixel level of detail in the coarse
+    /// rounds alone, 3 of 200 frames came back `ok` more than 30 cm or 3° off).
     pub coarse_lod_pixels: f64,
     /// The renderer.
     pub render: RenderConfig,
@@ -398,10 +398,10 @@ pub struct DepthRefined {
 /// simulated frames from 20 to 46 cm off), is its own fixed point (a second fit from where
 /// it ended moves it less than [`DepthFitConfig::max_refit_shift`]: on 100 wide-avenue
 /// frames, 25 of 28 second fits moved 0–3 cm, two 7–8 cm, and one that had stopped 38 cm
-/// off, and would have been made `ok`, moved 28 cm on), stayed within [`DepthFitConfig::max_shift`] of its
-/// start, scores within [`DepthFitConfig::max_score_drop`] of the best particle (the labels
-/// agree with it) and is sure of its position to [`DepthFitConfig::max_applied_sigma_m`].
-/// The covariance is then the fit's, its residuals floored at 2 cm. An `ambiguous` estimate
+/// off, and would have been made `ok`, moved 28 cm on), stayed within
+/// [`DepthFitConfig::max_shift`] of its start, scores within
+/// [`DepthFitConfig::max_score_drop`] of the best particle (the labels agree with it) and is
+/// sure of its position to [`DepthFitConfig::max_applied_sigma_m`]. The covariance is then the fit's, its residuals floored at 2 cm. An `ambiguous` estimate
 /// becomes `ok` where only the neighbourhood could not be told apart (no separate mode scored
 /// alike, the best score above `cfg.min_ok_score`): depth measures the distance that the label
 /// image measures weakly. A `no_signal` estimate is left as it is.
