@@ -6,13 +6,13 @@
 //! the particles it scored over its wall time give the throughput, and the wall time per
 //! query the latency (`search_ms_per_query`). Stage times (cull, project, score) are measured
 //! one particle at a time on one thread, at the last rounds' resolution, the early rounds'
-//! (`stages_one_thread_coarse`) and the middle rounds' (`stages_one_thread_mid`). The
-//! baseline, timed in the same run, is how the source system rendered: every point of the
-//! frustum, no level of detail, at the segmentation's full resolution. With `--backend gpu` the searches run on the GPU and
-//! again on the CPU in the same run: the ratio, and whether the estimates are the same. Each
-//! estimate is also refined on its frame's depth image (`with_depth`: the same tallies, the
-//! fit per query and its time; depth with a D435's noise unless `--depth-noise-per-m2 0`);
-//! that time is not in `particle_scores_per_s`.
+//! (`stages_one_thread_coarse`) and the middle rounds' (`stages_one_thread_mid`). The baseline,
+//! timed in the same run, is how the source system rendered: every point of the frustum, no
+//! level of detail, at the segmentation's full resolution. With `--backend gpu` the searches
+//! run on the GPU and again on the CPU in the same run: the ratio, and whether the estimates
+//! are the same. Each estimate is also refined on its frame's depth image (`with_depth`: the
+//! same tallies, the fit per query and its time; depth with a D435's noise unless
+//! `--depth-noise-per-m2 0`); that time is not in `particle_scores_per_s`.
 
 use std::time::Instant;
 
